@@ -1,0 +1,25 @@
+# Decide whether the CUDA backends are built. The architecture is always set
+# explicitly (90 = H100/H200 unless the caller says otherwise); it is never
+# detected from a GPU, so builds on GPU-less CI machines are identical.
+set(SLAMCAST_HAVE_CUDA OFF)
+if(NOT SLAMCAST_CUDA STREQUAL "OFF")
+  if(NOT DEFINED CMAKE_CUDA_COMPILER AND NOT DEFINED ENV{CUDACXX} AND EXISTS /usr/local/cuda/bin/nvcc)
+    set(CMAKE_CUDA_COMPILER /usr/local/cuda/bin/nvcc)
+  endif()
+  include(CheckLanguage)
+  check_language(CUDA)
+  if(CMAKE_CUDA_COMPILER)
+    if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES OR CMAKE_CUDA_ARCHITECTURES STREQUAL "")
+      set(CMAKE_CUDA_ARCHITECTURES 90 CACHE STRING "CUDA architectures (explicit, never detected)" FORCE)
+    endif()
+    enable_language(CUDA)
+    set(CMAKE_CUDA_STANDARD 20)
+    set(CMAKE_CUDA_STANDARD_REQUIRED ON)
+    # Static runtime: the binaries run on a machine that only has the driver.
+    set(CMAKE_CUDA_RUNTIME_LIBRARY Static)
+    find_package(CUDAToolkit REQUIRED)
+    set(SLAMCAST_HAVE_CUDA ON)
+  elseif(SLAMCAST_CUDA STREQUAL "ON")
+    message(FATAL_ERROR "SLAMCAST_CUDA=ON but no CUDA compiler was found")
+  endif()
+endif()

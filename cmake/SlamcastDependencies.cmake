@@ -1,0 +1,37 @@
+# Third-party packages (Debian packages installed by scripts/install-deps.sh).
+find_package(Threads REQUIRED)
+find_package(zstd CONFIG REQUIRED)
+find_package(spdlog CONFIG REQUIRED)
+find_package(fmt CONFIG REQUIRED)
+find_package(Eigen3 CONFIG REQUIRED)
+find_package(CLI11 CONFIG QUIET)
+
+if(SLAMCAST_BUILD_TESTS)
+  find_package(GTest CONFIG REQUIRED)
+endif()
+if(SLAMCAST_BUILD_BENCHMARKS)
+  find_package(benchmark CONFIG REQUIRED)
+  find_package(TBB CONFIG QUIET)
+  find_package(libcuckoo CONFIG QUIET)
+endif()
+
+# OpenCV decodes images (datasets, RGB-D frame codecs); gRPC/Protobuf serve the
+# API. Neither exists on the GPU machine, so the GPU libraries never need them.
+find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs)
+find_package(Protobuf CONFIG QUIET)
+if(NOT Protobuf_FOUND)
+  find_package(Protobuf QUIET)
+endif()
+find_package(gRPC CONFIG QUIET)
+find_package(prometheus-cpp CONFIG QUIET)
+find_package(OpenSSL QUIET)
+
+set(SLAMCAST_HAVE_OPENCV ${OpenCV_FOUND})
+set(SLAMCAST_HAVE_SERVICES OFF)
+if(NOT SLAMCAST_SERVICES STREQUAL "OFF")
+  if(gRPC_FOUND AND Protobuf_FOUND AND OpenCV_FOUND AND prometheus-cpp_FOUND AND CLI11_FOUND AND OpenSSL_FOUND)
+    set(SLAMCAST_HAVE_SERVICES ON)
+  elseif(SLAMCAST_SERVICES STREQUAL "ON")
+    message(FATAL_ERROR "SLAMCAST_SERVICES=ON needs gRPC, Protobuf, OpenCV, prometheus-cpp, CLI11 and OpenSSL")
+  endif()
+endif()
