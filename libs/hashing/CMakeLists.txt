@@ -1,0 +1,3 @@
+slamcast_library(hashing
+  SOURCES src/tables.cpp src/cpu/cpu_table.cpp
+  DEPS slamcast::core)

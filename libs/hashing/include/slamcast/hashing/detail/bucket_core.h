@@ -1,0 +1,350 @@
+#pragma once
+// The default layout (Layout::kBuckets): one algorithm for host threads and CUDA
+// threads over a trivially copyable view of the storage. libs/hashing/README.md
+// gives the argument why no operation is lost and no key is stored twice.
+//
+// Storage: buckets of four 64-bit key slots (32 bytes, one GPU sector; half a
+// CPU cache line) and one 64-bit control word per bucket. A key's home bucket is
+// the low bits of its hash; when the home bucket has no free slot the key goes to
+// the first free slot along the quadratic probe sequence home + i(i+1)/2.
+// Slots go kEmpty -> key -> kErased -> key -> ...; they never become kEmpty again
+// until clear() or a rehash, and a stored key never moves.
+//
+// Control word of bucket h (about keys whose home is h):
+//   bits  0-31  filter: bit (hash >> 59) of every key of h stored outside h
+//   bits 32-43  count of keys of h stored outside h (displaced)
+//   bits 44-50  probe bound: the largest probe index of a displaced key of h
+//   bits 51-62  version: bumped by every removal of a map key of h
+//   bit  63     lock: serializes insertions of keys of h (and, in maps, removals)
+// Filter and probe bound are cleared when the count drops to zero.
+
+#include "slamcast/hashing/detail/common.h"
+
+namespace slamcast::hashing::detail {
+
+namespace ctrl {
+inline constexpr uint64_t kFilterMask = 0xFFFFFFFFull;
+inline constexpr int kCountShift = 32;
+inline constexpr uint64_t kCountOne = uint64_t{1} << kCountShift;
+inline constexpr uint64_t kCountMask = uint64_t{0xFFF} << kCountShift;
+inline constexpr int kProbeShift = 44;
+inline constexpr uint64_t kProbeMask = uint64_t{0x7F} << kProbeShift;
+inline constexpr int kVersionShift = 51;
+inline constexpr uint64_t kVersionMask = uint64_t{0xFFF} << kVersionShift;
+inline constexpr uint64_t kLock = uint64_t{1} << 63;
+
+SLAMCAST_HD constexpr uint32_t count(uint64_t c) { return static_cast<uint32_t>((c & kCountMask) >> kCountShift); }
+SLAMCAST_HD constexpr uint32_t probe_bound(uint64_t c) { return static_cast<uint32_t>((c & kProbeMask) >> kProbeShift); }
+SLAMCAST_HD constexpr uint32_t version(uint64_t c) { return static_cast<uint32_t>((c & kVersionMask) >> kVersionShift); }
+SLAMCAST_HD constexpr uint64_t with_probe_bound(uint64_t c, uint32_t bound) {
+  return (c & ~kProbeMask) | (static_cast<uint64_t>(bound) << kProbeShift);
+}
+SLAMCAST_HD constexpr uint64_t with_next_version(uint64_t c) {
+  return (c & ~kVersionMask) | ((static_cast<uint64_t>(version(c) + 1) << kVersionShift) & kVersionMask);
+}
+}  // namespace ctrl
+
+// How an upsert treats a key that is already stored (maps) or absent.
+enum class UpsertMode : uint8_t {
+  kInsert,          // absent: store; present: leave the value (kPresent)
+  kInsertOrAssign,  // absent: store; present: replace the value (kAssigned)
+  kAssign,          // absent: kNotFound; present: replace the value (kAssigned)
+};
+
+template <class V>
+struct BucketCore {
+  static constexpr Layout kLayout = Layout::kBuckets;
+  static constexpr uint32_t kSlots = 4;
+  static constexpr uint32_t kMaxProbe = 127;  // fits the 7-bit probe bound
+  static constexpr bool kMap = kHasValues<V>;
+
+  uint64_t* keys = nullptr;  // kSlots per bucket, 32-byte aligned
+  uint64_t* ctrl = nullptr;  // one per bucket
+  V* values = nullptr;       // kSlots per bucket (maps only)
+  uint64_t mask = 0;         // bucket count - 1 (a power of two minus one)
+  uint32_t max_probe = 0;    // min(kMaxProbe, bucket count - 1)
+
+  struct Bucket {
+    uint64_t k[kSlots];
+  };
+
+  SLAMCAST_HD uint64_t bucket_count() const { return mask + 1; }
+  SLAMCAST_HD uint64_t slot_count() const { return (mask + 1) * kSlots; }
+  SLAMCAST_HD uint64_t home(uint64_t hv) const { return hv & mask; }
+  // Triangular numbers modulo a power of two visit every bucket once.
+  SLAMCAST_HD uint64_t probe(uint64_t home_bucket, uint32_t i) const {
+    return (home_bucket + ((static_cast<uint64_t>(i) * (i + 1)) >> 1)) & mask;
+  }
+  SLAMCAST_HD static uint64_t filter_bit(uint64_t hv) { return uint64_t{1} << (hv >> 59); }
+
+  SLAMCAST_HD SLAMCAST_FORCEINLINE Bucket load_bucket(uint64_t b) const {
+    Bucket bk;
+    atomics::load_pair(keys + b * kSlots, bk.k[0], bk.k[1]);
+    atomics::load_pair(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
+    return bk;
+  }
+  SLAMCAST_HD SLAMCAST_FORCEINLINE static int match(const Bucket& bk, uint64_t key) {
+    uint32_t m = 0;
+SLAMCAST_UNROLL
+    for (uint32_t s = 0; s < kSlots; ++s) m |= static_cast<uint32_t>(bk.k[s] == key) << s;
+    return m ? lowest_bit(m) : -1;
+  }
+  SLAMCAST_HD SLAMCAST_FORCEINLINE static bool has_empty(const Bucket& bk) {
+    bool e = false;
+SLAMCAST_UNROLL
+    for (uint32_t s = 0; s < kSlots; ++s) e |= bk.k[s] == kEmptyKey;
+    return e;
+  }
+
+  // Where `key` is stored (kFound, slot) or kNotFound. Lock-free. A key stored
+  // outside its home bucket is only looked for when the home bucket is full,
+  // the control word counts displaced keys and the filter has the key's bit;
+  // the search stops at the probe bound or at a bucket with an empty slot
+  // (nothing was ever placed beyond one).
+  SLAMCAST_HD Outcome locate(uint64_t key, uint64_t hv) const {
+    const uint64_t h = home(hv);
+    const Bucket bk = load_bucket(h);
+    const int s = match(bk, key);
+    if (s >= 0) return {Status::kFound, static_cast<int64_t>(h * kSlots + s)};
+    if (has_empty(bk)) return {Status::kNotFound};
+    return locate_displaced(key, hv, h, atomics::load<atomics::Order::kAcquire>(ctrl + h));
+  }
+
+  SLAMCAST_HD Outcome locate_displaced(uint64_t key, uint64_t hv, uint64_t h, uint64_t c) const {
+    if (ctrl::count(c) == 0 || (c & filter_bit(hv)) == 0) return {Status::kNotFound};
+    const uint32_t bound = ctrl::probe_bound(c);
+    for (uint32_t i = 1; i <= bound; ++i) {
+      const uint64_t b = probe(h, i);
+      const Bucket bk = load_bucket(b);
+      const int s = match(bk, key);
+      if (s >= 0) return {Status::kFound, static_cast<int64_t>(b * kSlots + s)};
+      if (has_empty(bk)) break;
+    }
+    return {Status::kNotFound};
+  }
+
+  // kFound with the value, or kNotFound. For maps the value is re-read until no
+  // removal of a key of this home bucket overlapped the read, so it belongs to
+  // `key` even when the slot was recycled meanwhile.
+  SLAMCAST_HD Status find(uint64_t key, uint64_t hv, V* value) const {
+    if constexpr (!kMap) {
+      return locate(key, hv).status;
+    } else {
+      const uint64_t h = home(hv);
+      for (;;) {
+        const uint64_t before = atomics::load<atomics::Order::kAcquire>(ctrl + h);
+        const Outcome o = locate(key, hv);
+        if (o.status != Status::kFound) return o.status;
+        if (atomics::load<atomics::Order::kAcquire>(keys + o.slot) != key) continue;
+        // Acquire: the version check below must not be read before the value.
+        const V v = load_value<atomics::Order::kAcquire>(values + o.slot);
+        const uint64_t after = atomics::load<atomics::Order::kAcquire>(ctrl + h);
+        if (ctrl::version(before) == ctrl::version(after)) {
+          *value = v;
+          return Status::kFound;
+        }
+      }
+    }
+  }
+
+  // Insert / insert-or-assign / assign. make_value() is called at most once,
+  // when the value is to be written.
+  template <UpsertMode M, class MakeValue>
+  SLAMCAST_HD Outcome upsert(uint64_t key, uint64_t hv, MakeValue&& make_value) {
+    // Lock-free pre-check: a key that is already there needs no lock.
+    if constexpr (M != UpsertMode::kInsertOrAssign) {
+      const Outcome o = locate(key, hv);
+      if (M == UpsertMode::kInsert && o.status == Status::kFound) return {Status::kPresent, o.slot};
+      if (M == UpsertMode::kAssign && o.status == Status::kNotFound) return {Status::kNotFound};
+    }
+    const uint64_t h = home(hv);
+    lock(h);
+    // Under the lock no other thread inserts a key of h: whatever we find now
+    // stays true until we unlock, except that removals may take keys away.
+    const Outcome o = locate(key, hv);
+    if (o.status == Status::kFound) {
+      if constexpr (M == UpsertMode::kInsert) {
+        unlock(h);
+        return {Status::kPresent, o.slot};
+      } else {
+        store_value<atomics::Order::kRelease>(values + o.slot, make_value());
+        unlock(h);
+        return {Status::kAssigned, o.slot};
+      }
+    }
+    if constexpr (M == UpsertMode::kAssign) {
+      unlock(h);
+      return {Status::kNotFound};
+    } else {
+      const Outcome placed = place(key, hv, h, make_value);
+      unlock(h);
+      return placed;
+    }
+  }
+
+  // Removes `key`. Sets: lock-free, the compare-and-swap decides which of
+  // several removers wins. Maps: under the home lock, so that value updates
+  // (also under it) never write into a recycled slot.
+  SLAMCAST_HD Outcome erase(uint64_t key, uint64_t hv) {
+    if constexpr (!kMap) {
+      const Outcome o = locate(key, hv);
+      if (o.status != Status::kFound) return {Status::kNotFound};
+      uint64_t expected = key;
+      if (!atomics::cas(keys + o.slot, expected, kErasedKey)) return {Status::kNotFound};
+      const uint64_t h = home(hv);
+      if (static_cast<uint64_t>(o.slot) / kSlots != h) release_displaced(h);
+      return {Status::kErased, o.slot};
+    } else {
+      if (locate(key, hv).status != Status::kFound) return {Status::kNotFound};
+      const uint64_t h = home(hv);
+      lock(h);
+      const Outcome o = locate(key, hv);
+      if (o.status != Status::kFound) {
+        unlock(h);
+        return {Status::kNotFound};
+      }
+      remove_locked(h, static_cast<uint64_t>(o.slot));
+      return {Status::kErased, o.slot};
+    }
+  }
+
+  // Removes whatever key `slot` holds; false when it holds none or another
+  // thread removed it first. Used by extraction.
+  SLAMCAST_HD bool extract_slot(uint64_t slot, uint64_t& key, V& value) {
+    const uint64_t k = atomics::load(keys + slot);
+    if (!is_valid_key(k)) return false;
+    const uint64_t h = home(hash_key(k));
+    if constexpr (!kMap) {
+      uint64_t expected = k;
+      if (!atomics::cas(keys + slot, expected, kErasedKey)) return false;
+      if (slot / kSlots != h) release_displaced(h);
+      key = k;
+      return true;
+    } else {
+      lock(h);
+      if (atomics::load(keys + slot) != k) {
+        unlock(h);
+        return false;
+      }
+      value = load_value(values + slot);
+      remove_locked(h, slot);
+      key = k;
+      return true;
+    }
+  }
+
+  // Stores a key known to be absent, with no lock (rehash: keys are unique and
+  // nothing else runs). False when no slot is free within reach.
+  SLAMCAST_HD bool insert_unique(uint64_t key, uint64_t hv, V value) {
+    const uint64_t h = home(hv);
+    uint32_t registered = 0;  // probe index the control word covers (0: none)
+    for (uint32_t i = 0; i <= max_probe; ++i) {
+      const uint64_t b = probe(h, i);
+      const Bucket bk = load_bucket(b);
+SLAMCAST_UNROLL
+      for (uint32_t s = 0; s < kSlots; ++s) {
+        if (!is_free_slot(bk.k[s])) continue;
+        if (i > registered) {
+          register_displaced(h, i, filter_bit(hv), registered == 0);
+          registered = i;
+        }
+        uint64_t expected = bk.k[s];
+        if (atomics::cas<atomics::Order::kRelaxed>(keys + b * kSlots + s, expected, key)) {
+          store_value(values + b * kSlots + s, value);
+          return true;
+        }
+      }
+    }
+    if (registered) release_displaced(h);
+    return false;
+  }
+
+  // --- internals -----------------------------------------------------------
+
+  SLAMCAST_HD void lock(uint64_t h) {
+    for (uint32_t round = 0;; ++round) {
+      const uint64_t old = atomics::fetch_or<atomics::Order::kAcquire>(ctrl + h, ctrl::kLock);
+      if ((old & ctrl::kLock) == 0) return;
+      atomics::backoff(round);
+      // Wait for a release before trying again: fewer atomics on a hot word.
+      while (atomics::load(ctrl + h) & ctrl::kLock) atomics::backoff(round);
+    }
+  }
+  SLAMCAST_HD void unlock(uint64_t h) { atomics::fetch_and<atomics::Order::kRelease>(ctrl + h, ~ctrl::kLock); }
+
+  // Announces (before the key becomes visible) a key of h about to be stored at
+  // probe index `dist`: count + 1 (only the first time), filter bit, probe bound.
+  SLAMCAST_HD void register_displaced(uint64_t h, uint32_t dist, uint64_t bit, bool first) {
+    uint64_t c = atomics::load(ctrl + h);
+    for (;;) {
+      uint64_t n = c | bit;
+      if (first) n += ctrl::kCountOne;
+      if (ctrl::probe_bound(n) < dist) n = ctrl::with_probe_bound(n, dist);
+      if (atomics::cas(ctrl + h, c, n)) return;
+    }
+  }
+
+  // A displaced key of h is gone: count - 1; the last one clears filter and bound.
+  SLAMCAST_HD void release_displaced(uint64_t h) {
+    const uint64_t c = atomics::fetch_add<atomics::Order::kAcqRel>(ctrl + h, ~ctrl::kCountOne + 1) - ctrl::kCountOne;
+    if (ctrl::count(c) == 0 && (c & (ctrl::kFilterMask | ctrl::kProbeMask)) != 0) {
+      uint64_t expected = c;
+      atomics::cas(ctrl + h, expected, c & ~(ctrl::kFilterMask | ctrl::kProbeMask));
+    }
+  }
+
+  // Maps, home lock held: bump the version first (so a reader that saw the old
+  // version re-reads), then free the slot, then drop the count and the lock.
+  SLAMCAST_HD void remove_locked(uint64_t h, uint64_t slot) {
+    uint64_t c = atomics::load(ctrl + h);
+    while (!atomics::cas(ctrl + h, c, ctrl::with_next_version(c))) {
+    }
+    atomics::store<atomics::Order::kRelease>(keys + slot, kErasedKey);
+    const bool displaced = slot / kSlots != h;
+    c = atomics::load(ctrl + h);
+    for (;;) {
+      uint64_t n = c & ~ctrl::kLock;
+      if (displaced) {
+        n -= ctrl::kCountOne;
+        if (ctrl::count(n) == 0) n &= ~(ctrl::kFilterMask | ctrl::kProbeMask);
+      }
+      if (atomics::cas<atomics::Order::kRelease>(ctrl + h, c, n)) return;
+    }
+  }
+
+  // Home lock held and `key` absent: claims the first free slot along the probe
+  // sequence. Every slot passed over was seen holding a key, so it can never be
+  // empty again and lookups walk past it to the new key.
+  template <class MakeValue>
+  SLAMCAST_HD Outcome place(uint64_t key, uint64_t hv, uint64_t h, MakeValue& make_value) {
+    uint32_t registered = 0;
+    for (uint32_t i = 0; i <= max_probe; ++i) {
+      const uint64_t b = probe(h, i);
+      const Bucket bk = load_bucket(b);
+SLAMCAST_UNROLL
+      for (uint32_t s = 0; s < kSlots; ++s) {
+        if (!is_free_slot(bk.k[s])) continue;
+        if (i > registered) {
+          register_displaced(h, i, filter_bit(hv), registered == 0);
+          registered = i;
+        }
+        const uint64_t slot = b * kSlots + s;
+        uint64_t expected = bk.k[s];
+        if constexpr (kMap) {
+          // Claim, write the value, then publish the key.
+          if (atomics::cas(keys + slot, expected, kReservedKey)) {
+            store_value<atomics::Order::kRelease>(values + slot, make_value());
+            atomics::store<atomics::Order::kRelease>(keys + slot, key);
+            return {Status::kInserted, static_cast<int64_t>(slot)};
+          }
+        } else {
+          if (atomics::cas(keys + slot, expected, key)) return {Status::kInserted, static_cast<int64_t>(slot)};
+        }
+      }
+    }
+    if (registered) release_displaced(h);
+    return {Status::kFull};
+  }
+};
+
+}  // namespace slamcast::hashing::detail

@@ -1,0 +1,71 @@
+#pragma once
+// Vocabulary of the concurrent hash tables: per-key results, layouts, options.
+// Usable in host and device code.
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "slamcast/core/device.h"
+
+namespace slamcast::hashing {
+
+// The result of one operation on one key.
+enum class Status : uint8_t {
+  kInserted,    // insert: the key was absent and is now stored
+  kPresent,     // insert: the key was already stored (a map keeps its old value)
+  kAssigned,    // insert_or_assign / assign: the key was stored, its value replaced
+  kErased,      // erase: the key was stored and is now removed
+  kNotFound,    // erase / find / assign: the key is not stored
+  kFound,       // find: the key is stored
+  kFull,        // insert: no free slot within reach and the table may not grow; nothing changed
+  kInvalidKey,  // the key is one of the three reserved values (see is_valid_key); nothing changed
+};
+
+std::string_view to_string(Status status);
+
+// How keys are laid out in memory.
+enum class Layout : uint8_t {
+  // Default: 32-byte buckets of four key slots probed quadratically, one control
+  // word per bucket (home lock, displaced-key count, probe bound, filter).
+  kBuckets,
+  // The SLAMCast paper's layout, for comparison: one entry per bucket plus
+  // excess entries linked by index, a free-entry stack, a lock and an occupied
+  // flag per entry.
+  kPaper,
+};
+
+std::string_view to_string(Layout layout);
+
+enum class ExtractOrder : uint8_t {
+  kArbitrary,  // resumes where the previous extraction stopped
+  kRandom,     // starts at a random bucket: a random sample of the keys
+};
+
+// The operation of one element of apply().
+enum class OpKind : uint8_t { kInsert, kInsertOrAssign, kErase, kFind };
+
+struct TableOptions {
+  // Key slots to allocate at first (rounded up to the layout's granularity).
+  size_t capacity = 1024;
+  Backend backend = Backend::kCpu;
+  Layout layout = Layout::kBuckets;
+  // When an insert finds no room: rehash into a larger table (true) or report kFull.
+  bool grow = true;
+  // Growth never goes beyond this many slots; inserts that would need more get kFull.
+  size_t max_capacity = size_t{1} << 34;
+  // Seed of the random extraction order.
+  uint64_t seed = 0x5eed;
+};
+
+// What validate() found. ok == false comes with the first violated invariant.
+struct ValidationReport {
+  bool ok = true;
+  std::string message;
+  size_t keys = 0;           // keys found in the storage
+  size_t displaced = 0;      // keys stored outside their home bucket (kBuckets) or in excess entries (kPaper)
+  size_t longest_probe = 0;  // buckets (kBuckets) or entries (kPaper) visited to reach the farthest key
+};
+
+}  // namespace slamcast::hashing

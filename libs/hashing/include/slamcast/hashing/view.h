@@ -1,0 +1,222 @@
+#pragma once
+// Views of a hash set / map for code that runs inside CUDA kernels (or on host
+// threads, for a CPU table): trivially copyable, passed to a kernel by value.
+// Compiles with g++ and nvcc.
+//
+//   auto view = blocks.view();                   // HashMap<BlockKey, uint32_t>, CUDA backend
+//   my_kernel<<<grid, block>>>(view, ...);
+//   __global__ void my_kernel(slamcast::hashing::MapView<BlockKey, uint32_t> view, ...) {
+//     uint32_t id;
+//     if (!view.find(key, &id)) view.find_or_insert(key, [&] { return allocate_block(); }, &id);
+//   }
+//
+// Every operation is safe against any other running at the same time. A view
+// never grows its table: an insertion that finds no room returns kFull and
+// changes nothing; the host then grows the table (rehash / reserve) and takes a
+// new view. A view is invalidated by every host call that may rehash: insert
+// with host spans, reserve, rehash, clear.
+
+#include <cstdint>
+#include <cstring>
+#include <type_traits>
+
+#include "slamcast/core/block_key.h"
+#include "slamcast/core/hd.h"
+#include "slamcast/hashing/detail/bucket_core.h"
+#include "slamcast/hashing/detail/paper_core.h"
+#include "slamcast/hashing/types.h"
+
+#if SLAMCAST_DEVICE_PASS
+#include <cooperative_groups.h>
+#include <cooperative_groups/reduce.h>
+#endif
+
+namespace slamcast::hashing {
+
+// Keys: plain 64-bit integers or packed block coordinates.
+template <class Key>
+struct KeyTraits;
+template <>
+struct KeyTraits<uint64_t> {
+  SLAMCAST_HD static constexpr uint64_t to_word(uint64_t k) { return k; }
+  SLAMCAST_HD static constexpr uint64_t from_word(uint64_t w) { return w; }
+};
+template <>
+struct KeyTraits<BlockKey> {
+  SLAMCAST_HD static constexpr uint64_t to_word(BlockKey k) { return k.packed(); }
+  SLAMCAST_HD static constexpr BlockKey from_word(uint64_t w) { return BlockKey(w); }
+};
+
+// Whether `key` can be stored: all keys but the three largest 64-bit values
+// (BlockKey::invalid() is one of them).
+template <class Key>
+SLAMCAST_HD constexpr bool is_valid_key(Key key) {
+  return detail::is_valid_key(KeyTraits<Key>::to_word(key));
+}
+
+namespace detail {
+
+// Values are stored as one 32- or 64-bit word.
+template <class Value>
+using ValueWord = std::conditional_t<sizeof(Value) == 4, uint32_t, uint64_t>;
+
+template <class Value>
+inline constexpr bool kStorableValue =
+    std::is_trivially_copyable_v<Value> && (sizeof(Value) == 4 || sizeof(Value) == 8);
+
+template <class To, class From>
+SLAMCAST_HD SLAMCAST_FORCEINLINE To word_cast(const From& from) {
+  static_assert(sizeof(To) == sizeof(From));
+  if constexpr (std::is_same_v<To, From>) {
+    return from;
+  } else {
+    To to;
+    memcpy(&to, &from, sizeof(To));
+    return to;
+  }
+}
+
+template <Layout L, class V>
+using CoreFor = std::conditional_t<L == Layout::kBuckets, BucketCore<V>, PaperCore<V>>;
+
+// Adds `delta` to the element counter; in kernels one atomic per group of
+// converged threads.
+SLAMCAST_HD SLAMCAST_FORCEINLINE void add_to_size(uint64_t* counter, int delta) {
+#if SLAMCAST_DEVICE_PASS
+  namespace cg = cooperative_groups;
+  const cg::coalesced_group g = cg::coalesced_threads();
+  const int sum = cg::reduce(g, delta, cg::plus<int>());
+  if (g.thread_rank() == 0 && sum != 0) {
+    atomicAdd(reinterpret_cast<unsigned long long*>(counter), static_cast<unsigned long long>(static_cast<long long>(sum)));
+  }
+#else
+  if (delta != 0) atomics::fetch_add(counter, static_cast<uint64_t>(static_cast<int64_t>(delta)));
+#endif
+}
+
+}  // namespace detail
+
+template <class Key, Layout L = Layout::kBuckets>
+class SetView {
+ public:
+  using Core = detail::CoreFor<L, detail::NoValue>;
+  SetView() = default;
+  SetView(const Core& core, uint64_t* size_counter) : core_(core), size_(size_counter) {}
+
+  // kInserted, kPresent, kFull or kInvalidKey.
+  SLAMCAST_HD Status insert(Key key) {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    if (!detail::is_valid_key(w)) return Status::kInvalidKey;
+    const Status s =
+        core_.template upsert<detail::UpsertMode::kInsert>(w, detail::hash_key(w), [] { return detail::NoValue{}; })
+            .status;
+    detail::add_to_size(size_, detail::size_delta(s));
+    return s;
+  }
+  // kErased, kNotFound or kInvalidKey.
+  SLAMCAST_HD Status erase(Key key) {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    if (!detail::is_valid_key(w)) return Status::kInvalidKey;
+    const Status s = core_.erase(w, detail::hash_key(w)).status;
+    detail::add_to_size(size_, detail::size_delta(s));
+    return s;
+  }
+  SLAMCAST_HD bool contains(Key key) const {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    return detail::is_valid_key(w) && core_.locate(w, detail::hash_key(w)).status == Status::kFound;
+  }
+
+  const Core& core() const { return core_; }
+
+ private:
+  Core core_{};
+  uint64_t* size_ = nullptr;
+};
+
+template <class Key, class Value, Layout L = Layout::kBuckets>
+class MapView {
+  static_assert(detail::kStorableValue<Value>, "map values are trivially copyable and 4 or 8 bytes");
+
+ public:
+  using Word = detail::ValueWord<Value>;
+  using Core = detail::CoreFor<L, Word>;
+  MapView() = default;
+  MapView(const Core& core, uint64_t* size_counter) : core_(core), size_(size_counter) {}
+
+  // kInserted, kPresent (value unchanged), kFull or kInvalidKey.
+  SLAMCAST_HD Status insert(Key key, Value value) { return upsert<detail::UpsertMode::kInsert>(key, value); }
+  // kInserted, kAssigned, kFull or kInvalidKey.
+  SLAMCAST_HD Status insert_or_assign(Key key, Value value) {
+    return upsert<detail::UpsertMode::kInsertOrAssign>(key, value);
+  }
+  // kAssigned, kNotFound or kInvalidKey.
+  SLAMCAST_HD Status assign(Key key, Value value) { return upsert<detail::UpsertMode::kAssign>(key, value); }
+
+  // The stored value in *value (kPresent), or stores make_value() (kInserted;
+  // make_value is called at most once and only then); kFull / kInvalidKey.
+  template <class MakeValue>
+  SLAMCAST_HD Status find_or_insert(Key key, MakeValue&& make_value, Value* value) {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    if (!detail::is_valid_key(w)) return Status::kInvalidKey;
+    const uint64_t hv = detail::hash_key(w);
+    for (;;) {
+      Word found;
+      if (core_.find(w, hv, &found) == Status::kFound) {
+        *value = detail::word_cast<Value>(found);
+        return Status::kPresent;
+      }
+      Value made{};
+      const Status s = core_.template upsert<detail::UpsertMode::kInsert>(w, hv, [&] {
+                               made = make_value();
+                               return detail::word_cast<Word>(made);
+                             }).status;
+      if (s == Status::kInserted) {
+        detail::add_to_size(size_, 1);
+        *value = made;
+        return s;
+      }
+      if (s != Status::kPresent) return s;
+      // Present but removed before we could read it: look again.
+    }
+  }
+
+  // kErased, kNotFound or kInvalidKey.
+  SLAMCAST_HD Status erase(Key key) {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    if (!detail::is_valid_key(w)) return Status::kInvalidKey;
+    const Status s = core_.erase(w, detail::hash_key(w)).status;
+    detail::add_to_size(size_, detail::size_delta(s));
+    return s;
+  }
+  // True and *value when stored.
+  SLAMCAST_HD bool find(Key key, Value* value) const {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    if (!detail::is_valid_key(w)) return false;
+    Word found;
+    if (core_.find(w, detail::hash_key(w), &found) != Status::kFound) return false;
+    *value = detail::word_cast<Value>(found);
+    return true;
+  }
+  SLAMCAST_HD bool contains(Key key) const {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    return detail::is_valid_key(w) && core_.locate(w, detail::hash_key(w)).status == Status::kFound;
+  }
+
+  const Core& core() const { return core_; }
+
+ private:
+  template <detail::UpsertMode M>
+  SLAMCAST_HD Status upsert(Key key, Value value) {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    if (!detail::is_valid_key(w)) return Status::kInvalidKey;
+    const Word v = detail::word_cast<Word>(value);
+    const Status s = core_.template upsert<M>(w, detail::hash_key(w), [v] { return v; }).status;
+    detail::add_to_size(size_, detail::size_delta(s));
+    return s;
+  }
+
+  Core core_{};
+  uint64_t* size_ = nullptr;
+};
+
+}  // namespace slamcast::hashing
