@@ -59,6 +59,11 @@ if(SLAMCAST_HAVE_SERVICES)
   endforeach()
 endif()
 
+# Dataset tools (slamcast-synth) need the image writers, hence OpenCV.
+if(SLAMCAST_HAVE_OPENCV AND CLI11_FOUND AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/dataset/CMakeLists.txt)
+  add_subdirectory(tools/dataset)
+endif()
+
 if(SLAMCAST_BUILD_TESTS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tests/CMakeLists.txt)
   add_subdirectory(tests)
 endif()
