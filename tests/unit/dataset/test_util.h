@@ -1,0 +1,62 @@
+#pragma once
+// Helpers of the dataset tests: temporary folders, small files, the test data.
+
+#include <gtest/gtest.h>
+#include <stdlib.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include "slamcast/core/error.h"
+
+namespace slamcast::dataset::test {
+
+// A fresh folder under the system temp directory, removed with its contents.
+class TempDir {
+ public:
+  TempDir() {
+    std::string pattern = (std::filesystem::temp_directory_path() / "slamcast-dataset-XXXXXX").string();
+    if (!mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
+    path_ = pattern;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  const std::filesystem::path& path() const { return path_; }
+  std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+inline void write_file(const std::filesystem::path& file, const std::string& content) {
+  std::filesystem::create_directories(file.parent_path());
+  std::ofstream out(file, std::ios::binary | std::ios::trunc);
+  out << content;
+}
+
+// Test data (CI has it): $SLAMCAST_DATA_DIR, else ../shared/data beside the checkout.
+inline std::filesystem::path data_dir() {
+  if (const char* env = std::getenv("SLAMCAST_DATA_DIR"); env && *env) return env;
+  return std::filesystem::path(SLAMCAST_SOURCE_DIR) / ".." / "shared" / "data";
+}
+
+// Runs fn and checks that it throws slamcast::Error with `code` and a message
+// containing `fragment`.
+template <class Fn>
+void expect_error(Fn&& fn, ErrorCode code, const std::string& fragment) {
+  try {
+    fn();
+    ADD_FAILURE() << "no error thrown; expected " << to_string(code) << " mentioning '" << fragment << "'";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace slamcast::dataset::test
