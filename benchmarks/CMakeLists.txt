@@ -1,4 +1,4 @@
-foreach(dir IN ITEMS hashing fusion codec mc)
+foreach(dir IN ITEMS hashing fusion codec mc dataset)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

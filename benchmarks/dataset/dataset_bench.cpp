@@ -1,0 +1,120 @@
+// Frames per second of the synthetic renderer and of the dataset readers.
+//
+//   dataset_bench [--benchmark_filter=...]
+// Reader benchmarks use $SLAMCAST_DATA_DIR/7scenes-300 (default ../shared/data
+// beside the checkout).
+
+#include <benchmark/benchmark.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+
+#include "slamcast/core/thread_pool.h"
+#include "slamcast/dataset/synthetic_sequence.h"
+#if SLAMCAST_BENCH_READERS
+#include "slamcast/dataset/dataset.h"
+#endif
+
+namespace {
+
+using namespace slamcast;
+using namespace slamcast::dataset;
+
+// Renders the default room along its path, 640x480; arg 0: exact depth, 1: Kinect noise.
+void BM_SyntheticRender(benchmark::State& state) {
+  SyntheticOptions o;
+  o.frames = 300;
+  if (state.range(0)) o.render.noise = DepthNoise::kinect(1);
+  const SyntheticSequence seq(o);
+  Frame frame;
+  size_t i = 0;
+  for (auto _ : state) {
+    seq.render_into(i++ % seq.size(), frame);
+    benchmark::DoNotOptimize(frame.depth.data());
+  }
+  state.counters["frames/s"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_SyntheticRender)->Arg(0)->Arg(1)->ArgName("noise")->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Same on a pool of all cores.
+void BM_SyntheticRenderPool(benchmark::State& state) {
+  SyntheticOptions o;
+  o.render.noise = DepthNoise::kinect(1);
+  const SyntheticSequence seq(o);
+  ThreadPool& pool = ThreadPool::shared();
+  Frame frame;
+  size_t i = 0;
+  for (auto _ : state) {
+    seq.render_into(i++ % seq.size(), frame, &pool);
+    benchmark::DoNotOptimize(frame.depth.data());
+  }
+  state.counters["threads"] = static_cast<double>(pool.concurrency());
+  state.counters["frames/s"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_SyntheticRenderPool)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_DepthConversion(benchmark::State& state) {
+  DepthConversion c;
+  c.invalid_values = {0, 65535};
+  c.max_depth = 4.0f;
+  RawDepthImage raw(640, 480);
+  for (size_t k = 0; k < raw.pixel_count(); ++k) raw.data()[k] = static_cast<uint16_t>(k * 7);
+  DepthImage out(640, 480);
+  for (auto _ : state) {
+    c.to_metres(raw.pixels(), out.pixels());
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.counters["frames/s"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_DepthConversion)->Unit(benchmark::kMicrosecond);
+
+#if SLAMCAST_BENCH_READERS
+std::filesystem::path seven_scenes() {
+  const char* env = std::getenv("SLAMCAST_DATA_DIR");
+  const std::filesystem::path data =
+      env && *env ? std::filesystem::path(env) : std::filesystem::path(SLAMCAST_SOURCE_DIR) / ".." / "shared" / "data";
+  return data / "7scenes-300";
+}
+
+// One thread decoding 7-Scenes frames (16-bit PNG depth + JPEG colour); arg 1 = depth only.
+void BM_SevenScenesRead(benchmark::State& state) {
+  if (!std::filesystem::is_directory(seven_scenes())) {
+    state.SkipWithError("7scenes-300 not found (set SLAMCAST_DATA_DIR)");
+    return;
+  }
+  DatasetOptions o;
+  o.load_color = state.range(0) == 0;
+  const Dataset data = open_dataset(seven_scenes(), o);
+  Frame frame;
+  size_t i = 0;
+  for (auto _ : state) {
+    data.read_into(i++ % data.size(), frame);
+    benchmark::DoNotOptimize(frame.depth.data());
+  }
+  state.counters["frames/s"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_SevenScenesRead)->Arg(0)->Arg(1)->ArgName("depth_only")->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Loading the first 100 frames into memory on all cores (what fusion benchmarks do).
+void BM_SevenScenesReadAll(benchmark::State& state) {
+  if (!std::filesystem::is_directory(seven_scenes())) {
+    state.SkipWithError("7scenes-300 not found (set SLAMCAST_DATA_DIR)");
+    return;
+  }
+  DatasetOptions o;
+  o.count = 100;
+  const Dataset data = open_dataset(seven_scenes(), o);
+  for (auto _ : state) {
+    auto frames = data.read_all();
+    benchmark::DoNotOptimize(frames.data());
+  }
+  state.counters["frames/s"] =
+      benchmark::Counter(100.0 * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_SevenScenesReadAll)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+#endif
+
+}  // namespace
+
+BENCHMARK_MAIN();
