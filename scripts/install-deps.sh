@@ -1,8 +1,16 @@
 #!/usr/bin/env bash
 # Installs every Debian 12 package slamcast needs to build, test, benchmark and
 # run its demo. Does nothing when they are all present already.
+#   scripts/install-deps.sh              everything (build, tests, benchmarks, checks)
+#   scripts/install-deps.sh --build-only what building the services needs (container images)
 set -euo pipefail
 
+build_packages=(
+  build-essential cmake ninja-build pkg-config ca-certificates
+  libgrpc++-dev libgrpc-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
+  libeigen3-dev libzstd-dev libopencv-dev prometheus-cpp-dev libcivetweb-dev
+  libcli11-dev libspdlog-dev libfmt-dev libssl-dev
+)
 packages=(
   build-essential cmake ninja-build pkg-config git ca-certificates
   libgrpc++-dev libgrpc-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
@@ -13,6 +21,10 @@ packages=(
   clang libclang-rt-14-dev
   docker-compose yamllint curl python3
 )
+
+if [ "${1:-}" = "--build-only" ]; then
+  packages=("${build_packages[@]}")
+fi
 
 missing=()
 for p in "${packages[@]}"; do
