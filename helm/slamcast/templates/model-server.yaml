@@ -1,0 +1,121 @@
+{{- $name := printf "%s-model-server" (include "slamcast.fullname" .) -}}
+{{- $sel := dict "root" . "component" "model-server" -}}
+# Headless service: gives every replica a stable DNS name, which the gateway
+# hashes scene ids over.
+apiVersion: v1
+kind: Service
+metadata:
+  name: {{ $name }}-headless
+  labels:
+    {{- include "slamcast.labels" . | nindent 4 }}
+    app.kubernetes.io/component: model-server
+spec:
+  clusterIP: None
+  publishNotReadyAddresses: true
+  selector:
+    {{- include "slamcast.selector" $sel | nindent 4 }}
+  ports:
+    - {name: grpc, port: {{ .Values.modelServer.port }}, targetPort: grpc, appProtocol: grpc}
+    - {name: metrics, port: {{ .Values.modelServer.metricsPort }}, targetPort: metrics}
+---
+apiVersion: apps/v1
+kind: StatefulSet
+metadata:
+  name: {{ $name }}
+  labels:
+    {{- include "slamcast.labels" . | nindent 4 }}
+    app.kubernetes.io/component: model-server
+spec:
+  serviceName: {{ $name }}-headless
+  replicas: {{ .Values.modelServer.replicas }}
+  podManagementPolicy: Parallel
+  selector:
+    matchLabels:
+      {{- include "slamcast.selector" $sel | nindent 6 }}
+  template:
+    metadata:
+      labels:
+        {{- include "slamcast.selector" $sel | nindent 8 }}
+    spec:
+      {{- with .Values.imagePullSecrets }}
+      imagePullSecrets:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        fsGroup: 10001
+      terminationGracePeriodSeconds: {{ add .Values.drainTimeoutSeconds 15 }}
+      containers:
+        - name: model-server
+          image: {{ include "slamcast.image" (dict "root" . "name" "model-server") }}
+          imagePullPolicy: {{ .Values.image.pullPolicy }}
+          env:
+            {{- include "slamcast.commonEnv" . | nindent 12 }}
+            - name: SLAMCAST_LISTEN
+              value: "0.0.0.0:{{ .Values.modelServer.port }}"
+            - name: SLAMCAST_METRICS_LISTEN
+              value: "0.0.0.0:{{ .Values.modelServer.metricsPort }}"
+            - name: SLAMCAST_DATA_DIR
+              value: /var/lib/slamcast/data
+            - name: SLAMCAST_SESSION_TTL
+              value: {{ .Values.modelServer.sessionTtlSeconds | quote }}
+            - name: SLAMCAST_SNAPSHOT_INTERVAL
+              value: {{ .Values.modelServer.snapshotIntervalSeconds | quote }}
+            - name: SLAMCAST_CODEC
+              value: {{ .Values.modelServer.codec | quote }}
+          ports:
+            - {name: grpc, containerPort: {{ .Values.modelServer.port }}}
+            - {name: metrics, containerPort: {{ .Values.modelServer.metricsPort }}}
+          startupProbe:
+            # Recovery replays the block log; give large scenes time.
+            grpc: {port: {{ .Values.modelServer.port }}}
+            periodSeconds: 5
+            failureThreshold: 120
+          readinessProbe:
+            grpc: {port: {{ .Values.modelServer.port }}}
+            periodSeconds: 5
+          livenessProbe:
+            grpc: {port: {{ .Values.modelServer.port }}}
+            periodSeconds: 10
+            failureThreshold: 6
+          {{- include "slamcast.lifecycle" . | nindent 10 }}
+          resources:
+            {{- toYaml .Values.modelServer.resources | nindent 12 }}
+          volumeMounts:
+            - {name: data, mountPath: /var/lib/slamcast/data}
+      {{- with .Values.modelServer.nodeSelector }}
+      nodeSelector:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      {{- with .Values.modelServer.tolerations }}
+      tolerations:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      {{- with .Values.modelServer.affinity }}
+      affinity:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+  volumeClaimTemplates:
+    - metadata:
+        name: data
+      spec:
+        accessModes: [ReadWriteOnce]
+        {{- if .Values.modelServer.persistence.storageClassName }}
+        storageClassName: {{ .Values.modelServer.persistence.storageClassName }}
+        {{- end }}
+        resources:
+          requests:
+            storage: {{ .Values.modelServer.persistence.size }}
+---
+apiVersion: policy/v1
+kind: PodDisruptionBudget
+metadata:
+  name: {{ $name }}
+  labels:
+    {{- include "slamcast.labels" . | nindent 4 }}
+spec:
+  maxUnavailable: {{ .Values.modelServer.podDisruptionBudget.maxUnavailable }}
+  selector:
+    matchLabels:
+      {{- include "slamcast.selector" $sel | nindent 6 }}

@@ -1,0 +1,98 @@
+{{- $name := printf "%s-reconstruction" (include "slamcast.fullname" .) -}}
+{{- $sel := dict "root" . "component" "reconstruction" -}}
+# Headless: the gateway resolves all pod addresses and hashes capture scenes over them.
+apiVersion: v1
+kind: Service
+metadata:
+  name: {{ $name }}-headless
+  labels:
+    {{- include "slamcast.labels" . | nindent 4 }}
+    app.kubernetes.io/component: reconstruction
+spec:
+  clusterIP: None
+  selector:
+    {{- include "slamcast.selector" $sel | nindent 4 }}
+  ports:
+    - {name: grpc, port: {{ .Values.reconstruction.port }}, targetPort: grpc, appProtocol: grpc}
+    - {name: metrics, port: {{ .Values.reconstruction.metricsPort }}, targetPort: metrics}
+---
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: {{ $name }}
+  labels:
+    {{- include "slamcast.labels" . | nindent 4 }}
+    app.kubernetes.io/component: reconstruction
+spec:
+  replicas: {{ .Values.reconstruction.replicas }}
+  selector:
+    matchLabels:
+      {{- include "slamcast.selector" $sel | nindent 6 }}
+  template:
+    metadata:
+      labels:
+        {{- include "slamcast.selector" $sel | nindent 8 }}
+    spec:
+      {{- with .Values.imagePullSecrets }}
+      imagePullSecrets:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      {{- if .Values.reconstruction.runtimeClassName }}
+      runtimeClassName: {{ .Values.reconstruction.runtimeClassName }}
+      {{- end }}
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+      terminationGracePeriodSeconds: {{ add .Values.drainTimeoutSeconds 15 }}
+      containers:
+        - name: reconstruction
+          image: {{ include "slamcast.image" (dict "root" . "name" "reconstruction") }}
+          imagePullPolicy: {{ .Values.image.pullPolicy }}
+          env:
+            {{- include "slamcast.commonEnv" . | nindent 12 }}
+            - name: SLAMCAST_LISTEN
+              value: "0.0.0.0:{{ .Values.reconstruction.port }}"
+            - name: SLAMCAST_METRICS_LISTEN
+              value: "0.0.0.0:{{ .Values.reconstruction.metricsPort }}"
+            - name: SLAMCAST_MODEL_SERVER
+              value: {{ include "slamcast.modelServerAddresses" . | quote }}
+            - name: SLAMCAST_DEVICE
+              value: {{ .Values.reconstruction.device | quote }}
+            - name: SLAMCAST_VOXEL_SIZE
+              value: {{ .Values.reconstruction.voxelSize | quote }}
+            - name: SLAMCAST_PACKAGE_BLOCKS
+              value: {{ .Values.reconstruction.packageBlocks | quote }}
+          ports:
+            - {name: grpc, containerPort: {{ .Values.reconstruction.port }}}
+            - {name: metrics, containerPort: {{ .Values.reconstruction.metricsPort }}}
+          readinessProbe:
+            grpc: {port: {{ .Values.reconstruction.port }}}
+            periodSeconds: 5
+          livenessProbe:
+            grpc: {port: {{ .Values.reconstruction.port }}}
+            periodSeconds: 10
+            failureThreshold: 6
+          {{- include "slamcast.lifecycle" . | nindent 10 }}
+          resources:
+            requests:
+              {{- toYaml .Values.reconstruction.resources.requests | nindent 14 }}
+              {{- if gt (int .Values.reconstruction.gpus) 0 }}
+              nvidia.com/gpu: {{ .Values.reconstruction.gpus }}
+              {{- end }}
+            limits:
+              {{- toYaml .Values.reconstruction.resources.limits | nindent 14 }}
+              {{- if gt (int .Values.reconstruction.gpus) 0 }}
+              nvidia.com/gpu: {{ .Values.reconstruction.gpus }}
+              {{- end }}
+      {{- with .Values.reconstruction.nodeSelector }}
+      nodeSelector:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      {{- with .Values.reconstruction.tolerations }}
+      tolerations:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      {{- with .Values.reconstruction.affinity }}
+      affinity:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
