@@ -1,0 +1,21 @@
+slamcast_library(rpc
+  SOURCES
+    src/address.cpp
+    src/auth.cpp
+    src/cli.cpp
+    src/client.cpp
+    src/metrics.cpp
+    src/scene_id.cpp
+    src/server.cpp
+    src/status.cpp
+  DEPS
+    slamcast::core
+    gRPC::grpc++
+    protobuf::libprotobuf
+    prometheus-cpp::core
+    prometheus-cpp::pull
+    CLI11::CLI11
+    spdlog::spdlog
+  PRIVATE_DEPS
+    gRPC::grpc++_reflection
+    OpenSSL::Crypto)

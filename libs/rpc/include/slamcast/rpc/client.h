@@ -1,0 +1,73 @@
+#pragma once
+// Client side: channels with optional TLS, keepalive, reconnect backoff and a bearer token sent
+// on every call; and an exponential backoff for the application's own retries (re-opening a
+// stream after the connection broke).
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <string>
+#include <string_view>
+
+#include <grpcpp/channel.h>
+#include <grpcpp/client_context.h>
+
+namespace slamcast::rpc {
+
+struct ChannelOptions {
+  // HOST:PORT, or any gRPC target ("dns:///name:port", "ipv4:10.0.0.1:50051,10.0.0.2:50051").
+  std::string target;
+  // TLS with the roots of tls_ca_file (PEM), or the system's roots when it is empty.
+  bool tls = false;
+  std::string tls_ca_file;
+  // Name checked against the server certificate instead of the target's host (tests, IPs).
+  std::string tls_server_name;
+  // Sent as "authorization: Bearer <token>" on every call when not empty.
+  std::string bearer_token;
+  int max_message_bytes = 64 << 20;
+  // Client keepalive pings (servers allow one per 5 s by default; do not go below).
+  std::chrono::milliseconds keepalive_time{std::chrono::seconds(20)};
+  std::chrono::milliseconds keepalive_timeout{std::chrono::seconds(10)};
+  // gRPC's own reconnection of a broken connection.
+  std::chrono::milliseconds initial_reconnect_backoff{std::chrono::milliseconds(200)};
+  std::chrono::milliseconds min_reconnect_backoff{std::chrono::milliseconds(200)};
+  std::chrono::milliseconds max_reconnect_backoff{std::chrono::seconds(5)};
+};
+
+// Throws Error(kInvalidArgument) for an empty target or an unreadable CA file.
+std::shared_ptr<grpc::Channel> make_channel(const ChannelOptions& options);
+
+// Waits until the channel is connected; false when the deadline passed first.
+bool wait_connected(grpc::Channel& channel, std::chrono::milliseconds timeout);
+
+// Per-call alternative to ChannelOptions::bearer_token.
+void add_bearer_token(grpc::ClientContext& context, std::string_view token);
+
+// Delays before successive attempts: initial, initial * multiplier, ... up to max, each spread
+// by +- jitter (a fraction) so that many clients do not retry in lockstep.
+class Backoff {
+ public:
+  struct Options {
+    std::chrono::milliseconds initial{100};
+    std::chrono::milliseconds max{std::chrono::seconds(10)};
+    double multiplier = 2.0;
+    double jitter = 0.2;
+  };
+
+  explicit Backoff(Options options, uint64_t seed = std::random_device{}());
+  Backoff() : Backoff(Options{}) {}
+
+  // The delay to wait before the next attempt.
+  std::chrono::milliseconds next();
+  // After a success: the next delay is `initial` again.
+  void reset() { attempt_ = 0; }
+  int attempts() const { return attempt_; }
+
+ private:
+  Options options_;
+  int attempt_ = 0;
+  std::mt19937_64 random_;
+};
+
+}  // namespace slamcast::rpc

@@ -1,0 +1,107 @@
+#pragma once
+// The gRPC server bootstrap every slamcast service uses: listening address (port 0 picks a free
+// port), optional TLS, message size limits, keepalive, the standard health service
+// (grpc.health.v1, one serving status per registered service), server reflection, and a
+// graceful drain: health turns NOT_SERVING, drain hooks ask long-lived streams to finish, the
+// server stops accepting calls and gives running calls until the drain deadline, then cancels
+// what is left.
+//
+// The services must outlive the ServerRunner (declare them first).
+
+#include <chrono>
+#include <condition_variable>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include <grpcpp/generic/async_generic_service.h>
+#include <grpcpp/impl/service_type.h>
+#include <grpcpp/server.h>
+#include <grpcpp/server_builder.h>
+
+namespace slamcast::rpc {
+
+struct ServerOptions {
+  // HOST:PORT to listen on; port 0 picks a free port (see ServerRunner::port()).
+  std::string listen = "0.0.0.0:50051";
+  // PEM certificate chain and private key; both empty = plaintext, both set = TLS.
+  std::string tls_cert_file;
+  std::string tls_key_file;
+  // Largest message received or sent.
+  int max_message_bytes = 64 << 20;
+  // Server-initiated keepalive pings on idle connections, and how long to wait for the ack.
+  std::chrono::milliseconds keepalive_time{std::chrono::seconds(30)};
+  std::chrono::milliseconds keepalive_timeout{std::chrono::seconds(10)};
+  // Clients may ping this often without data (their keepalive time must not be shorter).
+  std::chrono::milliseconds min_client_ping_interval{std::chrono::seconds(5)};
+  // How long a drain lets running calls finish before cancelling them.
+  std::chrono::milliseconds drain_timeout{std::chrono::seconds(10)};
+  // Print "listening on HOST:PORT" on stdout once serving.
+  bool announce = true;
+};
+
+class ServerRunner {
+ public:
+  explicit ServerRunner(ServerOptions options);
+  // Shuts down with no drain time if still running.
+  ~ServerRunner();
+  ServerRunner(const ServerRunner&) = delete;
+  ServerRunner& operator=(const ServerRunner&) = delete;
+
+  // Registers a generated service (sync, async or callback) whose health status is reported
+  // under its full name: add_service(&explore, slamcast::v1::Explore::service_full_name()).
+  void add_service(grpc::Service* service, std::string full_name);
+  // Serves every method no registered service claims (a relay). Health: only "" (the server).
+  void add_generic_service(grpc::CallbackGenericService* service);
+  // Runs first thing in a drain, e.g. to finish long-lived streams with UNAVAILABLE so that
+  // clients reconnect elsewhere. Hooks must not block for long.
+  void add_drain_hook(std::function<void()> hook);
+  // Last-minute builder settings (interceptors, resource quota, extra channel arguments).
+  void configure(std::function<void(grpc::ServerBuilder&)> configure);
+
+  // Builds and starts the server, then prints "listening on HOST:PORT" (announce) with the
+  // bound port. Throws Error(kInvalidArgument) for bad options or unreadable TLS files and
+  // Error(kUnavailable) when the address cannot be bound.
+  void start();
+
+  // The bound port and "HOST:PORT" with it (after start()).
+  int port() const { return port_; }
+  const std::string& address() const { return address_; }
+  grpc::Server& server() { return *server_; }
+
+  // Per-service health status ("" is the whole server). Ignored once draining.
+  void set_serving(const std::string& service, bool serving);
+
+  // Graceful drain (see the top of this file), then shutdown; returns once the server stopped.
+  // Thread-safe and idempotent: later callers wait for the first drain to end.
+  void shutdown();
+  // Blocks until shutdown() has completed.
+  void wait();
+  // Blocks until SIGTERM or SIGINT arrives (or another thread calls shutdown()), then drains.
+  // Returns the signal number, 0 when no signal ended the wait.
+  int run_until_signal();
+
+ private:
+  void drain(std::chrono::milliseconds timeout);
+
+  ServerOptions options_;
+  struct Registration {
+    grpc::Service* service;
+    std::string health_name;
+  };
+  std::vector<Registration> services_;
+  grpc::CallbackGenericService* generic_service_ = nullptr;
+  std::vector<std::function<void()>> drain_hooks_;
+  std::vector<std::function<void(grpc::ServerBuilder&)>> configure_;
+  std::unique_ptr<grpc::Server> server_;
+  int port_ = 0;
+  std::string address_;
+
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  enum class State { kIdle, kServing, kDraining, kStopped } state_ = State::kIdle;
+};
+
+}  // namespace slamcast::rpc

@@ -1,0 +1,163 @@
+#include "slamcast/rpc/cli.h"
+
+#include <array>
+#include <cctype>
+#include <charconv>
+#include <cmath>
+
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "slamcast/core/error.h"
+
+namespace slamcast::rpc {
+namespace {
+
+constexpr std::array<std::string_view, 7> kLogLevels = {"trace", "debug", "info", "warn", "error", "critical", "off"};
+
+void assign_env_names(CLI::App& app) {
+  const CLI::Option* help = app.get_help_ptr();
+  const CLI::Option* help_all = app.get_help_all_ptr();
+  for (CLI::Option* option : app.get_options()) {
+    if (option == help || option == help_all || !option->get_envname().empty()) continue;
+    const auto& long_names = option->get_lnames();
+    if (long_names.empty()) continue;
+    option->envname(CommandLine::env_name("--" + long_names.front()));
+  }
+  for (CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) assign_env_names(*sub);
+}
+
+}  // namespace
+
+CommandLine::CommandLine(std::string program, std::string description) : app_(std::move(description), std::move(program)) {
+  app_.set_help_flag("-h,--help", "Print this help and exit");
+  app_.get_formatter()->column_width(36);
+}
+
+std::string CommandLine::env_name(std::string_view long_flag) {
+  while (!long_flag.empty() && long_flag.front() == '-') long_flag.remove_prefix(1);
+  std::string name = "SLAMCAST_";
+  for (char c : long_flag) {
+    name += c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  }
+  return name;
+}
+
+void CommandLine::add_server_flags(ServerFlags& flags) {
+  ServerOptions& server = flags.server;
+  app_.add_option("--listen", server.listen, "HOST:PORT of the gRPC server (port 0: any free port)")
+      ->capture_default_str();
+  app_.add_option("--metrics-listen", flags.metrics_listen,
+                  "HOST:PORT of the Prometheus /metrics endpoint (port 0: any free port; empty: none)")
+      ->capture_default_str();
+  app_.add_option("--tls-cert", server.tls_cert_file, "PEM certificate chain; with --tls-key the server speaks TLS")
+      ->check(CLI::ExistingFile);
+  app_.add_option("--tls-key", server.tls_key_file, "PEM private key of --tls-cert")->check(CLI::ExistingFile);
+  add_duration_option("--drain-timeout", server.drain_timeout,
+                      "On SIGTERM/SIGINT: how long running calls may take to finish");
+  app_.add_option("--max-message-bytes", server.max_message_bytes, "Largest gRPC message received or sent")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  add_log_level_flag(flags.log_level);
+}
+
+void CommandLine::add_log_level_flag(std::string& level) {
+  app_.add_option("--log-level", level, "Log level: trace, debug, info, warn, error, critical, off")
+      ->check(CLI::IsMember(std::vector<std::string>(kLogLevels.begin(), kLogLevels.end())))
+      ->capture_default_str();
+  log_level_ = &level;
+}
+
+CLI::Option* CommandLine::add_duration_option(const std::string& name, std::chrono::milliseconds& value,
+                                              const std::string& description) {
+  CLI::Option* option = app_.add_option_function<std::string>(
+      name, [&value](const std::string& text) { value = parse_duration(text); },
+      description + " (e.g. 250ms, 30s, 10m, 2h)");
+  option->check(CLI::Validator(
+      [](std::string& text) -> std::string {
+        try {
+          parse_duration(text);
+          return {};
+        } catch (const Error& e) {
+          return e.what();
+        }
+      },
+      "DURATION"));
+  option->default_str(format_duration(value));
+  return option;
+}
+
+std::optional<int> CommandLine::parse(int argc, const char* const* argv) {
+  assign_env_names(app_);
+  try {
+    app_.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app_.exit(e);
+  }
+  if (log_level_ != nullptr) configure_logging(*log_level_);
+  return std::nullopt;
+}
+
+int run_main(const std::function<int()>& body) {
+  try {
+    return body();
+  } catch (const Error& e) {
+    spdlog::critical("{} ({})", e.what(), to_string(e.code()));
+  } catch (const std::exception& e) {
+    spdlog::critical("{}", e.what());
+  }
+  return 1;
+}
+
+void configure_logging(std::string_view level) {
+  bool known = false;
+  for (std::string_view name : kLogLevels) known = known || name == level;
+  if (!known) throw Error(ErrorCode::kInvalidArgument, "unknown log level '" + std::string(level) + "'");
+  auto logger = spdlog::get("slamcast");
+  if (!logger) logger = spdlog::stderr_color_mt("slamcast");
+  logger->set_pattern("[%Y-%m-%d %H:%M:%S.%e] [%^%l%$] %v");
+  spdlog::set_default_logger(logger);
+  spdlog::set_level(spdlog::level::from_str(std::string(level)));
+}
+
+std::chrono::milliseconds parse_duration(std::string_view text) {
+  const auto fail = [&]() -> std::chrono::milliseconds {
+    throw Error(ErrorCode::kInvalidArgument,
+                "'" + std::string(text) + "' is not a duration (e.g. 250ms, 30s, 10m, 2h, 7d; plain numbers are seconds)");
+  };
+  double value = 0;
+  const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), value);
+  if (text.empty() || ec != std::errc() || !std::isfinite(value) || value < 0) return fail();
+  const std::string_view unit(end, static_cast<size_t>(text.data() + text.size() - end));
+  double ms_per_unit = 0;
+  if (unit.empty() || unit == "s") {
+    ms_per_unit = 1e3;
+  } else if (unit == "ms") {
+    ms_per_unit = 1;
+  } else if (unit == "m") {
+    ms_per_unit = 60e3;
+  } else if (unit == "h") {
+    ms_per_unit = 3600e3;
+  } else if (unit == "d") {
+    ms_per_unit = 86400e3;
+  } else {
+    return fail();
+  }
+  const double ms = value * ms_per_unit;
+  if (ms > 1e15) return fail();  // ~30000 years: a typo, not a duration
+  return std::chrono::milliseconds(std::llround(ms));
+}
+
+std::string format_duration(std::chrono::milliseconds duration) {
+  const long long ms = duration.count();
+  struct Unit {
+    long long ms;
+    const char* suffix;
+  };
+  for (const Unit unit : {Unit{86400000, "d"}, Unit{3600000, "h"}, Unit{60000, "m"}, Unit{1000, "s"}}) {
+    if (ms != 0 && ms % unit.ms == 0) return std::to_string(ms / unit.ms) + unit.suffix;
+  }
+  return std::to_string(ms) + "ms";
+}
+
+}  // namespace slamcast::rpc

@@ -1,0 +1,20 @@
+slamcast_proto_library(rpc_test_protos
+  ROOT ${CMAKE_CURRENT_SOURCE_DIR}/protos
+  PROTOS slamcast/test/pipe.proto)
+
+add_library(rpc_test_support STATIC test_support.cpp)
+target_link_libraries(rpc_test_support PUBLIC slamcast::rpc rpc_test_protos OpenSSL::Crypto)
+
+# The child process of the server tests (and the model of a service main).
+add_executable(rpc_test_server pipe_server_main.cpp)
+target_link_libraries(rpc_test_server PRIVATE slamcast::rpc rpc_test_protos)
+target_compile_options(rpc_test_server PRIVATE ${SLAMCAST_WARNINGS})
+
+slamcast_test(rpc_tests
+  SOURCES
+    stream_test.cpp
+  DEPS rpc_test_support slamcast::protos
+  LABELS unit)
+target_compile_definitions(rpc_tests PRIVATE
+  RPC_TEST_SERVER="$<TARGET_FILE:rpc_test_server>")
+add_dependencies(rpc_tests rpc_test_server)
