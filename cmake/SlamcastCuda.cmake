@@ -13,6 +13,11 @@ if(NOT SLAMCAST_CUDA STREQUAL "OFF")
       set(CMAKE_CUDA_ARCHITECTURES 90 CACHE STRING "CUDA architectures (explicit, never detected)" FORCE)
     endif()
     enable_language(CUDA)
+    # CMake before 3.26 knows no C++20 flag for nvcc (which has -std=c++20 since 12.0).
+    if(NOT CMAKE_CUDA20_STANDARD_COMPILE_OPTION)
+      set(CMAKE_CUDA20_STANDARD_COMPILE_OPTION "-std=c++20")
+      set(CMAKE_CUDA20_EXTENSION_COMPILE_OPTION "-std=c++20")
+    endif()
     set(CMAKE_CUDA_STANDARD 20)
     set(CMAKE_CUDA_STANDARD_REQUIRED ON)
     # Static runtime: the binaries run on a machine that only has the driver.

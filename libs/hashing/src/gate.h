@@ -17,10 +17,14 @@ class Gate {
  public:
   static constexpr size_t kStripes = 64;
 
+  // One word per stripe: readers in the low 16 bits, the stripe's share of
+  // the element count (signed) above, so that leaving the gate and counting
+  // the change is one atomic.
   struct alignas(64) Stripe {
-    std::atomic<uint32_t> readers{0};
-    std::atomic<int64_t> size{0};
+    std::atomic<int64_t> word{0};
   };
+  static constexpr int kSizeShift = 16;
+  static constexpr int64_t kReaderMask = (int64_t{1} << kSizeShift) - 1;
 
   // The calling thread's stripe (threads are spread round-robin).
   static size_t my_stripe() {
@@ -31,19 +35,22 @@ class Gate {
 
   void lock_shared(size_t s) {
     for (;;) {
-      stripes_[s].readers.fetch_add(1, std::memory_order_seq_cst);
+      stripes_[s].word.fetch_add(1, std::memory_order_seq_cst);
       if (!writer_.load(std::memory_order_seq_cst)) return;
-      stripes_[s].readers.fetch_sub(1, std::memory_order_release);
+      stripes_[s].word.fetch_sub(1, std::memory_order_release);
       while (writer_.load(std::memory_order_acquire)) std::this_thread::yield();
     }
   }
-  void unlock_shared(size_t s) { stripes_[s].readers.fetch_sub(1, std::memory_order_release); }
+  // Leaves the gate and adds `size_delta` to the element count.
+  void unlock_shared(size_t s, int64_t size_delta = 0) {
+    stripes_[s].word.fetch_add(size_delta * (int64_t{1} << kSizeShift) - 1, std::memory_order_release);
+  }
 
   void lock() {
     writer_mutex_.lock();
     writer_.store(true, std::memory_order_seq_cst);
     for (auto& s : stripes_) {
-      while (s.readers.load(std::memory_order_seq_cst) != 0) std::this_thread::yield();
+      while ((s.word.load(std::memory_order_seq_cst) & kReaderMask) != 0) std::this_thread::yield();
     }
   }
   void unlock() {
@@ -51,18 +58,22 @@ class Gate {
     writer_mutex_.unlock();
   }
 
+  // For threads that work inside another thread's hold (bulk calls).
   void add_size(size_t s, int64_t delta) {
-    if (delta != 0) stripes_[s].size.fetch_add(delta, std::memory_order_relaxed);
+    if (delta != 0) stripes_[s].word.fetch_add(delta * (int64_t{1} << kSizeShift), std::memory_order_relaxed);
   }
   int64_t size_sum() const {
     int64_t sum = 0;
-    for (const auto& s : stripes_) sum += s.size.load(std::memory_order_relaxed);
+    for (const auto& s : stripes_) {
+      const int64_t w = s.word.load(std::memory_order_relaxed);
+      sum += (w - (w & kReaderMask)) / (int64_t{1} << kSizeShift);
+    }
     return sum;
   }
-  // Exclusive holder only.
+  // Exclusive holder only (no readers).
   void reset_size(int64_t value) {
-    for (auto& s : stripes_) s.size.store(0, std::memory_order_relaxed);
-    stripes_[0].size.store(value, std::memory_order_relaxed);
+    for (auto& s : stripes_) s.word.store(0, std::memory_order_relaxed);
+    stripes_[0].word.store(value * (int64_t{1} << kSizeShift), std::memory_order_relaxed);
   }
 
  private:
@@ -74,13 +85,16 @@ class Gate {
 class SharedGuard {
  public:
   explicit SharedGuard(Gate& g) : gate_(g), stripe_(Gate::my_stripe()) { gate_.lock_shared(stripe_); }
-  ~SharedGuard() { gate_.unlock_shared(stripe_); }
+  ~SharedGuard() { gate_.unlock_shared(stripe_, size_delta_); }
   SharedGuard(const SharedGuard&) = delete;
   SharedGuard& operator=(const SharedGuard&) = delete;
+  // Counted when the guard is left.
+  void add_size(int64_t delta) { size_delta_ += delta; }
 
  private:
   Gate& gate_;
   size_t stripe_;
+  int64_t size_delta_ = 0;
 };
 
 class ExclusiveGuard {

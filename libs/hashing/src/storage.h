@@ -46,7 +46,7 @@ struct Geometry<BucketCore<V>> {
     return c;
   }
   // A slot's key and value while nothing else runs.
-  static bool read_quiescent(const Core& c, uint64_t slot, uint64_t& key, V& value) {
+  SLAMCAST_HD static bool read_quiescent(const Core& c, uint64_t slot, uint64_t& key, V& value) {
     key = c.keys[slot];
     if (!is_valid_key(key)) return false;
     if constexpr (kHasValues<V>) value = c.values[slot];
@@ -76,7 +76,7 @@ struct Geometry<PaperCore<V>> {
     c.excess_count = buckets;
     return c;
   }
-  static bool read_quiescent(const Core& c, uint64_t e, uint64_t& key, V& value) {
+  SLAMCAST_HD static bool read_quiescent(const Core& c, uint64_t e, uint64_t& key, V& value) {
     if ((c.entries[e].flags & entry_flags::kOccupied) == 0) return false;
     key = c.entries[e].key;
     if constexpr (kHasValues<V>) value = c.values[e];

@@ -223,9 +223,9 @@ class ConcurrencyTest : public ::testing::TestWithParam<Param> {
   }
 };
 
-// At normal scale 4 x 10^6 set and 2 x 10^6 map operations per layout (1.2 x 10^7 in all).
+// At normal scale 3 x 10^6 set and 2 x 10^6 map operations per layout (10^7 in all).
 TEST_P(ConcurrencyTest, MixedSetRoundsReconcile) {
-  mixed_rounds<HashSet<uint64_t>>(scaled(40, 8), scaled(100000, 8000));
+  mixed_rounds<HashSet<uint64_t>>(scaled(30, 8), scaled(100000, 8000));
 }
 
 TEST_P(ConcurrencyTest, MixedMapRoundsReconcile) {

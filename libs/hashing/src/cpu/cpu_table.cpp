@@ -187,7 +187,7 @@ class CpuTable final : public TableImpl<V> {
       scanned += window;
     }
     cursor_.store((start + scanned) % positions, std::memory_order_relaxed);
-    gate_.add_size(Gate::my_stripe(), -static_cast<int64_t>(got));
+    guard.add_size(-static_cast<int64_t>(got));
     return got;
   }
 
@@ -228,9 +228,11 @@ class CpuTable final : public TableImpl<V> {
       Status s;
       {
         SharedGuard guard(gate_);
+        // The lock word's miss overlaps the bucket's instead of following it.
+        prefetch(storage_.core, key, true);
         gen = generation_.load(std::memory_order_relaxed);
         s = run_upsert<V>(storage_.core, mode, key, hv, value);
-        gate_.add_size(Gate::my_stripe(), size_delta(s));
+        guard.add_size(size_delta(s));
       }
       if (s != Status::kFull || !options_.grow) return s;
       if (!grow(gen, 1)) return s;
@@ -240,7 +242,7 @@ class CpuTable final : public TableImpl<V> {
     if (!is_valid_key(key)) return Status::kInvalidKey;
     SharedGuard guard(gate_);
     const Status s = storage_.core.erase(key, hash_key(key)).status;
-    gate_.add_size(Gate::my_stripe(), size_delta(s));
+    guard.add_size(size_delta(s));
     return s;
   }
   Status find_one(uint64_t key, V* value) const override {

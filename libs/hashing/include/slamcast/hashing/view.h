@@ -26,11 +26,6 @@
 #include "slamcast/hashing/detail/paper_core.h"
 #include "slamcast/hashing/types.h"
 
-#if SLAMCAST_DEVICE_PASS
-#include <cooperative_groups.h>
-#include <cooperative_groups/reduce.h>
-#endif
-
 namespace slamcast::hashing {
 
 // Keys: plain 64-bit integers or packed block coordinates.
@@ -83,11 +78,13 @@ using CoreFor = std::conditional_t<L == Layout::kBuckets, BucketCore<V>, PaperCo
 // converged threads.
 SLAMCAST_HD SLAMCAST_FORCEINLINE void add_to_size(uint64_t* counter, int delta) {
 #if SLAMCAST_DEVICE_PASS
-  namespace cg = cooperative_groups;
-  const cg::coalesced_group g = cg::coalesced_threads();
-  const int sum = cg::reduce(g, delta, cg::plus<int>());
-  if (g.thread_rank() == 0 && sum != 0) {
-    atomicAdd(reinterpret_cast<unsigned long long*>(counter), static_cast<unsigned long long>(static_cast<long long>(sum)));
+  // The threads that arrive together sum their deltas; the lowest adds.
+  const unsigned mask = __activemask();
+  const int sum = __reduce_add_sync(mask, delta);
+  unsigned lane;
+  asm("mov.u32 %0, %%laneid;" : "=r"(lane));
+  if (lane == static_cast<unsigned>(__ffs(static_cast<int>(mask)) - 1) && sum != 0) {
+    atomics::fetch_add(counter, static_cast<uint64_t>(static_cast<int64_t>(sum)));
   }
 #else
   if (delta != 0) atomics::fetch_add(counter, static_cast<uint64_t>(static_cast<int64_t>(delta)));

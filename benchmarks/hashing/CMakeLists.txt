@@ -1,0 +1,13 @@
+slamcast_benchmark(hashing_cpu_bench SOURCES cpu_bench.cpp DEPS slamcast::hashing benchmark::benchmark)
+if(TARGET TBB::tbb)
+  target_link_libraries(hashing_cpu_bench PRIVATE TBB::tbb)
+  target_compile_definitions(hashing_cpu_bench PRIVATE SLAMCAST_HAVE_TBB=1)
+endif()
+if(TARGET libcuckoo::libcuckoo)
+  target_link_libraries(hashing_cpu_bench PRIVATE libcuckoo::libcuckoo)
+  target_compile_definitions(hashing_cpu_bench PRIVATE SLAMCAST_HAVE_LIBCUCKOO=1)
+endif()
+
+if(SLAMCAST_HAVE_CUDA)
+  slamcast_benchmark(hashing_gpu_bench SOURCES gpu_bench.cu DEPS slamcast::hashing slamcast::core_cuda GPU)
+endif()
