@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "slamcast/core/block_key.h"
+#include "slamcast/core/hash.h"
 #include "slamcast/hashing/hash_set.h"
 
 #if SLAMCAST_HAVE_TBB
@@ -56,7 +57,8 @@ std::vector<uint64_t> uniform_keys(size_t n, uint64_t seed) {
   return keys;
 }
 
-// A walk of the camera through space; each step touches the blocks around it.
+// A walk of the camera through space; each step (a frame) touches the blocks
+// around it 2048 times: about 3% of the keys are distinct.
 std::vector<uint64_t> voxel_walk(size_t n, uint64_t seed, int offset) {
   std::mt19937_64 rng(seed);
   std::vector<uint64_t> keys;
@@ -66,7 +68,7 @@ std::vector<uint64_t> voxel_walk(size_t n, uint64_t seed, int offset) {
     x += static_cast<int>(rng() % 3) - 1;
     y += static_cast<int>(rng() % 3) - 1;
     z += static_cast<int>(rng() % 3) - 1;
-    for (int i = 0; i < 256 && keys.size() < n; ++i) {
+    for (int i = 0; i < 2048 && keys.size() < n; ++i) {
       keys.push_back(slamcast::BlockKey(x + static_cast<int>(rng() % 13) - 6, y + static_cast<int>(rng() % 13) - 6,
                                         z + static_cast<int>(rng() % 7) - 3)
                          .packed());
@@ -88,7 +90,6 @@ const Workload& workload(bool voxel, size_t n) {
     const std::vector<uint64_t> more = uniform_keys(n, 3);
     w.range.insert(w.range.end(), more.begin(), more.end());
   } else {
-    // Enough walk steps that the distinct blocks number about n / 32.
     w.keys = voxel_walk(n, 4, 0);
     w.misses = voxel_walk(n, 5, 1 << 19);
     std::unordered_set<uint64_t> d(w.keys.begin(), w.keys.end());
@@ -163,6 +164,15 @@ class Slamcast : public Table {
   std::vector<Status> status_;
 };
 
+// All tables hash with the same mixer: the standard library's identity hash of
+// integers makes packed block coordinates collide in TBB's table.
+struct Mix {
+  size_t operator()(uint64_t k) const { return slamcast::MixHash{}(k); }
+  // tbb::concurrent_hash_map's HashCompare.
+  static size_t hash(uint64_t k) { return slamcast::MixHash{}(k); }
+  static bool equal(uint64_t a, uint64_t b) { return a == b; }
+};
+
 #if SLAMCAST_HAVE_TBB
 class Tbb : public Table {
  public:
@@ -175,7 +185,7 @@ class Tbb : public Table {
   bool erase(uint64_t k) override { return map_.erase(k); }
 
  private:
-  using Map = tbb::concurrent_hash_map<uint64_t, uint8_t>;
+  using Map = tbb::concurrent_hash_map<uint64_t, uint8_t, Mix>;
   Map map_;
 };
 #endif
@@ -189,7 +199,7 @@ class Cuckoo : public Table {
   bool erase(uint64_t k) override { return map_.erase(k); }
 
  private:
-  libcuckoo::cuckoohash_map<uint64_t, uint8_t> map_;
+  libcuckoo::cuckoohash_map<uint64_t, uint8_t, Mix> map_;
 };
 #endif
 

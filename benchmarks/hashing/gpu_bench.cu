@@ -31,7 +31,7 @@ using namespace slamcast::hashing;
 // Distinct keys: the mixer is a bijection; hits use indices [0, n), misses [2^40, 2^40 + n).
 __global__ void make_keys(uint64_t* keys, size_t n, uint64_t first) {
   const size_t i = blockIdx.x * static_cast<size_t>(blockDim.x) + threadIdx.x;
-  if (i < n) keys[i] = MixHash{}(first + i) & ~(uint64_t{1} << 63);
+  if (i < n) keys[i] = MixHash{}(first + i);
 }
 
 __global__ void count_status(const Status* status, size_t n, Status want, unsigned long long* count) {

@@ -1,8 +1,17 @@
 #pragma once
 // The table's reader/writer gate: every operation holds it shared, a rehash or
-// clear exclusively. Readers announce themselves in one of 64 cache-line
-// stripes (chosen per thread), so threads on different cores never write the
-// same line; the stripes also hold each thread's share of the element count.
+// clear exclusively. A reader announces itself in a cache-line stripe of its
+// own, with a plain store: the writer, which is rare, pays for the ordering with
+// one membarrier(2) (every thread of the process executes a full barrier), so
+// that an operation needs no atomic read-modify-write and no fence to enter and
+// leave. Where membarrier is unavailable, under ThreadSanitizer (which cannot
+// see it), or for threads beyond the 63 owned stripes, readers use atomic
+// increments instead. The stripes also hold each thread's share of the element
+// count, so leaving the gate and counting a change is one store.
+
+#include <linux/membarrier.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 
 #include <array>
 #include <atomic>
@@ -16,39 +25,48 @@ namespace slamcast::hashing::detail {
 class Gate {
  public:
   static constexpr size_t kStripes = 64;
+  static constexpr size_t kSharedStripe = kStripes - 1;  // for threads without a stripe of their own
 
-  // One word per stripe: readers in the low 16 bits, the stripe's share of
-  // the element count (signed) above, so that leaving the gate and counting
-  // the change is one atomic.
+  // Readers in the low 16 bits, the stripe's share of the element count
+  // (signed) above.
   struct alignas(64) Stripe {
     std::atomic<int64_t> word{0};
   };
   static constexpr int kSizeShift = 16;
-  static constexpr int64_t kReaderMask = (int64_t{1} << kSizeShift) - 1;
+  static constexpr int64_t kSizeOne = int64_t{1} << kSizeShift;
+  static constexpr int64_t kReaderMask = kSizeOne - 1;
 
-  // The calling thread's stripe (threads are spread round-robin).
+  // The calling thread's stripe: owned by it alone (returned at thread exit)
+  // or kSharedStripe when all are taken.
   static size_t my_stripe() {
-    static std::atomic<size_t> next{0};
-    thread_local const size_t stripe = next.fetch_add(1, std::memory_order_relaxed) % kStripes;
-    return stripe;
+    thread_local size_t stripe_plus_one = 0;  // constant-initialized: no TLS guard
+    if (stripe_plus_one == 0) stripe_plus_one = take_stripe() + 1;
+    return stripe_plus_one - 1;
   }
 
   void lock_shared(size_t s) {
+    std::atomic<int64_t>& w = stripes_[s].word;
     for (;;) {
-      stripes_[s].word.fetch_add(1, std::memory_order_seq_cst);
-      if (!writer_.load(std::memory_order_seq_cst)) return;
-      stripes_[s].word.fetch_sub(1, std::memory_order_release);
+      if (plain(s)) {
+        w.store(w.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
+        std::atomic_signal_fence(std::memory_order_seq_cst);  // the light side; membarrier is the heavy one
+        if (!writer_.load(std::memory_order_acquire)) return;
+      } else {
+        w.fetch_add(1, std::memory_order_seq_cst);
+        if (!writer_.load(std::memory_order_seq_cst)) return;
+      }
+      unlock_shared(s, 0);
       while (writer_.load(std::memory_order_acquire)) std::this_thread::yield();
     }
   }
   // Leaves the gate and adds `size_delta` to the element count.
-  void unlock_shared(size_t s, int64_t size_delta = 0) {
-    stripes_[s].word.fetch_add(size_delta * (int64_t{1} << kSizeShift) - 1, std::memory_order_release);
-  }
+  void unlock_shared(size_t s, int64_t size_delta = 0) { add(s, size_delta * kSizeOne - 1, std::memory_order_release); }
 
   void lock() {
     writer_mutex_.lock();
     writer_.store(true, std::memory_order_seq_cst);
+    // Now every reader's announcement is visible here, or it sees writer_.
+    if (membarrier_ok()) syscall(__NR_membarrier, MEMBARRIER_CMD_PRIVATE_EXPEDITED, 0, 0);
     for (auto& s : stripes_) {
       while ((s.word.load(std::memory_order_seq_cst) & kReaderMask) != 0) std::this_thread::yield();
     }
@@ -60,25 +78,70 @@ class Gate {
 
   // For threads that work inside another thread's hold (bulk calls).
   void add_size(size_t s, int64_t delta) {
-    if (delta != 0) stripes_[s].word.fetch_add(delta * (int64_t{1} << kSizeShift), std::memory_order_relaxed);
+    if (delta != 0) add(s, delta * kSizeOne, std::memory_order_relaxed);
   }
   int64_t size_sum() const {
-    int64_t sum = 0;
+    int64_t sum = base_.load(std::memory_order_relaxed);
     for (const auto& s : stripes_) {
       const int64_t w = s.word.load(std::memory_order_relaxed);
-      sum += (w - (w & kReaderMask)) / (int64_t{1} << kSizeShift);
+      sum += (w - (w & kReaderMask)) / kSizeOne;
     }
     return sum;
   }
-  // Exclusive holder only (no readers).
-  void reset_size(int64_t value) {
-    for (auto& s : stripes_) s.word.store(0, std::memory_order_relaxed);
-    stripes_[0].word.store(value * (int64_t{1} << kSizeShift), std::memory_order_relaxed);
-  }
+  // Exclusive holder only. The stripes belong to their threads, so the new
+  // count goes into the base.
+  void reset_size(int64_t value) { base_.fetch_add(value - size_sum(), std::memory_order_relaxed); }
 
  private:
+  static bool plain(size_t s) { return s != kSharedStripe && membarrier_ok(); }
+
+  void add(size_t s, int64_t v, std::memory_order order) {
+    std::atomic<int64_t>& w = stripes_[s].word;
+    if (plain(s)) {
+      w.store(w.load(std::memory_order_relaxed) + v, order);
+    } else {
+      w.fetch_add(v, order);
+    }
+  }
+
+  static bool membarrier_ok() {
+#if defined(__SANITIZE_THREAD__)
+    return false;
+#else
+    static const bool ok = syscall(__NR_membarrier, MEMBARRIER_CMD_REGISTER_PRIVATE_EXPEDITED, 0, 0) == 0;
+    return ok;
+#endif
+  }
+
+  // Stripe ownership is process-wide: stripe i of every gate belongs to the
+  // same thread.
+  static std::atomic<uint64_t>& taken() {
+    static std::atomic<uint64_t> bits{0};
+    return bits;
+  }
+  struct Owner {
+    size_t stripe = kSharedStripe;
+    ~Owner() {
+      if (stripe != kSharedStripe) taken().fetch_and(~(uint64_t{1} << stripe), std::memory_order_release);
+    }
+  };
+  static size_t take_stripe() {
+    thread_local Owner owner;
+    uint64_t bits = taken().load(std::memory_order_relaxed);
+    for (;;) {
+      const uint64_t free = ~bits & ((uint64_t{1} << kSharedStripe) - 1);
+      if (free == 0) return kSharedStripe;
+      const size_t s = static_cast<size_t>(__builtin_ctzll(free));
+      if (taken().compare_exchange_weak(bits, bits | (uint64_t{1} << s), std::memory_order_acquire)) {
+        owner.stripe = s;
+        return s;
+      }
+    }
+  }
+
   std::array<Stripe, kStripes> stripes_;
   std::atomic<bool> writer_{false};
+  std::atomic<int64_t> base_{0};
   std::mutex writer_mutex_;
 };
 
