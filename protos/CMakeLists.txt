@@ -2,7 +2,7 @@
 #
 # slamcast_proto_library(<target> ROOT <dir> PROTOS <file.proto>... [DEPS <target>...])
 # generates <name>.pb.{h,cc} and <name>.grpc.pb.{h,cc} for every proto (paths relative to ROOT)
-# into the build tree and compiles them into the static library <target>. Includes are spelled
+# into the build tree and compiles them into the library <target>. Includes are spelled
 # like the proto imports: #include "slamcast/v1/explore.grpc.pb.h". The function is global, so
 # tests can build their own protos with it.
 
@@ -39,9 +39,13 @@ function(slamcast_proto_library target)
       VERBATIM)
     list(APPEND sources ${generated})
   endforeach()
-  add_library(${target} STATIC ${sources})
-  target_include_directories(${target} SYSTEM PUBLIC ${out_dir})
-  target_link_libraries(${target} PUBLIC protobuf::libprotobuf gRPC::grpc++ ${ARG_DEPS})
+  add_library(${target}_code STATIC ${sources})
+  target_include_directories(${target}_code SYSTEM PUBLIC ${out_dir})
+  target_link_libraries(${target}_code PUBLIC protobuf::libprotobuf gRPC::grpc++ ${ARG_DEPS})
+  # Whole archive: every message registers its descriptor, so server reflection can describe
+  # each service and message even where a binary never touches some of them.
+  add_library(${target} INTERFACE)
+  target_link_libraries(${target} INTERFACE "$<LINK_LIBRARY:WHOLE_ARCHIVE,${target}_code>")
 endfunction()
 
 slamcast_proto_library(slamcast_protos

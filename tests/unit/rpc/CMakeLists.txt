@@ -12,9 +12,17 @@ target_compile_options(rpc_test_server PRIVATE ${SLAMCAST_WARNINGS})
 
 slamcast_test(rpc_tests
   SOURCES
+    auth_test.cpp
+    cli_test.cpp
+    client_test.cpp
+    metrics_test.cpp
+    server_test.cpp
+    status_test.cpp
     stream_test.cpp
+    token_tool_test.cpp
   DEPS rpc_test_support slamcast::protos
   LABELS unit)
 target_compile_definitions(rpc_tests PRIVATE
-  RPC_TEST_SERVER="$<TARGET_FILE:rpc_test_server>")
-add_dependencies(rpc_tests rpc_test_server)
+  RPC_TEST_SERVER="$<TARGET_FILE:rpc_test_server>"
+  SLAMCAST_TOKEN_TOOL="$<TARGET_FILE:slamcast-token>")
+add_dependencies(rpc_tests rpc_test_server slamcast-token)
