@@ -20,12 +20,6 @@ Dataset::Dataset(DatasetIndex index) : index_(std::move(index)) {
   index_.depth_conversion.validate();
 }
 
-Frame Dataset::read(size_t i) const {
-  Frame f;
-  read_into(i, f);
-  return f;
-}
-
 void Dataset::read_into(size_t i, Frame& frame) const {
   if (i >= size()) {
     throw_error(ErrorCode::kOutOfRange, "frame " + std::to_string(i) + " of a dataset slice of " + std::to_string(size()));
@@ -56,14 +50,6 @@ void Dataset::read_into(size_t i, Frame& frame) const {
   frame.timestamp = e.timestamp;
   frame.intrinsics = k;
   frame.ground_truth = e.ground_truth;
-}
-
-std::vector<Frame> Dataset::read_all(ThreadPool& pool) const {
-  std::vector<Frame> frames(size());
-  pool.parallel_for(0, size(), 1, [&](size_t begin, size_t end) {
-    for (size_t i = begin; i < end; ++i) read_into(i, frames[i]);
-  });
-  return frames;
 }
 
 Dataset open_dataset(const std::filesystem::path& root, const DatasetOptions& options) {

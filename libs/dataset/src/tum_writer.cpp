@@ -96,17 +96,21 @@ void TumWriter::finish() {
   write_list(root_ / "depth.txt", "depth maps", depth_lines);  // last: its presence marks a complete dataset
 }
 
-void write_synthetic_sequence(const fs::path& root, const SyntheticSequence& sequence,
-                              const SyntheticWriteOptions& options, ThreadPool& pool) {
-  TumWriter writer(root, sequence.intrinsics(), options.depth_scale);
-  pool.parallel_for(0, sequence.size(), 1, [&](size_t begin, size_t end) {
+void write_tum_dataset(const fs::path& root, const FrameSource& source, float depth_scale, ThreadPool& pool) {
+  TumWriter writer(root, source.intrinsics(), depth_scale);
+  pool.parallel_for(0, source.size(), 1, [&](size_t begin, size_t end) {
     Frame frame;
     for (size_t i = begin; i < end; ++i) {
-      sequence.render_into(i, frame);
+      source.read_into(i, frame);
       writer.write(frame);
     }
   });
   writer.finish();
+}
+
+void write_synthetic_sequence(const fs::path& root, const SyntheticSequence& sequence,
+                              const SyntheticWriteOptions& options, ThreadPool& pool) {
+  write_tum_dataset(root, sequence, options.depth_scale, pool);
   if (options.surface_spacing > 0) write_ply(root / "surface.ply", sequence.scene().sample_surface(options.surface_spacing));
 }
 

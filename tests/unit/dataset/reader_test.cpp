@@ -253,6 +253,27 @@ TEST(TumReader, CorruptMissingAndMismatchedImagesGiveClearErrors) {
   expect_error([&] { open_dataset(dir / "nowhere"); }, ErrorCode::kNotFound, "nowhere");
 }
 
+TEST(TumWriter, ConvertsAnyFrameSourceToTheTumLayout) {
+  const fs::path dir = seven_scenes();
+  ASSERT_TRUE(fs::is_directory(dir));
+  DatasetOptions o;
+  o.stride = 50;
+  const Dataset seven = open_dataset(dir, o);
+  TempDir out;
+  write_tum_dataset(out / "tum", seven, 5000.0f);
+  const Dataset tum = open_dataset(out / "tum");
+  EXPECT_EQ(tum.layout(), DatasetLayout::kTum);
+  EXPECT_EQ(tum.intrinsics(), seven.intrinsics());
+  ASSERT_EQ(tum.size(), seven.size());
+  for (size_t i = 0; i < tum.size(); ++i) {
+    const Frame a = seven.read(i), b = tum.read(i);
+    EXPECT_NEAR(a.timestamp, b.timestamp, 1e-6);
+    EXPECT_EQ(a.color, b.color);
+    for (size_t k = 0; k < a.depth.pixel_count(); ++k) ASSERT_NEAR(a.depth.data()[k], b.depth.data()[k], 1e-4f);
+    EXPECT_LT(norm(a.ground_truth->translation - b.ground_truth->translation), 1e-6f);
+  }
+}
+
 TEST(TumWriter, RefusesFramesThatDoNotFitTheSequence) {
   TempDir dir;
   const SyntheticSequence seq(small_sequence(2));

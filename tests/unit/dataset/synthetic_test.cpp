@@ -422,6 +422,25 @@ TEST(SyntheticSequence, FramesCarryTheirGroundTruth) {
   expect_error([&] { seq.render(3); }, ErrorCode::kOutOfRange, "synthetic frame 3");
 }
 
+TEST(SyntheticSequence, IsAFrameSource) {
+  SyntheticOptions o;
+  o.frames = 5;
+  o.render.intrinsics = {80, 60, 65.0f, 65.0f, 39.5f, 29.5f};
+  o.render.noise = DepthNoise::kinect(4);
+  const SyntheticSequence seq(o);
+  const FrameSource& source = seq;
+  ThreadPool pool(3);
+  const std::vector<Frame> all = source.read_all(pool);
+  ASSERT_EQ(all.size(), 5u);
+  EXPECT_EQ(source.intrinsics(), o.render.intrinsics);
+  for (size_t i = 0; i < all.size(); ++i) {
+    const Frame one = seq.render(i, &pool);
+    EXPECT_EQ(all[i].depth, one.depth);
+    EXPECT_EQ(all[i].color, one.color);
+    EXPECT_EQ(all[i].index, one.index);
+  }
+}
+
 TEST(SyntheticSequence, RefusesAPathThroughAnObject) {
   SyntheticScene scene = SyntheticScene::default_room();
   const Vec3f on_path = CameraPath{}.pose_at(1.0).translation;

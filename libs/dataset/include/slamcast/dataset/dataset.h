@@ -9,30 +9,26 @@
 #include <filesystem>
 #include <vector>
 
-#include "slamcast/core/thread_pool.h"
 #include "slamcast/dataset/frame.h"
+#include "slamcast/dataset/frame_source.h"
 #include "slamcast/dataset/layout.h"
 
 namespace slamcast::dataset {
 
-class Dataset {
+class Dataset : public FrameSource {
  public:
   explicit Dataset(DatasetIndex index);
 
-  size_t size() const { return index_.frames.size(); }
-  const Intrinsics& intrinsics() const { return index_.intrinsics; }
+  size_t size() const override { return index_.frames.size(); }
+  const Intrinsics& intrinsics() const override { return index_.intrinsics; }
   DatasetLayout layout() const { return index_.layout; }
   const DatasetIndex& index() const { return index_; }
 
-  // Decodes frame i of the slice (0 <= i < size()). Thread-safe. Throws
-  // kOutOfRange for i >= size(), kNotFound for a missing image, kInvalidArgument
-  // (with the file name) for an image that does not decode, 8-bit or
-  // multi-channel depth, or a size other than the intrinsics'.
-  Frame read(size_t i) const;
-  void read_into(size_t i, Frame& frame) const;  // reuses frame's buffers
-
-  // Every frame of the slice in memory (benchmarks), decoded on `pool`.
-  std::vector<Frame> read_all(ThreadPool& pool = ThreadPool::shared()) const;
+  // Decodes frame i of the slice (FrameSource::read / read_all use it).
+  // Thread-safe. Throws kOutOfRange for i >= size(), kNotFound for a missing
+  // image, kInvalidArgument (with the file name) for an image that does not
+  // decode, 8-bit or multi-channel depth, or a size other than the intrinsics'.
+  void read_into(size_t i, Frame& frame) const override;
 
  private:
   DatasetIndex index_;

@@ -12,6 +12,7 @@
 #include "slamcast/core/math.h"
 #include "slamcast/core/thread_pool.h"
 #include "slamcast/dataset/frame.h"
+#include "slamcast/dataset/frame_source.h"
 #include "slamcast/dataset/synthetic_scene.h"
 #include "slamcast/dataset/trajectory.h"
 
@@ -103,7 +104,7 @@ struct SyntheticOptions {
 
 // A sequence of frames with exact ground-truth poses. Frame i is rendered at
 // time start_time + i / fps with noise key i.
-class SyntheticSequence {
+class SyntheticSequence : public FrameSource {
  public:
   // Throws kInvalidArgument for bad options or when the camera path comes
   // closer than 5 cm to a surface.
@@ -112,20 +113,23 @@ class SyntheticSequence {
   SyntheticSequence(const SyntheticSequence&) = delete;
   SyntheticSequence& operator=(const SyntheticSequence&) = delete;
 
-  size_t size() const { return options_.frames; }
+  size_t size() const override { return options_.frames; }
+  const Intrinsics& intrinsics() const override { return options_.render.intrinsics; }
   const SyntheticOptions& options() const { return options_; }
   const SyntheticScene& scene() const { return scene_; }
-  const Intrinsics& intrinsics() const { return options_.render.intrinsics; }
   const SyntheticRenderer& renderer() const { return renderer_; }
 
   double timestamp(size_t i) const;
   Pose pose(size_t i) const;
   std::vector<TimedPose> trajectory() const;
 
-  // Frame i with its ground-truth pose; throws kOutOfRange for i >= size().
+  // Frame i with its ground-truth pose, rendered on `pool` when given (one
+  // thread otherwise); throws kOutOfRange for i >= size().
   Frame render(size_t i, ThreadPool* pool = nullptr) const;
   // Same, into an existing frame (its buffers are reused).
   void render_into(size_t i, Frame& frame, ThreadPool* pool = nullptr) const;
+  // FrameSource: render_into on the calling thread.
+  void read_into(size_t i, Frame& frame) const override { render_into(i, frame); }
 
  private:
   SyntheticOptions options_;

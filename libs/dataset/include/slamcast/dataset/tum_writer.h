@@ -11,6 +11,7 @@
 
 #include "slamcast/core/thread_pool.h"
 #include "slamcast/dataset/frame.h"
+#include "slamcast/dataset/frame_source.h"
 #include "slamcast/dataset/synthetic_sequence.h"
 #include "slamcast/dataset/trajectory.h"
 
@@ -49,14 +50,18 @@ class TumWriter {
   bool finished_ = false;
 };
 
+// Every frame of `source` (produced on `pool`) in the TUM layout at `root`.
+void write_tum_dataset(const std::filesystem::path& root, const FrameSource& source, float depth_scale = 5000.0f,
+                       ThreadPool& pool = ThreadPool::shared());
+
 struct SyntheticWriteOptions {
   float depth_scale = 5000.0f;
   // Ground-truth surface sample written as surface.ply; 0 = none.
   float surface_spacing = 0.01f;
 };
 
-// Renders every frame of `sequence` on `pool` and writes the TUM layout to
-// `root`, plus surface.ply (dense sample of the true surface with normals).
+// write_tum_dataset() of the sequence plus surface.ply, a dense sample of the
+// true surface with normals.
 void write_synthetic_sequence(const std::filesystem::path& root, const SyntheticSequence& sequence,
                               const SyntheticWriteOptions& options = {}, ThreadPool& pool = ThreadPool::shared());
 
