@@ -13,7 +13,10 @@
 #include "slamcast/core/thread_pool.h"
 #include "slamcast/dataset/synthetic_sequence.h"
 #if SLAMCAST_BENCH_READERS
+#include <stdlib.h>
+
 #include "slamcast/dataset/dataset.h"
+#include "slamcast/dataset/tum_writer.h"
 #endif
 
 namespace {
@@ -113,6 +116,30 @@ void BM_SevenScenesReadAll(benchmark::State& state) {
       benchmark::Counter(100.0 * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_SevenScenesReadAll)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+
+// One thread decoding a TUM-layout folder (16-bit PNG depth + 8-bit PNG colour)
+// of the synthetic room, 640x480, written to a temporary folder first.
+void BM_TumRead(benchmark::State& state) {
+  std::string dir = (std::filesystem::temp_directory_path() / "slamcast-bench-XXXXXX").string();
+  if (!mkdtemp(dir.data())) {
+    state.SkipWithError("mkdtemp failed");
+    return;
+  }
+  SyntheticOptions o;
+  o.frames = 30;
+  o.render.noise = DepthNoise::kinect(1);
+  write_synthetic_sequence(std::filesystem::path(dir) / "room", SyntheticSequence(o), {5000.0f, 0.0f});
+  const Dataset data = open_dataset(std::filesystem::path(dir) / "room");
+  Frame frame;
+  size_t i = 0;
+  for (auto _ : state) {
+    data.read_into(i++ % data.size(), frame);
+    benchmark::DoNotOptimize(frame.depth.data());
+  }
+  state.counters["frames/s"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+  std::filesystem::remove_all(dir);
+}
+BENCHMARK(BM_TumRead)->Unit(benchmark::kMillisecond)->UseRealTime();
 #endif
 
 }  // namespace

@@ -193,16 +193,12 @@ inline bool intersect_cylinder(const Cylinder& cy, const Vec3f& o, const Vec3f& 
   return hit;
 }
 
-// floor() without a libm call (x86-64 without SSE4.1 has no inline rounding);
-// |x| < 2^31.
-inline float fast_floor(float x) {
-  const float i = static_cast<float>(static_cast<int32_t>(x));
-  return i > x ? i - 1.0f : i;
-}
-
 // Smooth periodic wave in [-1, 1] (a smoothed triangle wave: cheap and C1).
+// The phase is shifted by a whole number of periods so that truncation is floor
+// (valid for |x| < 4096 periods).
 inline float smooth_wave(float x) {
-  const float f = x - fast_floor(x);
+  const float shifted = x + 4096.0f;
+  const float f = shifted - static_cast<float>(static_cast<int32_t>(shifted));
   const float tri = 1.0f - 4.0f * std::abs(f - 0.5f);
   return tri * (1.5f - 0.5f * tri * tri);
 }

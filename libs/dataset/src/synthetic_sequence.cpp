@@ -144,6 +144,7 @@ void SyntheticRenderer::render(const Pose& pose, uint64_t noise_key, Frame& fram
   const float cos_grazing = std::cos(noise.grazing_angle_deg * std::numbers::pi_v<float> / 180.0f);
   const float focal_baseline = noise.focal_baseline > 0 ? noise.focal_baseline : 0.075f * std::abs(k.fx);
   const float steps = static_cast<float>(noise.disparity_steps);
+  const float focal_baseline_steps = focal_baseline * steps;
   const uint64_t frame_key = frame_noise_key(noise.seed, noise_key);
   std::vector<const Texture*> textures;
   for (int32_t s = 0; s < scene.surface_count(); ++s) textures.push_back(&scene.texture(s));
@@ -256,9 +257,11 @@ void SyntheticRenderer::render(const Pose& pose, uint64_t noise_key, Frame& fram
                 z = 0.0f;
               } else {
                 z += noise.sigma(z) * random.normal;
-                if (steps > 0 && z > 0) {
-                  const float disparity = fast_floor(focal_baseline / z * steps + 0.5f) / steps;
-                  z = disparity > 0 ? focal_baseline / disparity : 0.0f;
+                if (steps > 0 && z > 1e-6f) {
+                  // Disparity in 1/steps pixels, rounded (positive, so truncating x + 0.5 rounds).
+                  const float disparity_steps =
+                      static_cast<float>(static_cast<int64_t>(focal_baseline_steps / z + 0.5f));
+                  z = disparity_steps > 0 ? focal_baseline_steps / disparity_steps : 0.0f;
                 }
               }
             }
