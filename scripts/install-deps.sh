@@ -9,7 +9,7 @@ packages=(
   libeigen3-dev libzstd-dev zstd libopencv-dev prometheus-cpp-dev libcivetweb-dev
   libcli11-dev libspdlog-dev libfmt-dev libtbb-dev libssl-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcuckoo-dev
-  libdraco-dev libopen3d-dev
+  libdraco-dev libopen3d-dev nlohmann-json3-dev
   clang libclang-rt-14-dev
   docker-compose yamllint curl python3
 )
