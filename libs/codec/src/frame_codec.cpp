@@ -1,0 +1,250 @@
+#include "slamcast/codec/frame_codec.h"
+
+#include <zstd.h>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <string>
+
+#include "slamcast/core/error.h"
+#include "wire.h"
+
+namespace slamcast::codec {
+namespace {
+
+constexpr uint32_t kDepthZstdMagic = 0x5A444353;  // "SCDZ"
+constexpr uint32_t kColourRawMagic = 0x52434353;  // "SCCR"
+
+[[noreturn]] void invalid(const std::string& message) { throw_error(ErrorCode::kInvalidArgument, message); }
+
+void check_size(int width, int height, const FrameLimits& limits, const char* what) {
+  if (width <= 0 || height <= 0) invalid(std::string(what) + ": empty image");
+  if (width > limits.max_width || height > limits.max_height) {
+    invalid(std::string(what) + ": " + std::to_string(width) + "x" + std::to_string(height) +
+            " exceeds the decoder's limit");
+  }
+}
+
+void check_encode_size(int width, int height, size_t values, size_t per_pixel, const char* what) {
+  if (width <= 0 || height <= 0 || width > 65535 || height > 65535) invalid(std::string(what) + ": bad image size");
+  if (values != static_cast<size_t>(width) * height * per_pixel) invalid(std::string(what) + ": pixel count disagrees");
+}
+
+uint32_t be32(const uint8_t* p) { return uint32_t{p[0]} << 24 | uint32_t{p[1]} << 16 | uint32_t{p[2]} << 8 | p[3]; }
+
+// Width, height, bit depth and colour type from the IHDR chunk that must open a PNG.
+void png_header(std::span<const uint8_t> d, int& width, int& height, int& bit_depth, int& colour_type) {
+  static constexpr uint8_t kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1A, '\n'};
+  if (d.size() < 33 || std::memcmp(d.data(), kSignature, 8) != 0 || be32(d.data() + 8) != 13 ||
+      std::memcmp(d.data() + 12, "IHDR", 4) != 0) {
+    invalid("png16 depth: not a PNG");
+  }
+  const uint32_t w = be32(d.data() + 16), h = be32(d.data() + 20);
+  if (w > 65535 || h > 65535) invalid("png16 depth: image too large");
+  width = static_cast<int>(w);
+  height = static_cast<int>(h);
+  bit_depth = d[24];
+  colour_type = d[25];
+}
+
+// Width, height and component count from the first start-of-frame marker of a JPEG.
+void jpeg_header(std::span<const uint8_t> d, int& width, int& height, int& components) {
+  if (d.size() < 4 || d[0] != 0xFF || d[1] != 0xD8) invalid("jpeg colour: not a JPEG");
+  size_t pos = 2;
+  while (pos + 4 <= d.size()) {
+    if (d[pos] != 0xFF) invalid("jpeg colour: corrupt marker");
+    const uint8_t marker = d[pos + 1];
+    if (marker == 0xFF) {  // fill byte
+      ++pos;
+      continue;
+    }
+    const size_t length = size_t{d[pos + 2]} << 8 | d[pos + 3];
+    if (length < 2 || pos + 2 + length > d.size()) invalid("jpeg colour: truncated");
+    const bool sof = marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
+    if (sof) {
+      if (length < 8) invalid("jpeg colour: truncated frame header");
+      height = d[pos + 5] << 8 | d[pos + 6];
+      width = d[pos + 7] << 8 | d[pos + 8];
+      components = d[pos + 9];
+      return;
+    }
+    if (marker == 0xD9 || marker == 0xDA) break;  // end of image or scan before any frame header
+    pos += 2 + length;
+  }
+  invalid("jpeg colour: no frame header");
+}
+
+cv::Mat imdecode_checked(std::span<const uint8_t> payload, int flags, const char* what) {
+  const cv::Mat buffer(1, static_cast<int>(payload.size()), CV_8UC1, const_cast<uint8_t*>(payload.data()));
+  cv::Mat image;
+  try {
+    image = cv::imdecode(buffer, flags);
+  } catch (const cv::Exception& e) {
+    invalid(std::string(what) + ": " + e.what());
+  }
+  if (image.empty()) invalid(std::string(what) + ": cannot decode");
+  return image;
+}
+
+}  // namespace
+
+std::string_view depth_codec_name(DepthCodec codec) {
+  switch (codec) {
+    case DepthCodec::kPng16: return "png16";
+    case DepthCodec::kZstd: return "zstd";
+  }
+  return "unknown";
+}
+
+std::string_view colour_codec_name(ColourCodec codec) {
+  switch (codec) {
+    case ColourCodec::kJpeg: return "jpeg";
+    case ColourCodec::kRaw: return "raw";
+  }
+  return "unknown";
+}
+
+DepthCodec depth_codec_from_name(std::string_view name) {
+  if (name == "png16") return DepthCodec::kPng16;
+  if (name == "zstd") return DepthCodec::kZstd;
+  invalid("unknown depth codec '" + std::string(name) + "'");
+}
+
+ColourCodec colour_codec_from_name(std::string_view name) {
+  if (name == "jpeg") return ColourCodec::kJpeg;
+  if (name == "raw") return ColourCodec::kRaw;
+  invalid("unknown colour codec '" + std::string(name) + "'");
+}
+
+std::vector<uint8_t> encode_depth(const DepthImage& image, DepthCodec codec, const FrameEncodeOptions& options) {
+  check_encode_size(image.width, image.height, image.pixels.size(), 1, "encode_depth");
+  if (codec == DepthCodec::kPng16) {
+    const cv::Mat mat(image.height, image.width, CV_16UC1, const_cast<uint16_t*>(image.pixels.data()));
+    std::vector<uint8_t> out;
+    if (!cv::imencode(".png", mat, out, {cv::IMWRITE_PNG_COMPRESSION, options.png_compression})) {
+      throw_error(ErrorCode::kInternal, "encode_depth: PNG encoding failed");
+    }
+    return out;
+  }
+  if (codec != DepthCodec::kZstd) invalid("encode_depth: unknown codec");
+  std::vector<uint8_t> diff(image.pixels.size() * 2);
+  for (int y = 0; y < image.height; ++y) {
+    uint16_t prev = 0;
+    for (int x = 0; x < image.width; ++x) {
+      const size_t i = static_cast<size_t>(y) * image.width + x;
+      const auto d = static_cast<uint16_t>(image.pixels[i] - prev);
+      prev = image.pixels[i];
+      diff[2 * i] = static_cast<uint8_t>(d);
+      diff[2 * i + 1] = static_cast<uint8_t>(d >> 8);
+    }
+  }
+  std::vector<uint8_t> out;
+  detail::put_u32(out, kDepthZstdMagic);
+  detail::put_u16(out, static_cast<uint16_t>(image.width));
+  detail::put_u16(out, static_cast<uint16_t>(image.height));
+  const size_t start = out.size();
+  out.resize(start + ZSTD_compressBound(diff.size()));
+  const size_t n = ZSTD_compress(out.data() + start, out.size() - start, diff.data(), diff.size(), options.zstd_level);
+  if (ZSTD_isError(n)) throw_error(ErrorCode::kInternal, std::string("encode_depth: zstd: ") + ZSTD_getErrorName(n));
+  out.resize(start + n);
+  return out;
+}
+
+DepthImage decode_depth(std::span<const uint8_t> payload, DepthCodec codec, const FrameLimits& limits) {
+  DepthImage out;
+  if (codec == DepthCodec::kPng16) {
+    int bit_depth = 0, colour_type = 0;
+    png_header(payload, out.width, out.height, bit_depth, colour_type);
+    check_size(out.width, out.height, limits, "png16 depth");
+    if (bit_depth != 16 || colour_type != 0) invalid("png16 depth: not a 16-bit greyscale PNG");
+    const cv::Mat image = imdecode_checked(payload, cv::IMREAD_UNCHANGED, "png16 depth");
+    if (image.type() != CV_16UC1 || image.cols != out.width || image.rows != out.height) {
+      invalid("png16 depth: decoded image disagrees with its header");
+    }
+    out.pixels.resize(static_cast<size_t>(out.width) * out.height);
+    for (int y = 0; y < out.height; ++y) {
+      std::memcpy(out.pixels.data() + static_cast<size_t>(y) * out.width, image.ptr<uint16_t>(y), out.width * 2);
+    }
+    return out;
+  }
+  if (codec != DepthCodec::kZstd) invalid("decode_depth: unknown codec");
+  detail::Reader r(payload, "zstd depth");
+  if (r.u32() != kDepthZstdMagic) r.fail("bad magic");
+  out.width = r.u16();
+  out.height = r.u16();
+  check_size(out.width, out.height, limits, "zstd depth");
+  const size_t bytes = static_cast<size_t>(out.width) * out.height * 2;
+  const auto frame = r.bytes(r.remaining());
+  const unsigned long long declared = ZSTD_getFrameContentSize(frame.data(), frame.size());
+  if (declared == ZSTD_CONTENTSIZE_ERROR || (declared != ZSTD_CONTENTSIZE_UNKNOWN && declared != bytes)) {
+    r.fail("zstd content size disagrees with the image size");
+  }
+  const size_t frame_bytes = ZSTD_findFrameCompressedSize(frame.data(), frame.size());
+  if (ZSTD_isError(frame_bytes) || frame_bytes != frame.size()) r.fail("not exactly one zstd frame");
+  std::vector<uint8_t> diff(bytes);
+  const size_t n = ZSTD_decompress(diff.data(), diff.size(), frame.data(), frame.size());
+  if (ZSTD_isError(n) || n != bytes) r.fail("corrupt zstd frame");
+  out.pixels.resize(static_cast<size_t>(out.width) * out.height);
+  for (int y = 0; y < out.height; ++y) {
+    uint16_t prev = 0;
+    for (int x = 0; x < out.width; ++x) {
+      const size_t i = static_cast<size_t>(y) * out.width + x;
+      prev = static_cast<uint16_t>(prev + (diff[2 * i] | diff[2 * i + 1] << 8));
+      out.pixels[i] = prev;
+    }
+  }
+  return out;
+}
+
+std::vector<uint8_t> encode_colour(const ColourImage& image, ColourCodec codec, const FrameEncodeOptions& options) {
+  check_encode_size(image.width, image.height, image.rgb.size(), 3, "encode_colour");
+  std::vector<uint8_t> out;
+  if (codec == ColourCodec::kRaw) {
+    detail::put_u32(out, kColourRawMagic);
+    detail::put_u16(out, static_cast<uint16_t>(image.width));
+    detail::put_u16(out, static_cast<uint16_t>(image.height));
+    out.insert(out.end(), image.rgb.begin(), image.rgb.end());
+    return out;
+  }
+  if (codec != ColourCodec::kJpeg) invalid("encode_colour: unknown codec");
+  if (options.jpeg_quality < 1 || options.jpeg_quality > 100) invalid("encode_colour: JPEG quality must be 1..100");
+  const cv::Mat rgb(image.height, image.width, CV_8UC3, const_cast<uint8_t*>(image.rgb.data()));
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  if (!cv::imencode(".jpg", bgr, out, {cv::IMWRITE_JPEG_QUALITY, options.jpeg_quality})) {
+    throw_error(ErrorCode::kInternal, "encode_colour: JPEG encoding failed");
+  }
+  return out;
+}
+
+ColourImage decode_colour(std::span<const uint8_t> payload, ColourCodec codec, const FrameLimits& limits) {
+  ColourImage out;
+  if (codec == ColourCodec::kRaw) {
+    detail::Reader r(payload, "raw colour");
+    if (r.u32() != kColourRawMagic) r.fail("bad magic");
+    out.width = r.u16();
+    out.height = r.u16();
+    check_size(out.width, out.height, limits, "raw colour");
+    const size_t bytes = static_cast<size_t>(out.width) * out.height * 3;
+    if (r.remaining() != bytes) r.fail("pixel data size disagrees with the image size");
+    const auto pixels = r.bytes(bytes);
+    out.rgb.assign(pixels.begin(), pixels.end());
+    return out;
+  }
+  if (codec != ColourCodec::kJpeg) invalid("decode_colour: unknown codec");
+  int components = 0;
+  jpeg_header(payload, out.width, out.height, components);
+  check_size(out.width, out.height, limits, "jpeg colour");
+  if (components != 3) invalid("jpeg colour: not a three-component image");
+  const cv::Mat bgr = imdecode_checked(payload, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, "jpeg colour");
+  if (bgr.type() != CV_8UC3 || bgr.cols != out.width || bgr.rows != out.height) {
+    invalid("jpeg colour: decoded image disagrees with its header");
+  }
+  out.rgb.resize(static_cast<size_t>(out.width) * out.height * 3);
+  cv::Mat rgb(out.height, out.width, CV_8UC3, out.rgb.data());
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  return out;
+}
+
+}  // namespace slamcast::codec
