@@ -19,6 +19,8 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# Every executable (services, tools, tests, benchmarks) lands in <build>/bin.
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bin)
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
 endif()
@@ -57,6 +59,11 @@ if(SLAMCAST_HAVE_SERVICES)
       add_subdirectory(${dir})
     endif()
   endforeach()
+endif()
+
+# Dataset tools (slamcast-synth) need the image writers, hence OpenCV.
+if(SLAMCAST_HAVE_OPENCV AND CLI11_FOUND AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/dataset/CMakeLists.txt)
+  add_subdirectory(tools/dataset)
 endif()
 
 if(SLAMCAST_BUILD_TESTS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tests/CMakeLists.txt)
