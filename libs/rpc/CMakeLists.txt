@@ -5,6 +5,7 @@ slamcast_library(rpc
     src/cli.cpp
     src/client.cpp
     src/metrics.cpp
+    src/routing.cpp
     src/scene_id.cpp
     src/server.cpp
     src/status.cpp

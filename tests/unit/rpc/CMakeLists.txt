@@ -16,6 +16,7 @@ slamcast_test(rpc_tests
     cli_test.cpp
     client_test.cpp
     metrics_test.cpp
+    routing_test.cpp
     server_test.cpp
     status_test.cpp
     stream_test.cpp

@@ -1,0 +1,125 @@
+#include <gtest/gtest.h>
+
+#include <map>
+#include <set>
+
+#include "slamcast/core/error.h"
+#include "slamcast/rpc/routing.h"
+
+namespace slamcast::rpc {
+namespace {
+
+using namespace std::chrono_literals;
+
+std::vector<std::string> scenes(int n) {
+  std::vector<std::string> out;
+  for (int i = 0; i < n; ++i) out.push_back("scene-" + std::to_string(i));
+  return out;
+}
+
+TEST(Routing, ParseSpecs) {
+  const BackendSpec list = parse_backend_spec(" b:50052, a:50052 ,a:50052,[::1]:7");
+  EXPECT_FALSE(list.uses_dns());
+  EXPECT_EQ(list.addresses, (std::vector<std::string>{"[::1]:7", "a:50052", "b:50052"}));
+  const BackendSpec dns = parse_backend_spec("dns:///model-server-headless:50052");
+  EXPECT_TRUE(dns.uses_dns());
+  EXPECT_EQ(dns.dns_host, "model-server-headless");
+  EXPECT_EQ(dns.dns_port, 50052);
+  for (const char* bad : {"", " , ", "a", "a:0", "dns:///name", "dns:///name:0", "a:1,b"}) {
+    EXPECT_THROW(parse_backend_spec(bad), Error) << bad;
+  }
+}
+
+TEST(Routing, StableHashIsFixed) {
+  // Routing must agree across processes, machines and builds: pin the function.
+  // (Values computed independently from the definition: FNV-1a 64, then splitmix64.)
+  EXPECT_EQ(stable_hash("lab"), 0x2a74a64e40c603daull);
+  EXPECT_EQ(stable_hash(""), 0xc3817c016ba4ff30ull);
+  EXPECT_EQ(stable_hash("m1:50052#0"), 0x1568d914da866d90ull);
+}
+
+TEST(Routing, OwnerIsIndependentOfListOrder) {
+  const HashRing a({"m1:50052", "m2:50052", "m3:50052"});
+  const HashRing b({"m3:50052", "m1:50052", "m2:50052", "m1:50052"});
+  EXPECT_EQ(b.backends().size(), 3u);
+  for (const auto& scene : scenes(500)) EXPECT_EQ(a.owner(scene), b.owner(scene)) << scene;
+}
+
+TEST(Routing, SpreadsScenesOverReplicas) {
+  const HashRing ring({"m1:50052", "m2:50052", "m3:50052", "m4:50052"});
+  std::map<std::string, int> load;
+  constexpr int kScenes = 4000;
+  for (const auto& scene : scenes(kScenes)) ++load[ring.owner(scene)];
+  ASSERT_EQ(load.size(), 4u);
+  for (const auto& [backend, n] : load) {
+    EXPECT_GT(n, kScenes / 4 * 0.75) << backend;
+    EXPECT_LT(n, kScenes / 4 * 1.25) << backend;
+  }
+}
+
+TEST(Routing, AddingAReplicaMovesOnlyItsShare) {
+  const HashRing before({"m1:50052", "m2:50052", "m3:50052"});
+  const HashRing after({"m1:50052", "m2:50052", "m3:50052", "m4:50052"});
+  int moved = 0;
+  constexpr int kScenes = 4000;
+  for (const auto& scene : scenes(kScenes)) {
+    if (before.owner(scene) != after.owner(scene)) {
+      ++moved;
+      EXPECT_EQ(after.owner(scene), "m4:50052") << "a scene moved between old replicas";
+    }
+  }
+  EXPECT_GT(moved, kScenes / 4 * 0.7);
+  EXPECT_LT(moved, kScenes / 4 * 1.3);
+}
+
+TEST(Routing, EmptyRingIsUnavailable) {
+  const HashRing ring({});
+  EXPECT_TRUE(ring.empty());
+  try {
+    ring.owner("lab");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kUnavailable);
+  }
+}
+
+TEST(Routing, ResolvesDnsNames) {
+  const auto addresses = resolve_backends(parse_backend_spec("dns:///localhost:50052"));
+  ASSERT_FALSE(addresses.empty());
+  EXPECT_TRUE(std::set<std::string>(addresses.begin(), addresses.end()).count("127.0.0.1:50052")) << addresses[0];
+  try {
+    resolve_backends(parse_backend_spec("dns:///no-such-host.invalid:1"));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kUnavailable);
+  }
+  EXPECT_EQ(resolve_backends(parse_backend_spec("a:1,b:2")), (std::vector<std::string>{"a:1", "b:2"}));
+}
+
+TEST(Routing, DirectoryKeepsItsRingAndRefreshes) {
+  BackendDirectory fixed(parse_backend_spec("m1:1,m2:1"), 10ms);
+  EXPECT_EQ(fixed.ring()->backends().size(), 2u);
+  EXPECT_FALSE(fixed.refresh());
+  const std::string owner = fixed.owner("lab");
+  EXPECT_TRUE(owner == "m1:1" || owner == "m2:1");
+
+  BackendDirectory dns(parse_backend_spec("dns:///localhost:9"), 20ms);
+  EXPECT_FALSE(dns.ring()->empty());
+  std::this_thread::sleep_for(100ms);  // the resolver thread runs a few rounds without changes
+  EXPECT_FALSE(dns.refresh());
+  EXPECT_THROW(BackendDirectory(parse_backend_spec("dns:///no-such-host.invalid:1"), 1s), Error);
+}
+
+TEST(Routing, ChannelPool) {
+  ChannelPool pool(ChannelOptions{});
+  auto a = pool.get("127.0.0.1:1");
+  EXPECT_EQ(pool.get("127.0.0.1:1"), a);
+  pool.get("127.0.0.1:2");
+  EXPECT_EQ(pool.size(), 2u);
+  pool.retain({"127.0.0.1:2"});
+  EXPECT_EQ(pool.size(), 1u);
+  EXPECT_NE(pool.get("127.0.0.1:1"), a);
+}
+
+}  // namespace
+}  // namespace slamcast::rpc
