@@ -55,13 +55,20 @@ class CpuTable final : public TableImpl<V> {
     const int64_t s = gate_.size_sum() + static_cast<int64_t>(std::atomic_ref<uint64_t>(view_size_).load());
     return s > 0 ? static_cast<size_t>(s) : 0;
   }
-  size_t capacity() const override { return Geo::slots(storage_.buckets); }
+  size_t capacity() const override {
+    SharedGuard guard(gate_);
+    return slots_now();
+  }
   size_t memory_bytes() const override {
+    SharedGuard guard(gate_);
     size_t bytes = 0;
     for (const BufferSpec& b : Geo::buffers(storage_.buckets)) bytes += b.bytes;
     return bytes;
   }
-  uint64_t bucket_of(uint64_t key) const override { return storage_.core.home(hash_key(key)); }
+  uint64_t bucket_of(uint64_t key) const override {
+    SharedGuard guard(gate_);
+    return storage_.core.home(hash_key(key));
+  }
 
   void upsert(UpsertMode mode, const uint64_t* keys, const V* values, size_t n, Status* status) override {
     auto op = [&](Core& core, size_t i, uint64_t key, uint64_t hv) {
@@ -273,6 +280,9 @@ class CpuTable final : public TableImpl<V> {
   size_t extract_device(size_t, ExtractOrder, uint64_t*, V*, CUstream_st*) override { no_device(); }
 
  private:
+  // Callers hold the gate.
+  size_t slots_now() const { return Geo::slots(storage_.buckets); }
+
   struct Storage {
     std::array<HostBuffer, kBuffers> buffers;
     uint64_t buckets = 0;
@@ -375,8 +385,8 @@ class CpuTable final : public TableImpl<V> {
   bool grow(uint64_t observed, size_t pending) {
     ExclusiveGuard guard(gate_);
     if (generation_.load() != observed) return true;
-    const size_t target = next_capacity(capacity(), size(), pending);
-    if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, capacity())) return false;
+    const size_t target = next_capacity(slots_now(), size(), pending);
+    if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, slots_now())) return false;
     return rebuild(target);
   }
 
@@ -385,7 +395,7 @@ class CpuTable final : public TableImpl<V> {
   bool rebuild(size_t slots) {
     const Core old = storage_.core;
     for (uint64_t buckets = Geo::buckets_for(slots);; buckets *= 2) {
-      if (Geo::slots(buckets) > std::max(options_.max_capacity, capacity())) return false;
+      if (Geo::slots(buckets) > std::max(options_.max_capacity, slots_now())) return false;
       Storage fresh = make_storage(buckets);
       std::atomic<bool> failed{false};
       std::atomic<int64_t> moved{0};

@@ -78,13 +78,20 @@ class CudaTable final : public TableImpl<V> {
     sync(cudaStreamPerThread);
     return static_cast<int64_t>(s) > 0 ? s : 0;
   }
-  size_t capacity() const override { return Geo::slots(storage_.buckets); }
+  size_t capacity() const override {
+    SharedGuard guard(gate_);
+    return slots_now();
+  }
   size_t memory_bytes() const override {
+    SharedGuard guard(gate_);
     size_t bytes = sizeof(uint64_t);
     for (const BufferSpec& b : Geo::buffers(storage_.buckets)) bytes += b.bytes;
     return bytes;
   }
-  uint64_t bucket_of(uint64_t key) const override { return storage_.core.home(hash_key(key)); }
+  uint64_t bucket_of(uint64_t key) const override {
+    SharedGuard guard(gate_);
+    return storage_.core.home(hash_key(key));
+  }
 
   void upsert(UpsertMode mode, const uint64_t* keys, const V* values, size_t n, Status* status) override {
     run_growing(n, keys, values, nullptr, status, nullptr,
@@ -222,6 +229,9 @@ class CudaTable final : public TableImpl<V> {
   }
 
  private:
+  // Callers hold the gate.
+  size_t slots_now() const { return Geo::slots(storage_.buckets); }
+
   struct Storage {
     std::array<void*, kBuffers> ptrs{};
     uint64_t buckets = 0;
@@ -434,8 +444,8 @@ class CudaTable final : public TableImpl<V> {
   bool grow(uint64_t observed, size_t pending) {
     ExclusiveGuard guard(gate_);
     if (generation_ != observed) return true;
-    const size_t target = next_capacity(capacity(), size(), pending);
-    if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, capacity())) return false;
+    const size_t target = next_capacity(slots_now(), size(), pending);
+    if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, slots_now())) return false;
     return rebuild(target);
   }
 
@@ -444,7 +454,7 @@ class CudaTable final : public TableImpl<V> {
     SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
     const Core old = storage_.core;
     for (uint64_t buckets = Geo::buckets_for(slots);; buckets *= 2) {
-      if (Geo::slots(buckets) > std::max(options_.max_capacity, capacity())) return false;
+      if (Geo::slots(buckets) > std::max(options_.max_capacity, slots_now())) return false;
       Storage fresh = make_storage(buckets);
       uint64_t* flags;  // [0] moved, [1] failed
       SLAMCAST_CUDA_CHECK(cudaMalloc(&flags, 2 * sizeof(uint64_t)));
