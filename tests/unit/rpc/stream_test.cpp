@@ -9,6 +9,7 @@
 #include <thread>
 
 #include <grpcpp/create_channel.h>
+#include <grpcpp/generic/async_generic_service.h>
 #include <grpcpp/security/credentials.h>
 
 #include "pipe_service.h"
@@ -340,6 +341,93 @@ TEST_F(StreamTest, ProducerThreadsRacingWithTheEnd) {
     server_stream.reset();
     ASSERT_TRUE(eventually([&] { return service_->stats.alive.load() == 0; }));
   }
+}
+
+// A client whose hook fails ends its own call with the hook's status.
+class FailingClient : public rpc::ClientBidiStream<Chunk, Chunk> {
+ protected:
+  void on_message(Chunk&) override { throw Error(ErrorCode::kDataLoss, "corrupt batch"); }
+};
+
+TEST_F(StreamTest, ClientHookErrorEndsTheCallWithItsStatus) {
+  start_server({8, 0});
+  auto client = std::make_shared<FailingClient>();
+  client->start([this](grpc::ClientContext* context, grpc::ClientBidiReactor<Chunk, Chunk>* reactor) {
+    stub_->async()->Stream(context, reactor);
+  });
+  ASSERT_EQ(client->send(command(Chunk::PRODUCE, 0, 128)), SendResult::kQueued);
+  const grpc::Status status = client->wait();
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::DATA_LOSS);
+  EXPECT_EQ(status.error_message(), "corrupt batch");
+  EXPECT_EQ(client->send(command(Chunk::ECHO)), SendResult::kClosed);
+  EXPECT_TRUE(eventually([&] { return service_->stats.cancelled.load() == 1 && service_->stats.alive.load() == 0; }));
+}
+
+// Relays see serialized bytes only: a generic service echoing ByteBuffers with the same
+// bounded-queue stream, driven by a typed client.
+class ByteEcho : public rpc::ServerBidiStream<grpc::ByteBuffer, grpc::ByteBuffer> {
+ public:
+  ByteEcho(grpc::CallbackServerContext* context, std::string* method)
+      : ServerBidiStream(context, {4, 1 << 20}), method_(method) {
+    *method_ = static_cast<grpc::GenericCallbackServerContext*>(context)->method();
+  }
+
+ protected:
+  void on_message(grpc::ByteBuffer& buffer) override {
+    std::lock_guard lock(mutex_);
+    if (send(std::move(buffer)) == SendResult::kFull) {
+      pending_ = std::move(buffer);
+      pause_reads();
+    }
+  }
+  void on_writable() override {
+    std::lock_guard lock(mutex_);
+    if (pending_ && send(std::move(*pending_)) == SendResult::kQueued) {
+      pending_.reset();
+      resume_reads();
+    }
+  }
+
+ private:
+  std::string* method_;
+  std::mutex mutex_;
+  std::optional<grpc::ByteBuffer> pending_;
+};
+
+class ByteEchoService : public grpc::CallbackGenericService {
+ public:
+  grpc::ServerGenericBidiReactor* CreateReactor(grpc::GenericCallbackServerContext* context) override {
+    return rpc::start_stream<ByteEcho>(context, &method).get();
+  }
+  std::string method;
+};
+
+TEST(GenericStream, RelaysBytesWithBackpressure) {
+  ByteEchoService service;
+  rpc::ServerOptions options;
+  options.listen = "127.0.0.1:0";
+  options.announce = false;
+  rpc::ServerRunner server(options);
+  server.add_generic_service(&service);
+  server.start();
+  auto stub = Pipe::NewStub(grpc::CreateChannel("127.0.0.1:" + std::to_string(server.port()),
+                                                grpc::InsecureChannelCredentials()));
+  auto client = std::make_shared<PipeClient>(rpc::QueueLimits{8, 0});
+  client->open(*stub);
+  constexpr int kMessages = 3000;
+  for (int m = 0; m < kMessages; ++m) {
+    Chunk chunk = command(Chunk::ECHO, 0, 0, static_cast<uint64_t>(m));
+    chunk.set_data(std::string(4096, 'r'));
+    ASSERT_EQ(client->send_waiting(std::move(chunk)), SendResult::kQueued);
+  }
+  client->writes_done();
+  const grpc::Status status = client->wait();
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const auto sequences = client->sequences();
+  ASSERT_EQ(sequences.size(), static_cast<size_t>(kMessages));
+  for (int m = 0; m < kMessages; ++m) ASSERT_EQ(sequences[m], static_cast<uint64_t>(m));
+  EXPECT_EQ(service.method, "/slamcast.test.Pipe/Stream");
+  server.shutdown();
 }
 
 }  // namespace
