@@ -1,0 +1,64 @@
+#pragma once
+// The replicas of one backend service (model servers or reconstruction services) as the gateway
+// sees them: a consistent-hash ring over a static list or a dns:/// name (rpc::BackendDirectory,
+// the same ring the reconstruction service uses to pick a scene's model server), and one channel
+// per replica.
+//
+// A dns:/// name that does not resolve yet (a Kubernetes headless service before its first pod
+// is ready) does not stop the gateway: it keeps trying every resolve interval, and until then
+// owner() throws Error(kUnavailable), so clients get UNAVAILABLE and retry.
+
+#include <chrono>
+#include <condition_variable>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <string_view>
+#include <thread>
+
+#include <grpcpp/channel.h>
+
+#include "slamcast/rpc/client.h"
+#include "slamcast/rpc/routing.h"
+
+namespace slamcast::gateway {
+
+class Backends {
+ public:
+  // `what` names the service in errors ("model server"). An empty `spec` means none are
+  // configured. Throws Error(kInvalidArgument) for a malformed spec.
+  Backends(std::string what, std::string_view spec, std::chrono::milliseconds resolve_interval,
+           rpc::ChannelOptions channel_options);
+  ~Backends();
+  Backends(const Backends&) = delete;
+  Backends& operator=(const Backends&) = delete;
+
+  // The replica that owns `scene`; throws Error(kUnavailable) when there is none.
+  std::string owner(std::string_view scene) const;
+  // The channel to one replica (created on first use).
+  std::shared_ptr<grpc::Channel> channel(const std::string& address);
+  // Whether some replica is known now.
+  bool available() const;
+  // Called (from the resolver thread) when available() changes.
+  void on_availability(std::function<void(bool)> callback);
+
+ private:
+  void adopt(std::unique_ptr<rpc::BackendDirectory> directory);
+  void retry_loop();
+
+  const std::string what_;
+  const bool configured_;
+  rpc::BackendSpec spec_;
+  const std::chrono::milliseconds interval_;
+  rpc::ChannelPool channels_;
+
+  mutable std::mutex mutex_;
+  std::condition_variable stop_cv_;
+  bool stopping_ = false;
+  std::shared_ptr<rpc::BackendDirectory> directory_;
+  std::function<void(bool)> on_availability_;
+  std::thread retry_;
+};
+
+}  // namespace slamcast::gateway

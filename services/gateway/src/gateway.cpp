@@ -1,0 +1,189 @@
+#include "slamcast/gateway/gateway.h"
+
+#include <string>
+#include <type_traits>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+
+#include "relay.h"
+#include "slamcast/core/error.h"
+#include "slamcast/gateway/backends.h"
+#include "slamcast/rpc/scene_id.h"
+#include "slamcast/v1/capture.grpc.pb.h"
+#include "slamcast/v1/explore.grpc.pb.h"
+
+namespace slamcast::gateway {
+namespace {
+
+template <class Request>
+Request parse_first(const grpc::ByteBuffer& buffer, const char* type) {
+  std::vector<grpc::Slice> slices;
+  std::string bytes;
+  if (buffer.Dump(&slices).ok()) {
+    for (const grpc::Slice& slice : slices) bytes.append(reinterpret_cast<const char*>(slice.begin()), slice.size());
+  }
+  Request request;
+  if (!request.ParseFromString(bytes)) {
+    throw Error(ErrorCode::kInvalidArgument, std::string("the first message is not a valid ") + type);
+  }
+  return request;
+}
+
+std::string explore_scene(const grpc::ByteBuffer& first) {
+  const auto request = parse_first<v1::ExploreRequest>(first, "ExploreRequest");
+  if (!request.has_hello()) throw Error(ErrorCode::kInvalidArgument, "the first message must be an ExploreHello");
+  rpc::require_valid_scene_id(request.hello().scene_id());
+  return request.hello().scene_id();
+}
+
+std::string capture_scene(const grpc::ByteBuffer& first) {
+  const auto request = parse_first<v1::CaptureRequest>(first, "CaptureRequest");
+  if (!request.has_hello()) throw Error(ErrorCode::kInvalidArgument, "the first message must be a CaptureHello");
+  rpc::require_valid_scene_id(request.hello().scene_id());
+  return request.hello().scene_id();
+}
+
+// Metric label of each rpc::TokenError, in enum order.
+constexpr const char* kAuthFailureReasons[] = {"missing",  "malformed",   "bad_signature", "expired",
+                                               "not_yet_valid", "wrong_scene", "wrong_role"};
+static_assert(std::size(kAuthFailureReasons) == std::extent_v<decltype(RelaySettings::auth_failures)>);
+
+}  // namespace
+
+struct Gateway::Impl {
+  // The relaying services: the generated service with its Stream method taking raw bytes, so
+  // health and reflection know them by their real names.
+  template <class Base>
+  class RelayService : public Base {
+   public:
+    RelayService(Impl* impl, RelayedService* relayed) : impl_(impl), relayed_(relayed) {}
+    grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* Stream(grpc::CallbackServerContext* context) override {
+      return impl_->open(context, relayed_);
+    }
+
+   private:
+    Impl* impl_;
+    RelayedService* relayed_;
+  };
+
+  Impl(GatewayOptions options, rpc::Metrics& metrics)
+      : options(std::move(options)),
+        model_servers("model server", this->options.model_server, this->options.resolve_interval,
+                      backend_channel_options()),
+        reconstructions("reconstruction", this->options.reconstruction, this->options.resolve_interval,
+                        backend_channel_options()),
+        explore(relayed("explore", kExploreMethod, rpc::Role::kExplore, &explore_scene, &model_servers, true, metrics)),
+        capture(relayed("capture", kCaptureMethod, rpc::Role::kCapture, &capture_scene, &reconstructions, false,
+                        metrics)),
+        explore_service(this, &explore),
+        capture_service(this, &capture) {
+    settings.secret = this->options.token_secret;
+    settings.max_requests_per_second = this->options.max_requests_per_second;
+    settings.queue = this->options.queue;
+    auto& failures = metrics.counter_family("slamcast_gateway_auth_failures_total",
+                                            "Streams refused for their bearer token, by reason");
+    for (size_t i = 0; i < std::size(kAuthFailureReasons); ++i) {
+      settings.auth_failures[i] = &failures.Add({{"reason", kAuthFailureReasons[i]}});
+    }
+  }
+
+  rpc::ChannelOptions backend_channel_options() const {
+    rpc::ChannelOptions channel;
+    channel.max_message_bytes = options.max_message_bytes;
+    // A replica that went away is noticed quickly, and found again soon after it is back.
+    channel.max_reconnect_backoff = std::chrono::seconds(2);
+    return channel;
+  }
+
+  static RelayedService relayed(const char* label, const char* method, rpc::Role role,
+                                std::string (*scene_of_hello)(const grpc::ByteBuffer&), Backends* backends,
+                                bool finish_on_drain, rpc::Metrics& metrics) {
+    const std::string bytes_name = "slamcast_gateway_relayed_bytes_total";
+    const std::string bytes_help = "Message bytes relayed, by service and direction (upstream: client to backend)";
+    RelayedService s{label, method, role, scene_of_hello, backends, finish_on_drain, nullptr, nullptr, nullptr, nullptr};
+    s.upstream_bytes = &metrics.counter(bytes_name, bytes_help, {{"service", label}, {"direction", "upstream"}});
+    s.downstream_bytes = &metrics.counter(bytes_name, bytes_help, {{"service", label}, {"direction", "downstream"}});
+    s.active_streams = &metrics.gauge("slamcast_gateway_active_streams", "Client streams open on this gateway",
+                                      {{"service", label}});
+    s.backend_errors = &metrics.counter(
+        "slamcast_gateway_backend_errors_total",
+        "Streams that ended with an error from (or for want of) their backend, not caused by the client",
+        {{"service", label}});
+    return s;
+  }
+
+  grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* open(grpc::CallbackServerContext* context,
+                                                                      RelayedService* relayed) {
+    auto stream = rpc::start_stream<RelayStream>(context, relayed, &settings);
+    streams.add(stream);
+    stream->check_token();
+    return stream.get();
+  }
+
+  void set_health(rpc::ServerRunner* server) {
+    std::lock_guard lock(health_mutex);
+    health_server = server;
+    if (server == nullptr) return;
+    server->set_serving(v1::Explore::service_full_name(), model_servers.available());
+    server->set_serving(v1::Capture::service_full_name(), reconstructions.available());
+  }
+
+  GatewayOptions options;
+  // The server whose health follows the backends; cleared by the drain, so that no resolver
+  // callback reaches a server that is going away. Declared before the backends, whose
+  // resolver threads use it until they are joined.
+  std::mutex health_mutex;
+  rpc::ServerRunner* health_server = nullptr;
+  Backends model_servers;
+  Backends reconstructions;
+  RelaySettings settings;
+  RelayedService explore;
+  RelayedService capture;
+  RelayService<v1::Explore::WithRawCallbackMethod_Stream<v1::Explore::Service>> explore_service;
+  RelayService<v1::Capture::WithRawCallbackMethod_Stream<v1::Capture::Service>> capture_service;
+  rpc::StreamRegistry<RelayStream> streams;
+};
+
+Gateway::Gateway(GatewayOptions options, rpc::Metrics& metrics) {
+  if (!options.token_secret) throw Error(ErrorCode::kInvalidArgument, "the gateway needs a token secret");
+  if (options.max_requests_per_second < 0) {
+    throw Error(ErrorCode::kInvalidArgument, "max requests per second must be >= 0");
+  }
+  if (options.model_server.empty() && options.reconstruction.empty()) {
+    throw Error(ErrorCode::kInvalidArgument, "the gateway needs model-server or reconstruction replicas");
+  }
+  impl_ = std::make_unique<Impl>(std::move(options), metrics);
+}
+
+Gateway::~Gateway() = default;
+
+void Gateway::add_to(rpc::ServerRunner& server) {
+  server.add_service(&impl_->explore_service, v1::Explore::service_full_name());
+  server.add_service(&impl_->capture_service, v1::Capture::service_full_name());
+  server.add_drain_hook([impl = impl_.get()] {
+    impl->set_health(nullptr);
+    const grpc::Status moving(grpc::StatusCode::UNAVAILABLE, "gateway shutting down; reconnect through another one");
+    impl->streams.for_each([&](RelayStream& stream) {
+      if (stream.service().finish_on_drain) stream.end(moving);
+    });
+  });
+}
+
+void Gateway::report_health(rpc::ServerRunner& server) {
+  impl_->set_health(&server);
+  auto follow = [impl = impl_.get()](const std::string& service, Backends& backends) {
+    backends.on_availability([impl, service](bool available) {
+      std::lock_guard lock(impl->health_mutex);
+      if (impl->health_server != nullptr) impl->health_server->set_serving(service, available);
+    });
+  };
+  follow(v1::Explore::service_full_name(), impl_->model_servers);
+  follow(v1::Capture::service_full_name(), impl_->reconstructions);
+  // A resolution that succeeded between set_health() and on_availability() is not missed.
+  impl_->set_health(&server);
+}
+
+size_t Gateway::open_streams() const { return impl_->streams.open(); }
+
+}  // namespace slamcast::gateway
