@@ -1,6 +1,7 @@
 # The gateway: a library (tests and benchmarks run gateways in-process) and its binary.
 add_library(slamcast_gateway
   src/backends.cpp
+  src/connection_pool.cpp
   src/gateway.cpp
   src/relay.cpp)
 target_include_directories(slamcast_gateway PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include

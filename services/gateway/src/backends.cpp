@@ -1,5 +1,7 @@
 #include "slamcast/gateway/backends.h"
 
+#include <algorithm>
+
 #include <spdlog/spdlog.h>
 
 #include "slamcast/core/error.h"
@@ -7,11 +9,11 @@
 namespace slamcast::gateway {
 
 Backends::Backends(std::string what, std::string_view spec, std::chrono::milliseconds resolve_interval,
-                   rpc::ChannelOptions channel_options)
+                   ConnectionPool::Options connections)
     : what_(std::move(what)),
       configured_(!spec.empty()),
       interval_(resolve_interval),
-      channels_(std::move(channel_options)) {
+      connection_options_(std::move(connections)) {
   if (!configured_) return;
   spec_ = rpc::parse_backend_spec(spec);
   try {
@@ -33,9 +35,13 @@ Backends::~Backends() {
 }
 
 void Backends::adopt(std::unique_ptr<rpc::BackendDirectory> directory) {
-  // Channels of replicas that left the ring are closed; the callback runs on the directory's
-  // resolver thread.
-  directory->on_change([this](const rpc::HashRing& ring) { channels_.retain(ring.backends()); });
+  // Connections to replicas that left the ring close once their streams are over; the callback
+  // runs on the directory's resolver thread.
+  directory->on_change([this](const rpc::HashRing& ring) {
+    const auto& kept = ring.backends();
+    std::lock_guard lock(pools_mutex_);
+    std::erase_if(pools_, [&](const auto& entry) { return std::find(kept.begin(), kept.end(), entry.first) == kept.end(); });
+  });
   std::function<void(bool)> callback;
   {
     std::lock_guard lock(mutex_);
@@ -73,7 +79,16 @@ std::string Backends::owner(std::string_view scene) const {
   return directory->owner(scene);
 }
 
-std::shared_ptr<grpc::Channel> Backends::channel(const std::string& address) { return channels_.get(address); }
+std::shared_ptr<grpc::Channel> Backends::channel(const std::string& address) {
+  std::shared_ptr<ConnectionPool> pool;
+  {
+    std::lock_guard lock(pools_mutex_);
+    auto& entry = pools_[address];
+    if (!entry) entry = std::make_shared<ConnectionPool>(address, connection_options_);
+    pool = entry;
+  }
+  return pool->lease();
+}
 
 bool Backends::available() const {
   std::lock_guard lock(mutex_);

@@ -88,12 +88,13 @@ struct Gateway::Impl {
     }
   }
 
-  rpc::ChannelOptions backend_channel_options() const {
-    rpc::ChannelOptions channel;
-    channel.max_message_bytes = options.max_message_bytes;
+  ConnectionPool::Options backend_channel_options() const {
+    ConnectionPool::Options connections;
+    connections.channel.max_message_bytes = options.max_message_bytes;
     // A replica that went away is noticed quickly, and found again soon after it is back.
-    channel.max_reconnect_backoff = std::chrono::seconds(2);
-    return channel;
+    connections.channel.max_reconnect_backoff = std::chrono::seconds(2);
+    connections.streams_per_connection = options.streams_per_backend_connection;
+    return connections;
   }
 
   static RelayedService relayed(const char* label, const char* method, rpc::Role role,

@@ -13,6 +13,7 @@
 
 #include "fixture.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "slamcast/gateway/connection_pool.h"
 #include "slamcast/gateway/token_bucket.h"
 #include "slamcast/rpc/routing.h"
 #include "test_backend.h"
@@ -444,6 +445,36 @@ TEST(TokenBucket, AllowsTheRateWithOneSecondOfBurst) {
   EXPECT_EQ(later, 10) << "idle time fills the bucket only up to its burst";
   gateway::TokenBucket unlimited(0);
   for (int i = 0; i < 1000; ++i) ASSERT_TRUE(unlimited.take());
+}
+
+TEST(ConnectionPool, SpreadsStreamsOverConnectionsAndReusesThem) {
+  TestBackend backend;
+  gateway::ConnectionPool::Options options;
+  options.streams_per_connection = 2;
+  options.max_connections = 3;
+  gateway::ConnectionPool pool(backend.address(), options);
+  std::vector<std::shared_ptr<grpc::Channel>> leases;
+  for (int i = 0; i < 6; ++i) leases.push_back(pool.lease());
+  EXPECT_EQ(pool.connections(), 3u);
+  EXPECT_EQ(pool.leased(), 6);
+  std::set<grpc::Channel*> distinct;
+  for (const auto& lease : leases) distinct.insert(lease.get());
+  EXPECT_EQ(distinct.size(), 3u);
+  leases.push_back(pool.lease());  // over the cap: shares a connection
+  EXPECT_EQ(pool.connections(), 3u);
+  leases.clear();
+  EXPECT_EQ(pool.leased(), 0);
+  auto again = pool.lease();
+  EXPECT_EQ(pool.connections(), 3u) << "released connections are reused";
+  // Every connection reaches the backend on its own TCP connection.
+  std::vector<std::unique_ptr<Viewer>> viewers;
+  for (int i = 0; i < 3; ++i) {
+    viewers.push_back(std::make_unique<Viewer>(pool.lease(), ""));
+    ASSERT_TRUE(viewers.back()->join("lab").has_value());
+  }
+  std::lock_guard lock(backend.stats.mutex);
+  const std::set<std::string> peers(backend.stats.peers.begin(), backend.stats.peers.end());
+  EXPECT_EQ(peers.size(), 3u);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ void record_call(BackendStats& stats, grpc::CallbackServerContext* context) {
   const auto it = metadata.find("authorization");
   std::lock_guard lock(stats.mutex);
   stats.tokens.emplace_back(it == metadata.end() ? "" : std::string(it->second.data(), it->second.size()));
+  stats.peers.push_back(context->peer());
 }
 
 }  // namespace

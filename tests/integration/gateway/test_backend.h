@@ -44,6 +44,7 @@ struct BackendStats {
   std::mutex mutex;
   std::vector<std::string> scenes;          // of every hello, in order
   std::vector<std::string> tokens;          // authorization metadata of every call
+  std::vector<std::string> peers;           // the caller's address of every call
   std::vector<std::string> capture_scenes;
 };
 

@@ -1,8 +1,8 @@
 #pragma once
 // The replicas of one backend service (model servers or reconstruction services) as the gateway
 // sees them: a consistent-hash ring over a static list or a dns:/// name (rpc::BackendDirectory,
-// the same ring the reconstruction service uses to pick a scene's model server), and one channel
-// per replica.
+// the same ring the reconstruction service uses to pick a scene's model server), and a pool of
+// connections per replica.
 //
 // A dns:/// name that does not resolve yet (a Kubernetes headless service before its first pod
 // is ready) does not stop the gateway: it keeps trying every resolve interval, and until then
@@ -11,6 +11,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -19,7 +20,7 @@
 
 #include <grpcpp/channel.h>
 
-#include "slamcast/rpc/client.h"
+#include "slamcast/gateway/connection_pool.h"
 #include "slamcast/rpc/routing.h"
 
 namespace slamcast::gateway {
@@ -29,14 +30,14 @@ class Backends {
   // `what` names the service in errors ("model server"). An empty `spec` means none are
   // configured. Throws Error(kInvalidArgument) for a malformed spec.
   Backends(std::string what, std::string_view spec, std::chrono::milliseconds resolve_interval,
-           rpc::ChannelOptions channel_options);
+           ConnectionPool::Options connections);
   ~Backends();
   Backends(const Backends&) = delete;
   Backends& operator=(const Backends&) = delete;
 
   // The replica that owns `scene`; throws Error(kUnavailable) when there is none.
   std::string owner(std::string_view scene) const;
-  // The channel to one replica (created on first use).
+  // A channel to one replica, leased for one stream (ConnectionPool::lease).
   std::shared_ptr<grpc::Channel> channel(const std::string& address);
   // Whether some replica is known now.
   bool available() const;
@@ -51,7 +52,9 @@ class Backends {
   const bool configured_;
   rpc::BackendSpec spec_;
   const std::chrono::milliseconds interval_;
-  rpc::ChannelPool channels_;
+  const ConnectionPool::Options connection_options_;
+  std::mutex pools_mutex_;
+  std::map<std::string, std::shared_ptr<ConnectionPool>> pools_;
 
   mutable std::mutex mutex_;
   std::condition_variable stop_cv_;

@@ -48,6 +48,8 @@ struct GatewayOptions {
   rpc::QueueLimits queue{16, 1 << 20};
   // Largest message to and from backends.
   int max_message_bytes = 64 << 20;
+  // Relayed streams that share one connection to a backend (slamcast/gateway/connection_pool.h).
+  int streams_per_backend_connection = 4;
 };
 
 class Gateway {
