@@ -1,5 +1,6 @@
 # The gateway: a library (tests and benchmarks run gateways in-process) and its binary.
 add_library(slamcast_gateway
+  src/admin.cpp
   src/backends.cpp
   src/connection_pool.cpp
   src/gateway.cpp

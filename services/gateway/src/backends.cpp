@@ -68,7 +68,7 @@ void Backends::retry_loop() {
   }
 }
 
-std::string Backends::owner(std::string_view scene) const {
+std::shared_ptr<rpc::BackendDirectory> Backends::directory() const {
   std::shared_ptr<rpc::BackendDirectory> directory;
   {
     std::lock_guard lock(mutex_);
@@ -76,8 +76,12 @@ std::string Backends::owner(std::string_view scene) const {
   }
   if (!configured_) throw Error(ErrorCode::kUnavailable, "this gateway has no " + what_ + " replicas configured");
   if (!directory) throw Error(ErrorCode::kUnavailable, "no " + what_ + " replica is known yet");
-  return directory->owner(scene);
+  return directory;
 }
+
+std::string Backends::owner(std::string_view scene) const { return directory()->owner(scene); }
+
+std::vector<std::string> Backends::replicas() const { return directory()->ring()->backends(); }
 
 std::shared_ptr<grpc::Channel> Backends::channel(const std::string& address) {
   std::shared_ptr<ConnectionPool> pool;

@@ -6,10 +6,12 @@
 
 #include <spdlog/spdlog.h>
 
+#include "admin.h"
 #include "relay.h"
 #include "slamcast/core/error.h"
 #include "slamcast/gateway/backends.h"
 #include "slamcast/rpc/scene_id.h"
+#include "slamcast/v1/admin.grpc.pb.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 #include "slamcast/v1/explore.grpc.pb.h"
 
@@ -37,6 +39,13 @@ std::string explore_scene(const grpc::ByteBuffer& first) {
   return request.hello().scene_id();
 }
 
+// GetSceneRequest and ExportSceneRequest both carry the scene id as field 1.
+std::string admin_scene(const grpc::ByteBuffer& first) {
+  const auto request = parse_first<v1::GetSceneRequest>(first, "Admin request");
+  rpc::require_valid_scene_id(request.scene_id());
+  return request.scene_id();
+}
+
 std::string capture_scene(const grpc::ByteBuffer& first) {
   const auto request = parse_first<v1::CaptureRequest>(first, "CaptureRequest");
   if (!request.has_hello()) throw Error(ErrorCode::kInvalidArgument, "the first message must be a CaptureHello");
@@ -57,14 +66,16 @@ struct Gateway::Impl {
   template <class Base>
   class RelayService : public Base {
    public:
-    RelayService(Impl* impl, RelayedService* relayed) : impl_(impl), relayed_(relayed) {}
+    RelayService(Impl* impl, RelayedService* relayed, const char* method)
+        : impl_(impl), relayed_(relayed), method_(method) {}
     grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* Stream(grpc::CallbackServerContext* context) override {
-      return impl_->open(context, relayed_);
+      return impl_->open(context, relayed_, method_);
     }
 
    private:
     Impl* impl_;
     RelayedService* relayed_;
+    const char* method_;
   };
 
   Impl(GatewayOptions options, rpc::Metrics& metrics)
@@ -73,11 +84,12 @@ struct Gateway::Impl {
                       backend_channel_options()),
         reconstructions("reconstruction", this->options.reconstruction, this->options.resolve_interval,
                         backend_channel_options()),
-        explore(relayed("explore", kExploreMethod, rpc::Role::kExplore, &explore_scene, &model_servers, true, metrics)),
-        capture(relayed("capture", kCaptureMethod, rpc::Role::kCapture, &capture_scene, &reconstructions, false,
-                        metrics)),
-        explore_service(this, &explore),
-        capture_service(this, &capture) {
+        explore(relayed("explore", rpc::Role::kExplore, &explore_scene, &model_servers, true, metrics)),
+        capture(relayed("capture", rpc::Role::kCapture, &capture_scene, &reconstructions, false, metrics)),
+        admin(relayed("admin", rpc::Role::kAdmin, &admin_scene, &model_servers, true, metrics)),
+        explore_service(this, &explore, kExploreMethod),
+        capture_service(this, &capture, kCaptureMethod),
+        admin_service(&admin, &settings, &streams) {
     settings.secret = this->options.token_secret;
     settings.max_requests_per_second = this->options.max_requests_per_second;
     settings.queue = this->options.queue;
@@ -97,12 +109,12 @@ struct Gateway::Impl {
     return connections;
   }
 
-  static RelayedService relayed(const char* label, const char* method, rpc::Role role,
+  static RelayedService relayed(const char* label, rpc::Role role,
                                 std::string (*scene_of_hello)(const grpc::ByteBuffer&), Backends* backends,
                                 bool finish_on_drain, rpc::Metrics& metrics) {
     const std::string bytes_name = "slamcast_gateway_relayed_bytes_total";
     const std::string bytes_help = "Message bytes relayed, by service and direction (upstream: client to backend)";
-    RelayedService s{label, method, role, scene_of_hello, backends, finish_on_drain, nullptr, nullptr, nullptr, nullptr};
+    RelayedService s{label, role, scene_of_hello, backends, finish_on_drain, nullptr, nullptr, nullptr, nullptr};
     s.upstream_bytes = &metrics.counter(bytes_name, bytes_help, {{"service", label}, {"direction", "upstream"}});
     s.downstream_bytes = &metrics.counter(bytes_name, bytes_help, {{"service", label}, {"direction", "downstream"}});
     s.active_streams = &metrics.gauge("slamcast_gateway_active_streams", "Client streams open on this gateway",
@@ -115,8 +127,8 @@ struct Gateway::Impl {
   }
 
   grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* open(grpc::CallbackServerContext* context,
-                                                                      RelayedService* relayed) {
-    auto stream = rpc::start_stream<RelayStream>(context, relayed, &settings);
+                                                                      RelayedService* relayed, const char* method) {
+    auto stream = rpc::start_stream<RelayStream>(context, relayed, &settings, std::string(method));
     streams.add(stream);
     stream->check_token();
     return stream.get();
@@ -127,6 +139,7 @@ struct Gateway::Impl {
     health_server = server;
     if (server == nullptr) return;
     server->set_serving(v1::Explore::service_full_name(), model_servers.available());
+    server->set_serving(v1::Admin::service_full_name(), model_servers.available());
     server->set_serving(v1::Capture::service_full_name(), reconstructions.available());
   }
 
@@ -141,9 +154,11 @@ struct Gateway::Impl {
   RelaySettings settings;
   RelayedService explore;
   RelayedService capture;
+  RelayedService admin;
+  rpc::StreamRegistry<RelayStream> streams;
   RelayService<v1::Explore::WithRawCallbackMethod_Stream<v1::Explore::Service>> explore_service;
   RelayService<v1::Capture::WithRawCallbackMethod_Stream<v1::Capture::Service>> capture_service;
-  rpc::StreamRegistry<RelayStream> streams;
+  AdminService admin_service;
 };
 
 Gateway::Gateway(GatewayOptions options, rpc::Metrics& metrics) {
@@ -162,6 +177,7 @@ Gateway::~Gateway() = default;
 void Gateway::add_to(rpc::ServerRunner& server) {
   server.add_service(&impl_->explore_service, v1::Explore::service_full_name());
   server.add_service(&impl_->capture_service, v1::Capture::service_full_name());
+  server.add_generic_service(&impl_->admin_service);
   server.add_drain_hook([impl = impl_.get()] {
     impl->set_health(nullptr);
     const grpc::Status moving(grpc::StatusCode::UNAVAILABLE, "gateway shutting down; reconnect through another one");
@@ -173,14 +189,15 @@ void Gateway::add_to(rpc::ServerRunner& server) {
 
 void Gateway::report_health(rpc::ServerRunner& server) {
   impl_->set_health(&server);
-  auto follow = [impl = impl_.get()](const std::string& service, Backends& backends) {
-    backends.on_availability([impl, service](bool available) {
+  auto follow = [impl = impl_.get()](Backends& backends, std::vector<std::string> services) {
+    backends.on_availability([impl, services](bool available) {
       std::lock_guard lock(impl->health_mutex);
-      if (impl->health_server != nullptr) impl->health_server->set_serving(service, available);
+      if (impl->health_server == nullptr) return;
+      for (const std::string& service : services) impl->health_server->set_serving(service, available);
     });
   };
-  follow(v1::Explore::service_full_name(), impl_->model_servers);
-  follow(v1::Capture::service_full_name(), impl_->reconstructions);
+  follow(impl_->model_servers, {v1::Explore::service_full_name(), v1::Admin::service_full_name()});
+  follow(impl_->reconstructions, {v1::Capture::service_full_name()});
   // A resolution that succeeded between set_health() and on_availability() is not missed.
   impl_->set_health(&server);
 }

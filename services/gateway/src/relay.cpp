@@ -46,10 +46,11 @@ void BackendCall::on_done(const grpc::Status& status) {
 // RelayStream
 
 RelayStream::RelayStream(grpc::CallbackServerContext* context, const RelayedService* service,
-                         const RelaySettings* settings)
+                         const RelaySettings* settings, std::string method)
     : ServerBidiStream(context, settings->queue),
       service_(service),
       settings_(settings),
+      method_(std::move(method)),
       token_(rpc::bearer_token(*context)),
       token_check_(rpc::verify_token(*settings->secret, token_)),
       bucket_(settings->max_requests_per_second) {
@@ -126,9 +127,9 @@ void RelayStream::open_backend(grpc::ByteBuffer& hello) {
     backend_ = call;
     client_gone = client_gone_;
   }
-  call->open(service_->method);
+  call->open(method_);
   if (client_gone || closed()) call->abandon();
-  spdlog::debug("{} stream for scene {} -> {}", service_->label, scene, address);
+  spdlog::debug("{} for scene {} -> {}", method_, scene, address);
 }
 
 void RelayStream::forward_up(grpc::ByteBuffer& message) {

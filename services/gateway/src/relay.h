@@ -24,8 +24,7 @@ namespace slamcast::gateway {
 
 // What differs between the relayed services, and their metrics.
 struct RelayedService {
-  std::string label;   // "explore", "capture"
-  std::string method;  // full method name, e.g. "/slamcast.v1.Explore/Stream"
+  std::string label;  // "explore", "capture", "admin"
   rpc::Role role;
   // The scene id of a stream's first message; throws Error(kInvalidArgument) when it is not a
   // hello with a valid scene id.
@@ -73,7 +72,9 @@ class BackendCall : public rpc::ClientBidiStream<grpc::ByteBuffer, grpc::ByteBuf
 
 class RelayStream : public rpc::ServerBidiStream<grpc::ByteBuffer, grpc::ByteBuffer> {
  public:
-  RelayStream(grpc::CallbackServerContext* context, const RelayedService* service, const RelaySettings* settings);
+  // `method`: the full method name, e.g. "/slamcast.v1.Explore/Stream", called on the backend.
+  RelayStream(grpc::CallbackServerContext* context, const RelayedService* service, const RelaySettings* settings,
+              std::string method);
   ~RelayStream() override;
 
   // Right after start_stream(): ends the call when its token is not valid.
@@ -102,6 +103,7 @@ class RelayStream : public rpc::ServerBidiStream<grpc::ByteBuffer, grpc::ByteBuf
 
   const RelayedService* service_;
   const RelaySettings* settings_;
+  const std::string method_;
   const std::string token_;
   const rpc::TokenCheck token_check_;
   TokenBucket bucket_;

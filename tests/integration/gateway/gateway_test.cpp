@@ -3,16 +3,20 @@
 
 #include <gtest/gtest.h>
 
+#include <condition_variable>
 #include <map>
 #include <set>
 #include <thread>
 
 #include <grpcpp/create_channel.h>
+#include <google/protobuf/descriptor.h>
+#include <google/protobuf/message.h>
 #include <grpcpp/generic/generic_stub.h>
 #include <grpcpp/security/credentials.h>
 
 #include "fixture.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "slamcast/v1/admin.grpc.pb.h"
 #include "slamcast/gateway/connection_pool.h"
 #include "slamcast/gateway/token_bucket.h"
 #include "slamcast/rpc/routing.h"
@@ -532,6 +536,128 @@ TEST(GatewayBackpressure, StalledBackendHoldsTheCameraBack) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Admin
+
+grpc::Status get_scene(const std::string& address, const std::string& bearer, const std::string& scene,
+                       v1::SceneInfo* info) {
+  auto stub = v1::Admin::NewStub(channel_to(address));
+  grpc::ClientContext context;
+  if (!bearer.empty()) rpc::add_bearer_token(context, bearer);
+  context.set_deadline(std::chrono::system_clock::now() + 10s);
+  v1::GetSceneRequest request;
+  request.set_scene_id(scene);
+  return stub->GetScene(&context, request, info);
+}
+
+grpc::Status list_scenes(const std::string& address, const std::string& bearer, std::vector<std::string>* scenes) {
+  auto stub = v1::Admin::NewStub(channel_to(address));
+  grpc::ClientContext context;
+  if (!bearer.empty()) rpc::add_bearer_token(context, bearer);
+  context.set_deadline(std::chrono::system_clock::now() + 10s);
+  v1::ListScenesResponse response;
+  const grpc::Status status = stub->ListScenes(&context, v1::ListScenesRequest(), &response);
+  for (const auto& scene : response.scenes()) scenes->push_back(scene.scene_id());
+  return status;
+}
+
+TEST(GatewayAdmin, AdminTokensOnlyRoutedLikeTheirScene) {
+  std::vector<std::unique_ptr<TestBackend>> backends;
+  std::string list;
+  for (int i = 0; i < 3; ++i) {
+    backends.push_back(std::make_unique<TestBackend>(250));
+    list += (i ? "," : "") + backends.back()->address();
+  }
+  GatewayUnderTest gateway(GatewayUnderTest::options(list));
+  auto channel = channel_to(gateway.address());
+  const std::vector<std::string> scenes = {"alpha", "beta", "gamma", "delta", "epsilon", "zeta"};
+  for (const auto& scene : scenes) {  // sessions make the scenes known to their owners
+    Viewer viewer(channel, token(scene, Role::kExplore));
+    ASSERT_TRUE(viewer.join(scene).has_value());
+    EXPECT_TRUE(viewer.finish().ok());
+  }
+
+  v1::SceneInfo info;
+  grpc::Status status = get_scene(gateway.address(), token("beta", Role::kAdmin), "beta", &info);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  EXPECT_EQ(info.scene_id(), "beta");
+  EXPECT_EQ(info.tsdf_blocks(), 250u);
+  EXPECT_EQ(get_scene(gateway.address(), token("beta", Role::kExplore), "beta", &info).error_code(),
+            StatusCode::PERMISSION_DENIED);
+  EXPECT_EQ(get_scene(gateway.address(), token("alpha", Role::kAdmin), "beta", &info).error_code(),
+            StatusCode::PERMISSION_DENIED);
+  EXPECT_EQ(get_scene(gateway.address(), "", "beta", &info).error_code(), StatusCode::UNAUTHENTICATED);
+  EXPECT_EQ(get_scene(gateway.address(), token("*", Role::kAdmin), "unknown", &info).error_code(),
+            StatusCode::NOT_FOUND);
+
+  // ExportScene streams through, in order.
+  {
+    auto stub = v1::Admin::NewStub(channel);
+    grpc::ClientContext context;
+    rpc::add_bearer_token(context, token("*", Role::kAdmin));
+    v1::ExportSceneRequest request;
+    request.set_scene_id("gamma");
+    request.set_max_blocks_per_batch(64);
+    auto reader = stub->ExportScene(&context, request);
+    v1::BlockBatch batch;
+    std::string payload;
+    int batches = 0;
+    while (reader->Read(&batch)) {
+      payload += batch.payload();
+      ++batches;
+    }
+    ASSERT_TRUE(reader->Finish().ok());
+    EXPECT_EQ(batches, 4);
+    std::string expected;
+    for (uint64_t i = 0; i < 250; ++i) expected += block_bytes("gamma", i);
+    EXPECT_TRUE(payload == expected);
+  }
+
+  // ListScenes asks every replica; a scene's admin token sees only that scene.
+  std::vector<std::string> all;
+  status = list_scenes(gateway.address(), token("*", Role::kAdmin), &all);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  std::vector<std::string> sorted = scenes;
+  std::sort(sorted.begin(), sorted.end());
+  EXPECT_EQ(all, sorted);
+  std::vector<std::string> one;
+  ASSERT_TRUE(list_scenes(gateway.address(), token("delta", Role::kAdmin), &one).ok());
+  EXPECT_EQ(one, std::vector<std::string>{"delta"});
+  std::vector<std::string> none;
+  EXPECT_EQ(list_scenes(gateway.address(), token("*", Role::kExplore), &none).error_code(),
+            StatusCode::PERMISSION_DENIED);
+  EXPECT_EQ(list_scenes(gateway.address(), "garbage", &none).error_code(), StatusCode::UNAUTHENTICATED);
+  for (const auto& b : backends) EXPECT_EQ(b->stats.list_calls.load(), 2) << "every replica is asked";
+
+  // A backend that is down makes ListScenes fail rather than answer with a part.
+  backends[1]->stop();
+  EXPECT_EQ(list_scenes(gateway.address(), token("*", Role::kAdmin), &none).error_code(), StatusCode::UNAVAILABLE);
+}
+
+TEST(GatewayAdmin, OtherMethodsAreUnimplemented) {
+  TestBackend backend;
+  GatewayUnderTest gateway(GatewayUnderTest::options(backend.address()));
+  grpc::GenericStub stub(channel_to(gateway.address()));
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + 10s);
+  rpc::add_bearer_token(context, token("*", Role::kAdmin));
+  grpc::Slice slice(std::string("x"));
+  grpc::ByteBuffer request(&slice, 1), response;
+  std::mutex mutex;
+  std::condition_variable cv;
+  std::optional<grpc::Status> result;
+  stub.UnaryCall(&context, "/slamcast.v1.Ingest/Stream", grpc::StubOptions(), &request, &response,
+                 [&](grpc::Status status) {
+                   std::lock_guard lock(mutex);
+                   result = status;
+                   cv.notify_all();
+                 });
+  std::unique_lock lock(mutex);
+  cv.wait(lock, [&] { return result.has_value(); });
+  EXPECT_EQ(result->error_code(), StatusCode::UNIMPLEMENTED) << "Ingest is internal";
+  EXPECT_EQ(backend.stats.explore_streams.load(), 0);
+}
+
+// ---------------------------------------------------------------------------------------------
 // Drain, health, reflection
 
 TEST(GatewayServer, DrainEndsViewerStreamsAtOnce) {
@@ -583,6 +709,7 @@ TEST(GatewayServer, HealthFollowsTheBackends) {
   using grpc::health::v1::HealthCheckResponse;
   EXPECT_EQ(health(gateway.address(), ""), HealthCheckResponse::SERVING);
   EXPECT_EQ(health(gateway.address(), "slamcast.v1.Explore"), HealthCheckResponse::SERVING);
+  EXPECT_EQ(health(gateway.address(), "slamcast.v1.Admin"), HealthCheckResponse::SERVING);
   EXPECT_EQ(health(gateway.address(), "slamcast.v1.Capture"), HealthCheckResponse::NOT_SERVING);
   Camera camera(channel_to(gateway.address()), token("lab", Role::kCapture));
   camera.hello("lab");
@@ -591,6 +718,53 @@ TEST(GatewayServer, HealthFollowsTheBackends) {
   auto unresolved = GatewayUnderTest::options("dns:///no-such-replica.invalid:50052");
   GatewayUnderTest waiting(unresolved);
   EXPECT_EQ(health(waiting.address(), "slamcast.v1.Explore"), HealthCheckResponse::NOT_SERVING);
+}
+
+// Collects the raw answers of a generic call.
+class RawCall : public rpc::ClientBidiStream<grpc::ByteBuffer, grpc::ByteBuffer> {
+ public:
+  std::vector<std::string> answers;
+
+ protected:
+  void on_message(grpc::ByteBuffer& buffer) override {
+    std::vector<grpc::Slice> slices;
+    std::string bytes;
+    if (buffer.Dump(&slices).ok()) {
+      for (const auto& slice : slices) bytes.append(reinterpret_cast<const char*>(slice.begin()), slice.size());
+    }
+    answers.push_back(std::move(bytes));
+  }
+};
+
+// The reflection service lists the relayed services under their real names.
+TEST(GatewayServer, ReflectionListsTheServices) {
+  TestBackend backend;
+  GatewayUnderTest gateway(GatewayUnderTest::options(backend.address()));
+  const auto* pool = google::protobuf::DescriptorPool::generated_pool();
+  const auto* request_type = pool->FindMessageTypeByName("grpc.reflection.v1alpha.ServerReflectionRequest");
+  const auto* response_type = pool->FindMessageTypeByName("grpc.reflection.v1alpha.ServerReflectionResponse");
+  ASSERT_NE(request_type, nullptr);
+  ASSERT_NE(response_type, nullptr);
+  auto* factory = google::protobuf::MessageFactory::generated_factory();
+  std::unique_ptr<google::protobuf::Message> request(factory->GetPrototype(request_type)->New());
+  request->GetReflection()->SetString(request.get(), request_type->FindFieldByName("list_services"), "");
+  grpc::Slice slice(request->SerializeAsString());
+  grpc::GenericStub stub(channel_to(gateway.address()));
+  auto call = std::make_shared<RawCall>();
+  call->send(grpc::ByteBuffer(&slice, 1));
+  call->writes_done();
+  call->start([&](grpc::ClientContext* context, grpc::ClientBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* r) {
+    stub.PrepareBidiStreamingCall(context, "/grpc.reflection.v1alpha.ServerReflection/ServerReflectionInfo",
+                                  grpc::StubOptions(), r);
+  });
+  ASSERT_TRUE(call->wait().ok());
+  ASSERT_EQ(call->answers.size(), 1u);
+  std::unique_ptr<google::protobuf::Message> response(factory->GetPrototype(response_type)->New());
+  ASSERT_TRUE(response->ParseFromString(call->answers[0]));
+  const std::string text = response->DebugString();
+  EXPECT_NE(text.find("slamcast.v1.Explore"), std::string::npos) << text;
+  EXPECT_NE(text.find("slamcast.v1.Capture"), std::string::npos) << text;
+  EXPECT_NE(text.find("grpc.health.v1.Health"), std::string::npos) << text;
 }
 
 TEST(GatewayServer, TlsForClients) {

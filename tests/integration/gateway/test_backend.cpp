@@ -212,10 +212,89 @@ class TestBackend::CaptureService : public v1::Capture::CallbackService {
   TestBackend* backend_;
 };
 
+class TestBackend::AdminService : public v1::Admin::CallbackService {
+ public:
+  explicit AdminService(TestBackend* backend) : backend_(backend) {}
+
+  grpc::ServerUnaryReactor* ListScenes(grpc::CallbackServerContext* context, const v1::ListScenesRequest*,
+                                       v1::ListScenesResponse* response) override {
+    record_call(backend_->stats, context);
+    ++backend_->stats.list_calls;
+    for (const std::string& scene : backend_->scenes()) response->add_scenes()->set_scene_id(scene);
+    auto* reactor = context->DefaultReactor();
+    reactor->Finish(grpc::Status::OK);
+    return reactor;
+  }
+
+  grpc::ServerUnaryReactor* GetScene(grpc::CallbackServerContext* context, const v1::GetSceneRequest* request,
+                                     v1::SceneInfo* response) override {
+    record_call(backend_->stats, context);
+    auto* reactor = context->DefaultReactor();
+    if (!known(request->scene_id())) {
+      reactor->Finish(grpc::Status(grpc::StatusCode::NOT_FOUND, "unknown scene '" + request->scene_id() + "'"));
+      return reactor;
+    }
+    response->set_scene_id(request->scene_id());
+    response->set_tsdf_blocks(backend_->model_blocks);
+    reactor->Finish(grpc::Status::OK);
+    return reactor;
+  }
+
+  grpc::ServerWriteReactor<v1::BlockBatch>* ExportScene(grpc::CallbackServerContext* context,
+                                                        const v1::ExportSceneRequest* request) override {
+    record_call(backend_->stats, context);
+    // Writes the batches one after the other.
+    class Export : public grpc::ServerWriteReactor<v1::BlockBatch> {
+     public:
+      Export(std::string scene, uint64_t blocks, uint32_t per_batch, bool known)
+          : scene_(std::move(scene)), blocks_(blocks), per_batch_(per_batch == 0 ? 100 : per_batch) {
+        if (!known) {
+          Finish(grpc::Status(grpc::StatusCode::NOT_FOUND, "unknown scene '" + scene_ + "'"));
+          return;
+        }
+        next();
+      }
+      void OnWriteDone(bool ok) override {
+        if (!ok) return Finish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed"));
+        next();
+      }
+      void OnDone() override { delete this; }
+
+     private:
+      void next() {
+        if (sent_ == blocks_) return Finish(grpc::Status::OK);
+        const uint64_t n = std::min<uint64_t>(per_batch_, blocks_ - sent_);
+        batch_.Clear();
+        std::string payload;
+        for (uint64_t i = 0; i < n; ++i) payload += block_bytes(scene_, sent_ + i);
+        batch_.set_payload(std::move(payload));
+        batch_.set_block_count(static_cast<uint32_t>(n));
+        sent_ += n;
+        StartWrite(&batch_);
+      }
+      std::string scene_;
+      uint64_t blocks_;
+      uint32_t per_batch_;
+      uint64_t sent_ = 0;
+      v1::BlockBatch batch_;
+    };
+    return new Export(request->scene_id(), backend_->model_blocks, request->max_blocks_per_batch(),
+                      known(request->scene_id()));
+  }
+
+ private:
+  bool known(const std::string& scene) {
+    const auto scenes = backend_->scenes();
+    return std::find(scenes.begin(), scenes.end(), scene) != scenes.end();
+  }
+  TestBackend* backend_;
+};
+
 TestBackend::TestBackend(uint64_t blocks, int port)
     : model_blocks(blocks),
       explore_(std::make_unique<ExploreService>(this)),
-      capture_(std::make_unique<CaptureService>(this)) {
+      capture_(std::make_unique<CaptureService>(this)),
+      admin_(std::make_unique<AdminService>(this)) {
   rpc::ServerOptions options;
   options.listen = "127.0.0.1:" + std::to_string(port);
   options.announce = false;
@@ -223,6 +302,7 @@ TestBackend::TestBackend(uint64_t blocks, int port)
   server_ = std::make_unique<rpc::ServerRunner>(options);
   server_->add_service(explore_.get(), v1::Explore::service_full_name());
   server_->add_service(capture_.get(), v1::Capture::service_full_name());
+  server_->add_service(admin_.get(), v1::Admin::service_full_name());
   server_->add_drain_hook([this] {
     const grpc::Status status(grpc::StatusCode::UNAVAILABLE, "test backend shutting down");
     explore_->streams.finish_all(status);
@@ -251,6 +331,13 @@ std::shared_ptr<TestBackend::Session> TestBackend::session(const std::string& sc
   session->scene = scene;
   sessions_[id] = session;
   return session;
+}
+
+std::vector<std::string> TestBackend::scenes() {
+  std::lock_guard lock(sessions_mutex_);
+  std::set<std::string> scenes;
+  for (const auto& [id, session] : sessions_) scenes.insert(session->scene);
+  return {scenes.begin(), scenes.end()};
 }
 
 }  // namespace slamcast::test

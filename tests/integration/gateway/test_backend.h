@@ -11,12 +11,16 @@
 //   client_name "fail"         -> FAILED_PRECONDITION "scripted failure"
 //   client_name "flood:BYTES"  -> after the Welcome, batches of BYTES payload are pushed as
 //                                 fast as flow control lets them (request_id 1, 2, ...)
+// Admin: ListScenes lists the scenes of this backend's sessions; GetScene answers for them
+// (NOT_FOUND otherwise) with tsdf_blocks = model_blocks; ExportScene streams the scene's blocks
+// in batches of max_blocks_per_batch (payload: their block_bytes()).
 // Capture: hello -> CaptureAccepted, each frame -> FrameAck (FUSED), EndOfCapture ->
 // CaptureComplete and OK. Scene "busy" -> ALREADY_EXISTS; device_name "stall" -> the backend
 // stops reading after the hello (a backend that does not keep up).
 
 #include <atomic>
 #include <map>
+#include <set>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -24,6 +28,7 @@
 
 #include "slamcast/rpc/server.h"
 #include "slamcast/rpc/stream.h"
+#include "slamcast/v1/admin.grpc.pb.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 #include "slamcast/v1/explore.grpc.pb.h"
 
@@ -40,6 +45,7 @@ struct BackendStats {
   std::atomic<int> done{0};
   std::atomic<int> messages{0};  // client messages after the hello, both services
   std::atomic<size_t> flood_bytes{0};
+  std::atomic<int> list_calls{0};  // Admin.ListScenes
 
   std::mutex mutex;
   std::vector<std::string> scenes;          // of every hello, in order
@@ -70,12 +76,16 @@ class TestBackend {
   // The session `id` names when it exists for `scene` (resumed = true), else a new one whose id
   // is stored into `id`.
   std::shared_ptr<Session> session(const std::string& scene, std::string& id, bool& resumed);
+  // The scenes of the sessions, sorted.
+  std::vector<std::string> scenes();
 
  private:
   class ExploreService;
   class CaptureService;
+  class AdminService;
   std::unique_ptr<ExploreService> explore_;
   std::unique_ptr<CaptureService> capture_;
+  std::unique_ptr<AdminService> admin_;
   std::unique_ptr<rpc::ServerRunner> server_;
   std::string address_;
   std::mutex sessions_mutex_;

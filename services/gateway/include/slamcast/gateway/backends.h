@@ -17,6 +17,7 @@
 #include <string>
 #include <string_view>
 #include <thread>
+#include <vector>
 
 #include <grpcpp/channel.h>
 
@@ -37,6 +38,8 @@ class Backends {
 
   // The replica that owns `scene`; throws Error(kUnavailable) when there is none.
   std::string owner(std::string_view scene) const;
+  // Every replica known now; throws Error(kUnavailable) when there is none.
+  std::vector<std::string> replicas() const;
   // A channel to one replica, leased for one stream (ConnectionPool::lease).
   std::shared_ptr<grpc::Channel> channel(const std::string& address);
   // Whether some replica is known now.
@@ -45,6 +48,8 @@ class Backends {
   void on_availability(std::function<void(bool)> callback);
 
  private:
+  // The current directory; throws Error(kUnavailable) when there is none.
+  std::shared_ptr<rpc::BackendDirectory> directory() const;
   void adopt(std::unique_ptr<rpc::BackendDirectory> directory);
   void retry_loop();
 

@@ -1,8 +1,9 @@
 #pragma once
-// The stateless public gateway: serves slamcast.v1.Explore and slamcast.v1.Capture, checks each
-// stream's bearer token (scene, role, expiry), routes the stream by the scene id of its hello to
-// the replica that owns the scene (consistent hashing, rpc::HashRing) and relays it there as raw
-// bytes with backpressure in both directions.
+// The stateless public gateway: serves slamcast.v1.Explore and slamcast.v1.Capture (and
+// slamcast.v1.Admin for admin tokens, see src/admin.h), checks each stream's bearer token
+// (scene, role, expiry), routes the stream by the scene id of its hello to the replica that owns
+// the scene (consistent hashing, rpc::HashRing) and relays it there as raw bytes with
+// backpressure in both directions.
 //
 // Per stream:
 //  * the token is checked when the call starts (missing, malformed, forged, expired:
