@@ -12,6 +12,18 @@ elseif(NOT SLAMCAST_SANITIZER STREQUAL "")
   message(FATAL_ERROR "unknown SLAMCAST_SANITIZER '${SLAMCAST_SANITIZER}'")
 endif()
 
+# Fuzzing builds (preset fuzz): coverage instrumentation plus ASan/UBSan for all host code, so
+# the libFuzzer targets in tests/fuzz see into the libraries.
+if(SLAMCAST_BUILD_FUZZERS)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "SLAMCAST_BUILD_FUZZERS needs clang (use the fuzz preset)")
+  endif()
+  add_compile_options($<$<COMPILE_LANGUAGE:C,CXX>:-fsanitize=fuzzer-no-link,address,undefined>
+                      $<$<COMPILE_LANGUAGE:C,CXX>:-fno-sanitize-recover=undefined>
+                      $<$<COMPILE_LANGUAGE:C,CXX>:-fno-omit-frame-pointer>)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 # slamcast_library(<name> SOURCES ... [CUDA_SOURCES ...] [DEPS ...] [PRIVATE_DEPS ...])
 # Defines target slamcast_<name> with alias slamcast::<name>. Public headers live
 # in libs/<name>/include and never need nvcc; CUDA sources are compiled only when

@@ -55,16 +55,22 @@ double thread_seconds() {
 }
 
 // Runs fn repeatedly for at least min_seconds of thread CPU time and returns seconds per run.
+// Seconds per run of fn: the best of five rounds of at least min_seconds / 5 of thread CPU
+// time each, so that other load on the machine (caches, shared cores) skews it less.
 template <class F>
 double time_per_run(F&& fn, double min_seconds = 0.5) {
   fn();  // warm up
-  int runs = 0;
-  const double start = thread_seconds();
-  do {
-    fn();
-    ++runs;
-  } while (thread_seconds() - start < min_seconds);
-  return (thread_seconds() - start) / runs;
+  double best = 1e30;
+  for (int round = 0; round < 5; ++round) {
+    int runs = 0;
+    const double start = thread_seconds();
+    do {
+      fn();
+      ++runs;
+    } while (thread_seconds() - start < min_seconds / 5);
+    best = std::min(best, (thread_seconds() - start) / runs);
+  }
+  return best;
 }
 
 template <class T>

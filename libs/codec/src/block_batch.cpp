@@ -142,11 +142,16 @@ void put_header(std::vector<uint8_t>& out, CodecId codec, BatchLayout layout, si
 }
 
 // Keys in increasing order as coordinate deltas to the previous key.
+// A key in the same x row as the previous one is one varint, zigzag(dx) << 1; any other key is
+// zigzag(dx) << 1 | 1 followed by zigzag(dy) and zigzag(dz).
 void put_key(std::vector<uint8_t>& out, BlockCoord& prev, BlockKey key) {
   const BlockCoord c = key.coord();
-  put_varint(out, detail::zigzag(c.x - prev.x));
-  put_varint(out, detail::zigzag(c.y - prev.y));
-  put_varint(out, detail::zigzag(c.z - prev.z));
+  const bool same_row = c.y == prev.y && c.z == prev.z;
+  put_varint(out, detail::zigzag(c.x - prev.x) << 1 | (same_row ? 0u : 1u));
+  if (!same_row) {
+    put_varint(out, detail::zigzag(c.y - prev.y));
+    put_varint(out, detail::zigzag(c.z - prev.z));
+  }
   prev = c;
 }
 
@@ -156,8 +161,13 @@ std::vector<BlockKey> read_keys(std::span<const uint8_t> section, uint32_t count
   keys.reserve(count);
   int64_t prev[3] = {0, 0, 0};
   for (uint32_t i = 0; i < count; ++i) {
-    for (int64_t& p : prev) {
-      p += detail::unzigzag(r.varint());
+    const uint32_t first = r.varint();
+    prev[0] += detail::unzigzag(first >> 1);
+    if ((first & 1) != 0) {
+      prev[1] += detail::unzigzag(r.varint());
+      prev[2] += detail::unzigzag(r.varint());
+    }
+    for (int64_t p : prev) {
       if (p < BlockKey::kMinCoord || p > BlockKey::kMaxCoord) r.fail("block coordinate out of range");
     }
     const BlockKey k(static_cast<int32_t>(prev[0]), static_cast<int32_t>(prev[1]), static_cast<int32_t>(prev[2]));
@@ -213,7 +223,23 @@ std::vector<uint8_t> encode_batch(CodecId codec, std::span<const BlockKey> keys,
 
   std::vector<uint8_t> raw;
   raw.reserve(order.size() * sizeof(Block));
-  for (uint32_t i : order) append_codec_bytes(codec, blocks[i], raw);
+  if constexpr (std::is_same_v<Block, TsdfBlock>) {
+    if (codec == CodecId::kTsdfShuffleZstd) {
+      // Whole batches shuffle across blocks: plane b holds byte b of every voxel of the batch.
+      raw.resize(order.size() * sizeof(TsdfBlock));
+      const size_t voxels = order.size() * kBlockVoxels;
+      for (size_t j = 0; j < order.size(); ++j) {
+        const auto* v = reinterpret_cast<const uint8_t*>(blocks[order[j]].voxels.data());
+        for (size_t b = 0; b < kTsdfVoxelBytes; ++b) {
+          uint8_t* plane = raw.data() + b * voxels + j * kBlockVoxels;
+          for (size_t i = 0; i < kBlockVoxels; ++i) plane[i] = v[i * kTsdfVoxelBytes + b];
+        }
+      }
+    }
+  }
+  if (raw.empty()) {
+    for (uint32_t i : order) append_codec_bytes(codec, blocks[i], raw);
+  }
   std::vector<uint8_t> out(kBatchHeaderBytes);
   BlockCoord prev{};
   for (BlockKey k : sorted) put_key(out, prev, k);
@@ -240,6 +266,19 @@ void decode_batch(std::span<const uint8_t> batch, const DecodeLimits& limits, Vo
     const size_t raw_bytes = raw_block_bytes(h.codec);
     std::vector<uint8_t> raw(raw_bytes * h.block_count);
     zstd_exact(body, raw.data(), raw.size(), "block batch");
+    if constexpr (std::is_same_v<Block, TsdfBlock>) {
+      if (h.codec == CodecId::kTsdfShuffleZstd) {
+        const size_t voxels = size_t{h.block_count} * kBlockVoxels;
+        for (uint32_t j = 0; j < h.block_count; ++j) {
+          auto* v = reinterpret_cast<uint8_t*>(blocks[j].voxels.data());
+          for (size_t b = 0; b < kTsdfVoxelBytes; ++b) {
+            const uint8_t* plane = raw.data() + b * voxels + size_t{j} * kBlockVoxels;
+            for (size_t i = 0; i < kBlockVoxels; ++i) v[i * kTsdfVoxelBytes + b] = plane[i];
+          }
+        }
+        return;
+      }
+    }
     for (uint32_t i = 0; i < h.block_count; ++i) from_codec_bytes(h.codec, raw.data() + i * raw_bytes, blocks[i]);
     return;
   }
@@ -315,8 +354,8 @@ BatchHeader read_batch_header(std::span<const uint8_t> batch, const DecodeLimits
   if (uint64_t{kBatchHeaderBytes} + h.key_bytes + h.body_bytes != batch.size()) {
     r.fail("section sizes disagree with the batch size");
   }
-  // Each key takes 3 to 15 bytes; each per-block entry at least a length byte.
-  if (h.key_bytes < 3ull * h.block_count || h.key_bytes > 15ull * h.block_count) r.fail("key section size impossible");
+  // Each key takes 1 to 15 bytes; each per-block entry at least a length byte.
+  if (h.key_bytes < h.block_count || h.key_bytes > 15ull * h.block_count) r.fail("key section size impossible");
   if (h.block_count == 0 && h.body_bytes != 0) r.fail("body without blocks");
   if (h.layout == BatchLayout::kPerBlock && h.body_bytes < h.block_count) r.fail("body too short for its blocks");
   return h;

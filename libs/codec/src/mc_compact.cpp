@@ -66,17 +66,15 @@ int magnitude_class(int m) {
   return 2 * k + ((v >> (k - 1)) & 1);
 }
 
-int size_bucket(int r) {
-  const int a = r < 0 ? -r : r;
-  return a == 0 ? 0 : a <= 2 ? 1 : a <= 5 ? 2 : 3;
+// Residual size buckets: 0 | 1-2 | 3-5 | 6 and more.
+SLAMCAST_FORCEINLINE int size_bucket(int r) {
+  const unsigned a = static_cast<unsigned>(r < 0 ? -r : r);
+  return (a >= 1) + (a >= 3) + (a >= 6);
 }
 
-int spread_bucket(int spread) {
-  if (spread == 0) return 0;
-  if (spread <= 2) return 1;
-  if (spread <= 5) return 2;
-  if (spread <= 11) return 3;
-  return 4;
+// Spread of the neighbours' luma: 0 | 1-2 | 3-5 | 6-11 | 12 and more.
+SLAMCAST_FORCEINLINE int spread_bucket(int spread) {
+  return (spread >= 1) + (spread >= 3) + (spread >= 6) + (spread >= 12);
 }
 
 #include "compact_priors.inc"  // kCompactPriorSlots, kCompactPriors, kCompactColourTables, kCompactColourFreqs
@@ -98,9 +96,12 @@ struct SymbolTable {
     }
   }
 
+  // Symbols with a probability above 1/512 own whole slices, so one step usually suffices;
+  // cdf[kSymbols] = kSymbolTotal ends every scan.
   int find(uint32_t v) const {
     int s = first[v >> kLookupShift];
-    while (s + 1 < kSymbols && cdf[s + 1] <= v) ++s;
+    s += cdf[s + 1] <= v;
+    while (cdf[s + 1] <= v) ++s;
     return s;
   }
 };
@@ -122,6 +123,17 @@ std::array<uint16_t, kSymbols> generic_freqs() {
   return f;
 }
 
+// Whether colour table t of the shipped priors exists and sums to the coder's total.
+bool trained_table_valid(int t) {
+  if (t >= kCompactColourTables) return false;
+  uint32_t sum = 0;
+  for (int s = 0; s < kSymbols; ++s) {
+    if (kCompactColourFreqs[t * kSymbols + s] == 0) return false;
+    sum += kCompactColourFreqs[t * kSymbols + s];
+  }
+  return sum == kSymbolTotal;
+}
+
 struct Model {
   std::array<uint16_t, kSlotCount> p;
   std::array<SymbolTable, kTables> tables;
@@ -129,7 +141,7 @@ struct Model {
     for (int i = 0; i < kSlotCount; ++i) p[i] = i < kCompactPriorSlots ? kCompactPriors[i] : kProbHalf;
     const auto generic = generic_freqs();
     for (int t = 0; t < kTables; ++t) {
-      tables[t].set(t < kCompactColourTables ? &kCompactColourFreqs[t * kSymbols] : generic.data());
+      tables[t].set(trained_table_valid(t) ? &kCompactColourFreqs[t * kSymbols] : generic.data());
     }
   }
 };
@@ -144,10 +156,6 @@ const Model& model() {
 // need no bounds checks); corners in the 9x9x9 lattice.
 constexpr int kPad = 10;
 constexpr int padded(int x, int y, int z) { return (x + 1) + kPad * (y + 1) + kPad * kPad * (z + 1); }
-constexpr int lattice(int x, int y, int z) { return x + 9 * y + 81 * z; }
-
-constexpr int kCornerLattice[8] = {lattice(0, 0, 0), lattice(1, 0, 0), lattice(1, 1, 0), lattice(0, 1, 0),
-                                   lattice(0, 0, 1), lattice(1, 0, 1), lattice(1, 1, 1), lattice(0, 1, 1)};
 // The corners that share a cube edge with corner i (differ along x, y, z).
 constexpr int kCornerNeighbours[8][3] = {{1, 3, 4}, {0, 2, 5}, {3, 1, 6}, {2, 0, 7},
                                          {5, 7, 0}, {4, 6, 1}, {7, 5, 2}, {6, 4, 3}};
@@ -159,11 +167,39 @@ constexpr int kCornerOffsetXYZ[8][3] = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 
 constexpr int kCornerRow[8] = {0, 0, 1, 1, 2, 2, 3, 3};
 
 // The eight corner bits of cube x from the four corner rows (dy + 2 * dz), in case bit order.
+// Rows may carry a second lattice in bits 16-24 (inside signs beside known flags); its mask
+// comes out in bits 16-23.
 SLAMCAST_FORCEINLINE unsigned cube_corners(const uint32_t rows[4], int x) {
-  const unsigned r00 = rows[0] >> x, r10 = rows[1] >> x, r01 = rows[2] >> x, r11 = rows[3] >> x;
-  return (r00 & 1) | (r00 & 2) | ((r10 & 2) << 1) | ((r10 & 1) << 3) | ((r01 & 1) << 4) | ((r01 & 2) << 4) |
-         ((r11 & 2) << 5) | ((r11 & 1) << 7);
+  constexpr uint32_t k1 = 0x00010001u, k2 = 0x00020002u;
+  const uint32_t r00 = rows[0] >> x, r10 = rows[1] >> x, r01 = rows[2] >> x, r11 = rows[3] >> x;
+  return (r00 & (k1 | k2)) | ((r10 & k2) << 1) | ((r10 & k1) << 3) | ((r01 & k1) << 4) | ((r01 & k2) << 4) |
+         ((r11 & k2) << 5) | ((r11 & k1) << 7);
 }
+
+// Corner contexts: the states (unknown, outside, inside) of corner i's three cube-edge
+// neighbours as 0..26, looked up from their known and inside bits.
+struct CornerContexts {
+  uint8_t pack[8][256];  // [i][mask]: the mask bits of i's neighbours n0, n1, n2 as bits 0-2
+  uint8_t context[64];   // [known bits | inside bits << 3]
+  CornerContexts() {
+    for (int i = 0; i < 8; ++i) {
+      for (int m = 0; m < 256; ++m) {
+        int v = 0;
+        for (int k = 0; k < 3; ++k) v |= ((m >> kCornerNeighbours[i][k]) & 1) << k;
+        pack[i][m] = static_cast<uint8_t>(v);
+      }
+    }
+    for (int v = 0; v < 64; ++v) {
+      int ctx = 0;
+      for (int k = 2; k >= 0; --k) {
+        const int known = (v >> k) & 1, inside = (v >> (3 + k)) & 1;
+        ctx = 3 * ctx + known * (1 + inside);
+      }
+      context[v] = static_cast<uint8_t>(ctx);
+    }
+  }
+};
+const CornerContexts kCornerContextTable{};
 
 // Causal neighbours of a voxel (already coded in scan order), by distance.
 constexpr int kFaceNeighbours[3] = {-1, -kPad, -kPad * kPad};
@@ -182,7 +218,6 @@ struct Truth {
   uint8_t cell[64];
   uint8_t occupied[kBlockVoxels];
   uint8_t mc_case[kBlockVoxels];
-  uint8_t corner_inside[729];
   uint8_t implied;
   int16_t luma[kBlockVoxels], co[kBlockVoxels], cg[kBlockVoxels];  // chroma offset by 256
 };
@@ -191,9 +226,8 @@ struct Truth {
 struct State {
   uint8_t cell[64];
   uint8_t occupied[kPad * kPad * kPad];
-  // Corner lattice as bit rows along x: [z][y] bit x, known and inside.
-  uint16_t corner_known[9][9];
-  uint16_t corner_inside[9][9];
+  // Corner lattice as bit rows along x: [z][y] bit x known, bit 16 + x inside.
+  uint32_t corners[9][9];
   int16_t luma[kPad * kPad * kPad], co[kPad * kPad * kPad], cg[kPad * kPad * kPad];
   struct Surface {
     uint16_t voxel;
@@ -205,18 +239,30 @@ struct State {
 
   void reset() {
     std::memset(occupied, 0, sizeof(occupied));
-    std::memset(corner_known, 0, sizeof(corner_known));
-    std::memset(corner_inside, 0, sizeof(corner_inside));
+    std::memset(corners, 0, sizeof(corners));
   }
 };
+
+// Sets the corners of cube x in the four corner rows: the inverse of cube_corners, for masks
+// in bits 0-7 and 16-23.
+SLAMCAST_FORCEINLINE void set_cube_corners(uint32_t* const rows[4], int x, unsigned mask) {
+  constexpr uint32_t k1 = 0x00010001u, k2 = 0x00020002u;
+  *rows[0] |= (mask & (k1 | k2)) << x;
+  *rows[1] |= (((mask >> 3) & k1) | ((mask >> 1) & k2)) << x;
+  *rows[2] |= (((mask >> 4) & k1) | ((mask >> 4) & k2)) << x;
+  *rows[3] |= (((mask >> 7) & k1) | ((mask >> 5) & k2)) << x;
+}
 
 // Returns false when the block breaks the MC block conventions or its cases disagree on a
 // shared corner (then it is stored verbatim).
 bool analyse(const McBlock& block, Truth& t) {
   std::memset(t.cell, 0, sizeof(t.cell));
-  std::memset(t.corner_inside, 0xFF, sizeof(t.corner_inside));
+  // Corners of surface cubes: [z][y] bit x known, bit 16 + x inside.
+  uint32_t rows[9][9] = {};
+  uint8_t occupied_rows[8][8] = {};
   for (int z = 0; z < kBlockSide; ++z) {
     for (int y = 0; y < kBlockSide; ++y) {
+      uint32_t* const r[4] = {&rows[z][y], &rows[z][y + 1], &rows[z + 1][y], &rows[z + 1][y + 1]};
       for (int x = 0; x < kBlockSide; ++x) {
         const int v = voxel_index(x, y, z);
         const McVoxel& m = block.voxels[v];
@@ -227,17 +273,12 @@ bool analyse(const McBlock& block, Truth& t) {
           continue;
         }
         if (m.mc_case == 255) return false;
+        occupied_rows[z][y] |= static_cast<uint8_t>(1u << x);
         t.cell[(x >> 1) + 4 * (y >> 1) + 16 * (z >> 1)] = 1;
-        const int base = lattice(x, y, z);
-        for (int i = 0; i < 8; ++i) {
-          const uint8_t inside = (m.mc_case >> i) & 1;
-          uint8_t& known = t.corner_inside[base + kCornerLattice[i]];
-          if (known == 0xFF) {
-            known = inside;
-          } else if (known != inside) {
-            return false;
-          }
-        }
+        const uint32_t current[4] = {*r[0], *r[1], *r[2], *r[3]};
+        const unsigned both = cube_corners(current, x);
+        if ((((both >> 16) ^ m.mc_case) & both & 0xFFu) != 0) return false;
+        set_cube_corners(r, x, 0xFFu | static_cast<unsigned>(m.mc_case) << 16);
         // YCoCg-R, lossless on integers.
         const int co = m.r - m.b;
         const int tmp = m.b + (co >> 1);
@@ -250,19 +291,19 @@ bool analyse(const McBlock& block, Truth& t) {
   }
   // Implied occupancy holds when no empty cube has disagreeing corners of surface cubes.
   t.implied = 1;
-  for (int z = 0; z < kBlockSide && t.implied != 0; ++z) {
+  for (int z = 0; z < kBlockSide; ++z) {
     for (int y = 0; y < kBlockSide; ++y) {
-      for (int x = 0; x < kBlockSide; ++x) {
-        if (t.occupied[voxel_index(x, y, z)] != 0) continue;
-        const int base = lattice(x, y, z);
-        bool in = false, out = false;
-        for (int i = 0; i < 8; ++i) {
-          const uint8_t c = t.corner_inside[base + kCornerLattice[i]];
-          in |= c == 1;
-          out |= c == 0;
+      // Bit x: some corner of cube x is a known inside (outside) corner. Bit-parallel over x.
+      uint32_t any_in = 0, any_out = 0;
+      for (int dz = 0; dz < 2; ++dz) {
+        for (int dy = 0; dy < 2; ++dy) {
+          const uint32_t in = rows[z + dz][y + dy] >> 16;
+          const uint32_t out = rows[z + dz][y + dy] & 0x1FFu & ~in;
+          any_in |= in | (in >> 1);
+          any_out |= out | (out >> 1);
         }
-        if (in && out) t.implied = 0;
       }
+      if ((any_in & any_out & ~uint32_t{occupied_rows[z][y]} & 0xFFu) != 0) t.implied = 0;
     }
   }
   return true;
@@ -273,9 +314,9 @@ bool analyse(const McBlock& block, Truth& t) {
 struct Encoder {
   static constexpr bool kEncoding = true;
   detail::RangeEncoder rc;
-  int bit(uint16_t& p, int b) {
-    rc.encode(p, b);
-    return b;
+  int bit(uint16_t& p, int v) {
+    rc.encode(p, v);
+    return v;
   }
   int symbol(const SymbolTable& t, int, int s) {
     rc.encode_symbol(t.cdf.data(), s, s == kSymbols - 1);
@@ -335,97 +376,10 @@ SLAMCAST_FORCEINLINE int code_residual(C& c, const Model& m, int table, int r) {
   return (s & 1) != 0 ? magnitude : -magnitude;
 }
 
+// The colour of one surface voxel, predicted from its causal neighbours (earlier in scan order).
 template <class C>
-void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
-  // Cells of 2x2x2 voxels; a non-empty block has at least one.
-  int cells = 0;
-  for (int ci = 0; ci < 64; ++ci) {
-    const int cx = ci & 3, cy = (ci >> 2) & 3, cz = ci >> 4;
-    int bit = 1;
-    if (ci != 63 || cells != 0) {
-      const int ctx = (cx > 0 ? s.cell[ci - 1] : 0) | (cy > 0 ? s.cell[ci - 4] : 0) << 1 |
-                      (cz > 0 ? s.cell[ci - 16] : 0) << 2;
-      bit = c.bit(p[kSlotCells + ctx], t != nullptr ? t->cell[ci] : 0);
-    }
-    s.cell[ci] = static_cast<uint8_t>(bit);
-    cells += bit;
-  }
-
-  // With the implied flag set, a cube whose known corners disagree is occupied (no cube of the
-  // block lacks a case for want of an observed corner), and costs no decision.
-  const int implied = c.bit(p[kSlotImplied], t != nullptr ? t->implied : 0);
-
-  // Voxels of occupied cells, in scan order, and the corner signs they fix.
-  uint8_t cell_count[64] = {};
-  s.surface_count = 0;
-  for (int z = 0; z < kBlockSide; ++z) {
-    for (int y = 0; y < kBlockSide; ++y) {
-      const int row_cells = 4 * (y >> 1) + 16 * (z >> 1);
-      unsigned xs = 0;  // x positions whose cell is occupied
-      for (int cx = 0; cx < 4; ++cx) xs |= s.cell[row_cells + cx] * (3u << (2 * cx));
-      if (xs == 0) continue;
-      // The four corner rows that the cubes of this voxel row touch, by kCornerRow.
-      uint32_t known[4] = {s.corner_known[z][y], s.corner_known[z][y + 1], s.corner_known[z + 1][y],
-                           s.corner_known[z + 1][y + 1]};
-      uint32_t inside[4] = {s.corner_inside[z][y], s.corner_inside[z][y + 1], s.corner_inside[z + 1][y],
-                            s.corner_inside[z + 1][y + 1]};
-      for (; xs != 0; xs &= xs - 1) {
-        const int x = __builtin_ctz(xs);
-        const int ci = row_cells + (x >> 1);
-        const int pv = padded(x, y, z);
-        unsigned known_mask = cube_corners(known, x);
-        unsigned inside_mask = cube_corners(inside, x);
-        const int corner_state = known_mask == 0 ? 0 : (inside_mask == 0 || inside_mask == known_mask) ? 1 : 2;
-        int occupied = 1;
-        if (((x & y & z & 1) == 0 || cell_count[ci] != 0) && !(implied != 0 && corner_state == 2)) {
-          const int faces = s.occupied[pv - 1] + s.occupied[pv - kPad] + s.occupied[pv - kPad * kPad];
-          const int ctx = corner_state + 3 * (faces + 4 * (cell_count[ci] != 0));
-          occupied = c.bit(p[kSlotOccupancy + ctx], t != nullptr ? t->occupied[voxel_index(x, y, z)] : 0);
-        }
-        s.occupied[pv] = static_cast<uint8_t>(occupied);
-        if (occupied == 0) continue;
-        ++cell_count[ci];
-        unsigned truth_case = 0;
-        if constexpr (C::kEncoding) truth_case = t->mc_case[voxel_index(x, y, z)];
-        for (unsigned unknown = ~known_mask & 0xFFu; unknown != 0; unknown &= unknown - 1) {
-          const int i = __builtin_ctz(unknown);
-          int bit;
-          if ((unknown & (unknown - 1)) == 0 && (inside_mask == 0 || inside_mask == known_mask)) {
-            bit = inside_mask == 0 ? 1 : 0;  // the last corner: the case must be neither 0 nor 255
-          } else {
-            auto state = [&](int j) {
-              return static_cast<int>((known_mask >> j) & 1) * (1 + static_cast<int>((inside_mask >> j) & 1));
-            };
-            const int ctx = state(kCornerNeighbours[i][0]) + 3 * state(kCornerNeighbours[i][1]) +
-                            9 * state(kCornerNeighbours[i][2]);
-            bit = c.bit(p[kSlotCorners + ctx], static_cast<int>((truth_case >> i) & 1));
-          }
-          const uint32_t xbit = 1u << (x + kCornerOffsetXYZ[i][0]);
-          known[kCornerRow[i]] |= xbit;
-          inside[kCornerRow[i]] |= xbit * static_cast<uint32_t>(bit);
-          known_mask |= 1u << i;
-          inside_mask |= static_cast<unsigned>(bit) << i;
-        }
-        s.surface[s.surface_count++] = {static_cast<uint16_t>(voxel_index(x, y, z)), static_cast<uint16_t>(pv),
-                                        static_cast<uint8_t>(inside_mask)};
-      }
-      s.corner_known[z][y] = static_cast<uint16_t>(known[0]);
-      s.corner_known[z][y + 1] = static_cast<uint16_t>(known[1]);
-      s.corner_known[z + 1][y] = static_cast<uint16_t>(known[2]);
-      s.corner_known[z + 1][y + 1] = static_cast<uint16_t>(known[3]);
-      s.corner_inside[z][y] = static_cast<uint16_t>(inside[0]);
-      s.corner_inside[z][y + 1] = static_cast<uint16_t>(inside[1]);
-      s.corner_inside[z + 1][y] = static_cast<uint16_t>(inside[2]);
-      s.corner_inside[z + 1][y + 1] = static_cast<uint16_t>(inside[3]);
-    }
-  }
-
-  // Colours of the surface voxels, predicted from their causal neighbours.
-  int prev_luma = 128, prev_co = 256, prev_cg = 256;
-  bool have_prev = false;
-  for (int k = 0; k < s.surface_count; ++k) {
-    const int v = s.surface[k].voxel;
-    const int pv = s.surface[k].padded;
+SLAMCAST_FORCEINLINE void code_colour(C& c, const Model& m, State& s, const Truth* t, int v, int pv, int& prev_luma,
+                                      int& prev_co, int& prev_cg, bool& have_prev) {
     // Branch-free sums over the neighbour sets (colours of empty voxels are multiplied by 0).
     int n = 0, sum_l = 0, sum_co = 0, sum_cg = 0, lo = 255, hi = 0;
     auto gather = [&](const int* offsets, int count) {
@@ -474,14 +428,101 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
     prev_co = s.co[pv];
     prev_cg = s.cg[pv];
     have_prev = true;
+}
+
+template <class C>
+void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
+  // Cells of 2x2x2 voxels; a non-empty block has at least one.
+  int cells = 0;
+  for (int ci = 0; ci < 64; ++ci) {
+    const int cx = ci & 3, cy = (ci >> 2) & 3, cz = ci >> 4;
+    int bit = 1;
+    if (ci != 63 || cells != 0) {
+      const int ctx = (cx > 0 ? s.cell[ci - 1] : 0) | (cy > 0 ? s.cell[ci - 4] : 0) << 1 |
+                      (cz > 0 ? s.cell[ci - 16] : 0) << 2;
+      bit = c.bit(p[kSlotCells + ctx], t != nullptr ? t->cell[ci] : 0);
+    }
+    s.cell[ci] = static_cast<uint8_t>(bit);
+    cells += bit;
   }
+
+  // With the implied flag set, a cube whose known corners disagree is occupied (no cube of the
+  // block lacks a case for want of an observed corner), and costs no decision.
+  const int implied = c.bit(p[kSlotImplied], t != nullptr ? t->implied : 0);
+
+  // Voxels of occupied cells, in scan order, and the corner signs they fix.
+  uint8_t cell_count[64] = {};
+  s.surface_count = 0;
+  for (int z = 0; z < kBlockSide; ++z) {
+    for (int y = 0; y < kBlockSide; ++y) {
+      const int row_cells = 4 * (y >> 1) + 16 * (z >> 1);
+      unsigned xs = 0;  // x positions whose cell is occupied
+      for (int cx = 0; cx < 4; ++cx) xs |= s.cell[row_cells + cx] * (3u << (2 * cx));
+      if (xs == 0) continue;
+      // The four corner rows that the cubes of this voxel row touch, by kCornerRow.
+      uint32_t rows[4] = {s.corners[z][y], s.corners[z][y + 1], s.corners[z + 1][y], s.corners[z + 1][y + 1]};
+      for (; xs != 0; xs &= xs - 1) {
+        const int x = __builtin_ctz(xs);
+        const int ci = row_cells + (x >> 1);
+        const int pv = padded(x, y, z);
+        const unsigned both = cube_corners(rows, x);
+        unsigned known_mask = both & 0xFFu;
+        unsigned inside_mask = both >> 16;
+        const int corner_state = known_mask == 0 ? 0 : (inside_mask == 0 || inside_mask == known_mask) ? 1 : 2;
+        int occupied = 1;
+        if (((x & y & z & 1) == 0 || cell_count[ci] != 0) && !(implied != 0 && corner_state == 2)) {
+          const int faces = s.occupied[pv - 1] + s.occupied[pv - kPad] + s.occupied[pv - kPad * kPad];
+          const int ctx = corner_state + 3 * (faces + 4 * (cell_count[ci] != 0));
+          occupied = c.bit(p[kSlotOccupancy + ctx], t != nullptr ? t->occupied[voxel_index(x, y, z)] : 0);
+        }
+        s.occupied[pv] = static_cast<uint8_t>(occupied);
+        if (occupied == 0) continue;
+        ++cell_count[ci];
+        unsigned truth_case = 0;
+        if constexpr (C::kEncoding) truth_case = t->mc_case[voxel_index(x, y, z)];
+        for (unsigned unknown = ~known_mask & 0xFFu; unknown != 0; unknown &= unknown - 1) {
+          const int i = __builtin_ctz(unknown);
+          int bit;
+          if ((unknown & (unknown - 1)) == 0 && (inside_mask == 0 || inside_mask == known_mask)) {
+            bit = inside_mask == 0 ? 1 : 0;  // the last corner: the case must be neither 0 nor 255
+          } else {
+            const int ctx =
+                kCornerContextTable.context[kCornerContextTable.pack[i][known_mask] |
+                                            kCornerContextTable.pack[i][inside_mask] << 3];
+            bit = c.bit(p[kSlotCorners + ctx], static_cast<int>((truth_case >> i) & 1));
+          }
+          const uint32_t xbit = 1u << (x + kCornerOffsetXYZ[i][0]);
+          rows[kCornerRow[i]] |= xbit | (xbit << 16) * static_cast<uint32_t>(bit);
+          known_mask |= 1u << i;
+          inside_mask |= static_cast<unsigned>(bit) << i;
+        }
+        s.surface[s.surface_count++] = {static_cast<uint16_t>(voxel_index(x, y, z)), static_cast<uint16_t>(pv),
+                                        static_cast<uint8_t>(inside_mask)};
+      }
+      s.corners[z][y] = rows[0];
+      s.corners[z][y + 1] = rows[1];
+      s.corners[z + 1][y] = rows[2];
+      s.corners[z + 1][y + 1] = rows[3];
+    }
+  }
+
+  // Then the colours of the surface voxels (a separate tight loop decodes faster).
+  int prev_luma = 128, prev_co = 256, prev_cg = 256;
+  bool have_prev = false;
+  for (int k = 0; k < s.surface_count; ++k) {
+    code_colour(c, m, s, t, s.surface[k].voxel, s.surface[k].padded, prev_luma, prev_co, prev_cg, have_prev);
+  }
+
 }
 
 bool is_empty(const McBlock& block) {
-  for (const McVoxel& v : block.voxels) {
-    if (v.mc_case != 0 || v.r != 0 || v.g != 0 || v.b != 0) return false;
+  uint64_t any = 0;
+  for (size_t i = 0; i < sizeof(McBlock); i += 8) {
+    uint64_t w;
+    std::memcpy(&w, reinterpret_cast<const uint8_t*>(block.voxels.data()) + i, 8);
+    any |= w;
   }
-  return true;
+  return any == 0;
 }
 
 thread_local Truth t_truth;
@@ -548,6 +589,9 @@ void encode_mc_compact(const McBlock& block, std::vector<uint8_t>& out) {
 void decode_mc_compact(std::span<const uint8_t> payload, McBlock& out) {
   out.voxels.fill(McVoxel{});
   if (payload.empty()) return;
+  auto fail = [](const char* why) {
+    throw_error(ErrorCode::kInvalidArgument, std::string("mc-compact: corrupt payload (") + why + ")");
+  };
   const Model& m = model();
   std::array<uint16_t, kSlotCount> p = m.p;
   Decoder dec{detail::RangeDecoder(payload.data(), payload.size())};
@@ -564,24 +608,18 @@ void decode_mc_compact(std::span<const uint8_t> payload, McBlock& out) {
     code_block(dec, p.data(), m, s, nullptr);
     for (int k = 0; k < s.surface_count; ++k) {
       const State::Surface& sv = s.surface[k];
-      if (sv.mc_case == 0 || sv.mc_case == 255) {
-        throw_error(ErrorCode::kInvalidArgument, "mc-compact: corrupt payload (surface voxel without surface)");
-      }
+      if (sv.mc_case == 0 || sv.mc_case == 255) fail("surface voxel without surface");
       const int co = s.co[sv.padded] - 256, cg = s.cg[sv.padded] - 256;
       const int tmp = s.luma[sv.padded] - (cg >> 1);
       const int g = cg + tmp;
       const int b = tmp - (co >> 1);
       const int r = b + co;
-      if ((r | g | b) < 0 || r > 255 || g > 255 || b > 255) {
-        throw_error(ErrorCode::kInvalidArgument, "mc-compact: corrupt payload (colour out of range)");
-      }
-      out.voxels[sv.voxel] = McVoxel{sv.mc_case, static_cast<uint8_t>(r), static_cast<uint8_t>(g),
-                                     static_cast<uint8_t>(b)};
+      if ((r | g | b) < 0 || r > 255 || g > 255 || b > 255) fail("colour out of range");
+      out.voxels[sv.voxel] =
+          McVoxel{sv.mc_case, static_cast<uint8_t>(r), static_cast<uint8_t>(g), static_cast<uint8_t>(b)};
     }
   }
-  if (dec.rc.consumed() < payload.size()) {
-    throw_error(ErrorCode::kInvalidArgument, "mc-compact: corrupt payload (trailing bytes)");
-  }
+  if (dec.rc.consumed() < payload.size()) fail("trailing bytes");
 }
 
 void count_mc_compact_decisions(const McBlock& block, CompactTrainingCounts& counts) {
@@ -626,6 +664,9 @@ std::string mc_compact_untrained_source() {
 }
 
 bool mc_compact_priors_match_model() {
+  for (int t = 0; t < kCompactColourTables; ++t) {
+    if (!trained_table_valid(t)) return false;
+  }
   return kCompactPriorSlots == kSlotCount && kCompactColourTables == kTables;
 }
 

@@ -38,17 +38,6 @@ class RangeEncoder {
     normalize();
   }
 
-  // A bit with a fixed probability 1/2 (no model).
-  void encode_direct(int bit) {
-    range_ >>= 1;
-    if (bit != 0) low_ += range_;
-    normalize();
-  }
-
-  void encode_direct_bits(uint32_t value, int bits) {
-    for (int i = bits - 1; i >= 0; --i) encode_direct((value >> i) & 1);
-  }
-
   // `value` < 2^bits (bits <= 16) with uniform probability, in one step.
   void encode_uniform(uint32_t value, int bits) {
     range_ >>= bits;
@@ -76,7 +65,8 @@ class RangeEncoder {
       }
     }
     for (int i = 0; i < 5; ++i) shift_low();
-    while (out_.size() > start_ && out_.back() == 0) out_.pop_back();
+    // At least one byte stays, so a coded stream is never mistaken for the empty payload.
+    while (out_.size() > start_ + 1 && out_.back() == 0) out_.pop_back();
   }
 
  private:
@@ -132,23 +122,6 @@ class RangeDecoder {
     }
     normalize();
     return bit;
-  }
-
-  int decode_direct() {
-    range_ >>= 1;
-    int bit = 0;
-    if (code_ >= range_) {
-      code_ -= range_;
-      bit = 1;
-    }
-    normalize();
-    return bit;
-  }
-
-  uint32_t decode_direct_bits(int bits) {
-    uint32_t v = 0;
-    for (int i = 0; i < bits; ++i) v = (v << 1) | static_cast<uint32_t>(decode_direct());
-    return v;
   }
 
   uint32_t decode_uniform(int bits) {

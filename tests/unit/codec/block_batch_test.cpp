@@ -100,6 +100,32 @@ TEST(BlockBatch, SceneBlocksRoundTripAndCompress) {
   }
 }
 
+TEST(BlockBatch, RealBlocksRoundTripInEveryCodecAndLayout) {
+  const test::TsdfBlocks tsdf = test::real_tsdf_blocks();
+  ASSERT_EQ(tsdf.keys.size(), 27u);
+  const auto want_tsdf = by_key(tsdf.keys, tsdf.blocks);
+  for (CodecId c : kTsdfCodecs) {
+    for (BatchLayout layout : layouts(c)) {
+      const TsdfBatch got = decode_tsdf_batch(encode_tsdf_batch(c, tsdf.keys, tsdf.blocks, {3, layout}));
+      expect_bit_exact(want_tsdf, got.keys, got.blocks);
+    }
+  }
+  const test::McBlocks mc = test::real_mc_blocks();
+  ASSERT_EQ(mc.keys.size(), 256u);
+  const auto want_mc = by_key(mc.keys, mc.blocks);
+  std::map<CodecId, size_t> bytes;
+  for (CodecId c : kMcCodecs) {
+    for (BatchLayout layout : layouts(c)) {
+      const auto encoded = encode_mc_batch(c, mc.keys, mc.blocks, {3, layout});
+      const McBatch got = decode_mc_batch(encoded);
+      expect_bit_exact(want_mc, got.keys, got.blocks);
+      bytes[c] = encoded.size();
+    }
+  }
+  // mc-compact's priors were trained on such blocks: it must beat zstd clearly on them.
+  EXPECT_LT(2 * bytes[CodecId::kMcCompact], bytes[CodecId::kMcZstd]);
+}
+
 TEST(BlockBatch, EmptyBatchesAndEmptyBlocks) {
   for (CodecId c : kMcCodecs) {
     for (BatchLayout layout : layouts(c)) {
@@ -112,7 +138,7 @@ TEST(BlockBatch, EmptyBatchesAndEmptyBlocks) {
   const std::vector<BlockKey> keys{BlockKey(1, 2, 3)};
   const std::vector<McBlock> blocks(1);
   const auto bytes = encode_mc_batch(CodecId::kMcCompact, keys, blocks);
-  EXPECT_EQ(bytes.size(), kBatchHeaderBytes + 3 + 1);
+  EXPECT_EQ(bytes.size(), kBatchHeaderBytes + 3 + 1);  // key (flag, dy, dz) and a zero length
   EXPECT_EQ(decode_mc_batch(bytes).blocks[0], McBlock{});
 }
 
@@ -253,29 +279,33 @@ TEST_F(Corruption, KeysAndLengths) {
   const std::vector<BlockKey> keys{BlockKey(0, 0, 0), BlockKey(1, 0, 0)};
   const std::vector<McBlock> blocks(2);
   const auto good = encode_mc_batch(CodecId::kMcCompact, keys, blocks);
-  // Layout: header, keys 0,0,0 then dx=1 (zigzag 2),0,0, then lengths 0,0.
-  ASSERT_EQ(good.size(), kBatchHeaderBytes + 6 + 2);
+  // Layout: header, keys [0] (same row, dx 0) and [4] (same row, dx 1), then lengths 0, 0.
+  ASSERT_EQ(good.size(), kBatchHeaderBytes + 2 + 2);
+  EXPECT_EQ(good[kBatchHeaderBytes + 1], 4);
   auto b = good;
-  b[kBatchHeaderBytes + 3] = 0;  // second key equals the first
+  b[kBatchHeaderBytes + 1] = 0;  // second key equals the first
   expect_invalid(b);
   b = good;
-  b[kBatchHeaderBytes + 0] = 4;  // first key (2, 0, 0), second (1, 0, 0): not increasing
-  b[kBatchHeaderBytes + 3] = 1;
+  b[kBatchHeaderBytes + 0] = 8;  // first key (2, 0, 0), second (1, 0, 0): not increasing
+  b[kBatchHeaderBytes + 1] = 2;
   expect_invalid(b);
   b = good;
-  b[kBatchHeaderBytes + 6] = 1;  // a payload length with no payload bytes
+  b[kBatchHeaderBytes + 2] = 1;  // a payload length with no payload bytes
   expect_invalid(b);
   b = good;
-  b[kBatchHeaderBytes + 2] = 0x80;  // an unterminated varint runs into the next field
+  b[kBatchHeaderBytes + 0] = 0x80;  // an unterminated varint runs past the key section
+  expect_invalid(b);
+  b = good;
+  b[kBatchHeaderBytes + 1] = 5;  // a row change whose dy, dz are missing
   expect_invalid(b);
 
   // A coordinate beyond the key range.
   std::vector<uint8_t> far(good.begin(), good.begin() + kBatchHeaderBytes);
   set_u32(far, 8, 1);
-  const uint8_t key[] = {0x80, 0x80, 0x80, 0x02, 0, 0};  // zigzag 2^22 -> dx = 2^21
-  far.insert(far.end(), key, key + 6);
+  const uint8_t key[] = {0x80, 0x80, 0x80, 0x04};  // zigzag(2^21) << 1: dx = 2^21
+  far.insert(far.end(), key, key + 4);
   far.push_back(0);
-  set_u32(far, 12, 6);
+  set_u32(far, 12, 4);
   set_u32(far, 16, 1);
   expect_invalid(far);
 }

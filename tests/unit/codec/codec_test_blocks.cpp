@@ -3,6 +3,10 @@
 #include <algorithm>
 #include <set>
 
+#include <fstream>
+#include <iterator>
+
+#include "slamcast/codec/block_batch.h"
 #include "slamcast/mc/convert.h"
 #include "slamcast/mc/sdf_sampler.h"
 
@@ -88,6 +92,27 @@ McBlocks scene_mc_blocks() {
     out.blocks.push_back(mc::convert_block(key, lookup));
   }
   return out;
+}
+
+namespace {
+
+std::vector<uint8_t> read_data(const char* name) {
+  const std::string path = std::string(SLAMCAST_SOURCE_DIR) + "/tests/unit/codec/data/" + name;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("missing test data " + path);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+}  // namespace
+
+TsdfBlocks real_tsdf_blocks() {
+  TsdfBatch b = decode_tsdf_batch(read_data("7scenes-tsdf-27.scbb"));
+  return {std::move(b.keys), std::move(b.blocks)};
+}
+
+McBlocks real_mc_blocks() {
+  McBatch b = decode_mc_batch(read_data("7scenes-mc-256.scbb"));
+  return {std::move(b.keys), std::move(b.blocks)};
 }
 
 }  // namespace slamcast::codec::test

@@ -32,4 +32,9 @@ McBlock garbage_mc_block(std::mt19937& rng);
 TsdfBlocks scene_tsdf_blocks();
 McBlocks scene_mc_blocks();
 
+// Fused 7-Scenes blocks kept in tests/unit/codec/data (see its README): 27 TSDF blocks of one
+// region, and 256 MC blocks with surface from all over the model.
+TsdfBlocks real_tsdf_blocks();
+McBlocks real_mc_blocks();
+
 }  // namespace slamcast::codec::test

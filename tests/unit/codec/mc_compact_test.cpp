@@ -31,6 +31,18 @@ TEST(McCompact, EmptyBlockIsTheEmptyPayload) {
   EXPECT_EQ(out, McBlock{});
 }
 
+TEST(McCompact, AStreamOfZerosIsNotTheEmptyPayload) {
+  // Found by fuzzing: the most likely decisions can code to all-zero bytes, which must not be
+  // trimmed to the empty payload (that means "no surface").
+  const uint8_t zeros[2] = {0, 0};
+  McBlock decoded;
+  decode_mc_compact(zeros, decoded);
+  ASSERT_FALSE(decoded.empty());
+  size_t bytes = 0;
+  EXPECT_EQ(round_trip(decoded, &bytes), decoded);
+  EXPECT_GE(bytes, 1u);
+}
+
 TEST(McCompact, SceneBlocksRoundTripBitExactAndSmall) {
   const test::McBlocks mc = test::scene_mc_blocks();
   size_t total = 0, surface_blocks = 0;

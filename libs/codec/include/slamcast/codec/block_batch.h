@@ -6,9 +6,10 @@
 //
 //   header   20 bytes   magic "SCBB" | u8 version = 1 | u8 codec id | u8 layout | u8 flags = 0 |
 //                       u32 block count | u32 key section bytes | u32 body bytes
-//   keys                per block, in increasing packed-key order, the zigzag varints of
-//                       dx, dy, dz (block coordinates minus the previous block's; the first
-//                       relative to 0, 0, 0)
+//   keys                per block, in increasing packed-key order, its coordinates minus the
+//                       previous block's (the first's minus 0, 0, 0): in the same x row
+//                       (dy = dz = 0) the varint zigzag(dx) << 1, else zigzag(dx) << 1 | 1 and
+//                       the varints zigzag(dy), zigzag(dz)
 //   body     layout 0 (per block):   a varint payload length per block, then the payloads
 //                                    concatenated, each decodable on its own (encode_*_block)
 //            layout 1 (whole batch): one zstd frame of the blocks' codec bytes concatenated
@@ -20,7 +21,9 @@
 //
 // Codecs (ids are part of the format and never reused):
 //   1 tsdf-zstd          raw TsdfVoxel bytes + zstd (the paper's TSDF stream)
-//   2 tsdf-shuffle-zstd  the twelve byte planes of the TsdfVoxel fields + zstd (lossless)
+//   2 tsdf-shuffle-zstd  the twelve byte planes of the TsdfVoxel bytes + zstd (lossless); per
+//                        block the planes of the block, in a whole batch the planes of the
+//                        whole batch (byte b of every voxel of every block, blocks in key order)
 //   3 mc-zstd            raw McVoxel bytes + zstd (the paper's MC stream)
 //   4 mc-compact         our MC block coding, per block only (slamcast/codec/mc_compact.h)
 //
