@@ -1,7 +1,7 @@
 slamcast_test(codec_tests
   SOURCES block_batch_test.cpp mc_compact_test.cpp codec_test_blocks.cpp
   DEPS slamcast::codec slamcast::mc
-  LABELS unit)
+  LABELS unit tsan)
 
 if(TARGET slamcast::frame_codec)
   slamcast_test(frame_codec_tests

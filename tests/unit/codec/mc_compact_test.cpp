@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cstring>
+#include <thread>
 #include <random>
 
 #include "codec_test_blocks.h"
@@ -126,6 +128,28 @@ TEST(McCompact, DecoderRejectsTrailingBytesAndSurvivesCorruption) {
       }
     }
   }
+}
+
+TEST(McCompact, ThreadsEncodeAndDecodeConcurrently) {
+  // The coder keeps per-thread scratch state; concurrent use must not mix it up.
+  const test::McBlocks mc = test::real_mc_blocks();
+  std::vector<std::vector<uint8_t>> payloads(mc.blocks.size());
+  for (size_t i = 0; i < mc.blocks.size(); ++i) encode_mc_compact(mc.blocks[i], payloads[i]);
+  std::atomic<int> mismatches{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t) {
+    threads.emplace_back([&, t] {
+      for (size_t i = t; i < mc.blocks.size(); i += 2) {
+        std::vector<uint8_t> again;
+        encode_mc_compact(mc.blocks[i], again);
+        McBlock back;
+        decode_mc_compact(payloads[i], back);
+        if (again != payloads[i] || !(back == mc.blocks[i])) ++mismatches;
+      }
+    });
+  }
+  for (std::thread& th : threads) th.join();
+  EXPECT_EQ(mismatches.load(), 0);
 }
 
 TEST(McCompact, ShippedPriorsMatchTheModel) {
