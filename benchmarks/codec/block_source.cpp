@@ -153,7 +153,8 @@ BlockModel fuse_seven_scenes(const std::filesystem::path& dir, const SourceOptio
     ++frames;
   }
   if (frames == 0) throw Error(ErrorCode::kNotFound, "no frames in " + dir.string());
-  m.description = "7-Scenes " + dir.filename().string() + ", " + std::to_string(frames) + " frames fused (stand-in fusion)";
+  m.description =
+      "7-Scenes " + dir.filename().string() + ", " + std::to_string(frames) + " frames fused (stand-in fusion)";
   std::cerr << "fused " << frames << " frames into " << m.tsdf.size() << " blocks in " << watch.elapsed_seconds()
             << " s\n";
   return m;
@@ -178,8 +179,8 @@ void save_block_model(const BlockModel& model, const std::filesystem::path& file
   std::ofstream out(file, std::ios::binary | std::ios::trunc);
   if (!out) throw Error(ErrorCode::kInvalidArgument, "cannot write " + file.string());
   auto flush = [&] {
-    const auto bytes = codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, keys, blocks,
-                                                 {3, codec::BatchLayout::kWholeBatch});
+    const auto bytes =
+        codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, keys, blocks, {3, codec::BatchLayout::kWholeBatch});
     out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
     keys.clear();
     blocks.clear();
@@ -208,7 +209,8 @@ BlockModel load_block_model(const std::string& spec, const SourceOptions& o) {
       cache = o.cache_dir / name;
       if (std::filesystem::exists(cache)) {
         BlockModel m = load_batches(cache, o.voxel_size);
-        m.description = "7-Scenes " + dir.filename().string() + " (stand-in fusion, cached " + cache.filename().string() + ")";
+        m.description =
+            "7-Scenes " + dir.filename().string() + " (stand-in fusion, cached " + cache.filename().string() + ")";
         return m;
       }
     }
@@ -222,7 +224,8 @@ BlockModel load_block_model(const std::string& spec, const SourceOptions& o) {
     throw Error(ErrorCode::kFailedPrecondition, "7-Scenes source needs OpenCV");
 #endif
   }
-  throw Error(ErrorCode::kInvalidArgument, "unknown block source '" + spec + "' (synthetic, 7scenes[:DIR], batches:FILE)");
+  throw Error(ErrorCode::kInvalidArgument,
+              "unknown block source '" + spec + "' (synthetic, 7scenes[:DIR], batches:FILE)");
 }
 
 }  // namespace slamcast::bench

@@ -143,15 +143,24 @@ int main(int argc, char** argv) {
         if (i + 1 >= argc) throw Error(ErrorCode::kInvalidArgument, a + " needs a value");
         return argv[++i];
       };
-      if (a == "--source") source = next();
-      else if (a == "--voxel") opt.voxel_size = std::stof(next());
-      else if (a == "--package") package = std::stoul(next());
-      else if (a == "--frames") opt.max_frames = std::stoi(next());
-      else if (a == "--frame-step") opt.frame_step = std::stoi(next());
-      else if (a == "--cache") opt.cache_dir = next();
-      else if (a == "--save-tsdf") save_tsdf = next();
-      else if (a == "--save-mc") save_mc = next();
-      else throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
+      if (a == "--source")
+        source = next();
+      else if (a == "--voxel")
+        opt.voxel_size = std::stof(next());
+      else if (a == "--package")
+        package = std::stoul(next());
+      else if (a == "--frames")
+        opt.max_frames = std::stoi(next());
+      else if (a == "--frame-step")
+        opt.frame_step = std::stoi(next());
+      else if (a == "--cache")
+        opt.cache_dir = next();
+      else if (a == "--save-tsdf")
+        save_tsdf = next();
+      else if (a == "--save-mc")
+        save_mc = next();
+      else
+        throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
     }
 
     const bench::BlockModel model = bench::load_block_model(source, opt);
@@ -205,7 +214,8 @@ int main(int argc, char** argv) {
       const auto bp = packages(b, package);
       std::vector<std::vector<uint8_t>> enc(kp.size());
       r.encode_s = time_per_run([&] {
-        for (size_t i = 0; i < kp.size(); ++i) enc[i] = codec::encode_tsdf_batch(c, kp[i], bp[i], {3, BatchLayout::kWholeBatch});
+        for (size_t i = 0; i < kp.size(); ++i)
+          enc[i] = codec::encode_tsdf_batch(c, kp[i], bp[i], {3, BatchLayout::kWholeBatch});
       });
       for (const auto& e : enc) r.bytes += e.size();
       r.decode_s = time_per_run([&] {
@@ -260,9 +270,9 @@ int main(int argc, char** argv) {
       });
       for (size_t i = 0; i < n; ++i) {
         alone.bytes += payloads[i].size();
-        single.bytes += codec::encode_mc_batch(CodecId::kMcCompact, std::span(keys).subspan(i, 1),
-                                               std::span(mc).subspan(i, 1))
-                            .size();
+        single.bytes +=
+            codec::encode_mc_batch(CodecId::kMcCompact, std::span(keys).subspan(i, 1), std::span(mc).subspan(i, 1))
+                .size();
       }
       single.timed = false;
       rows.push_back(alone);
@@ -316,16 +326,19 @@ int main(int argc, char** argv) {
 
     std::printf("\nsource: %s, voxel %.1f mm, packages of %zu blocks\n", model.description.c_str(),
                 model.voxel_size * 1000, package);
-    std::printf("blocks %zu, with surface %zu (%.0f%%), surface voxels %zu, triangles %zu (welded mesh: %zu vertices)\n",
-                n, surface_blocks, 100.0 * surface_blocks / n, surface_voxels, triangles, welded.vertex_count());
+    std::printf(
+        "blocks %zu, with surface %zu (%.0f%%), surface voxels %zu, triangles %zu (welded mesh: %zu vertices)\n", n,
+        surface_blocks, 100.0 * surface_blocks / n, surface_voxels, triangles, welded.vertex_count());
     std::printf("TSDF->MC conversion: %.0f blocks/s (one thread)\n\n", n / convert_s);
-    std::printf("| codec | bytes/block | bytes/surface block | bytes/triangle | vs mc-zstd | encode blocks/s | decode blocks/s |\n");
+    std::printf(
+        "| codec | bytes/block | bytes/surface block | bytes/triangle | vs mc-zstd | encode blocks/s | decode blocks/s "
+        "|\n");
     std::printf("|---|---:|---:|---:|---:|---:|---:|\n");
     const double mc_zstd = static_cast<double>(rows[2].bytes);
     for (const Row& r : rows) {
       std::printf("| %s | %.1f | %.1f | %.2f | %.2f |", r.name.c_str(), double(r.bytes) / n,
-                  double(r.bytes) / std::max<size_t>(1, surface_blocks), double(r.bytes) / std::max<size_t>(1, triangles),
-                  r.bytes / mc_zstd);
+                  double(r.bytes) / std::max<size_t>(1, surface_blocks),
+                  double(r.bytes) / std::max<size_t>(1, triangles), r.bytes / mc_zstd);
       if (r.timed) {
         std::printf(" %.0fk | %.0fk |\n", n / r.encode_s / 1e3, n / r.decode_s / 1e3);
       } else {

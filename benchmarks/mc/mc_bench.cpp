@@ -63,10 +63,14 @@ int main(int argc, char** argv) {
         if (i + 1 >= argc) throw Error(ErrorCode::kInvalidArgument, a + " needs a value");
         return argv[++i];
       };
-      if (a == "--source") source = next();
-      else if (a == "--voxel") opt.voxel_size = std::stof(next());
-      else if (a == "--cache") opt.cache_dir = next();
-      else throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
+      if (a == "--source")
+        source = next();
+      else if (a == "--voxel")
+        opt.voxel_size = std::stof(next());
+      else if (a == "--cache")
+        opt.cache_dir = next();
+      else
+        throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
     }
     const bench::BlockModel model = bench::load_block_model(source, opt);
     const float vs = model.voxel_size;
@@ -143,13 +147,13 @@ int main(int argc, char** argv) {
                 mesh_s / surface * 1e6, triangles / mesh_s / 1e6);
     std::printf("| interpolated meshing (TSDF) | %.0fk | %.2f us | |\n", n / interp_s / 1e3, interp_s / surface * 1e6);
     for (int level = 0; level < mc::kLodLevels; ++level) {
-      std::printf("| LoD %d points (%d voxels each) | %.0fk | %.2f us | %zu points |\n", level,
-                  1 << (3 * level), n / lod_s[level] / 1e3, lod_s[level] / surface * 1e6, lod_points[level]);
+      std::printf("| LoD %d points (%d voxels each) | %.0fk | %.2f us | %zu points |\n", level, 1 << (3 * level),
+                  n / lod_s[level] / 1e3, lod_s[level] / surface * 1e6, lod_points[level]);
     }
     std::printf("| mesh blocks, whole model | %.0fk | %.2f us | %.0f ms in all |\n", n / grid_s / 1e3,
                 grid_s / surface * 1e6, grid_s * 1e3);
-    std::printf("\nMC-index vs interpolated vertices: mean %.3f, max %.3f voxels (%zu vertices)\n", sum / mesh.vertex_count(),
-                worst, mesh.vertex_count());
+    std::printf("\nMC-index vs interpolated vertices: mean %.3f, max %.3f voxels (%zu vertices)\n",
+                sum / mesh.vertex_count(), worst, mesh.vertex_count());
     return 0;
   } catch (const std::exception& e) {
     std::cerr << "mc_bench: " << e.what() << "\n";

@@ -27,7 +27,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
         break;
       }
       default: {
-        const ColourImage c = decode_colour(payload, (data[0] & 3) == 2 ? ColourCodec::kJpeg : ColourCodec::kRaw, limits);
+        const ColourImage c =
+            decode_colour(payload, (data[0] & 3) == 2 ? ColourCodec::kJpeg : ColourCodec::kRaw, limits);
         if (c.rgb.size() != static_cast<size_t>(c.width) * c.height * 3 || c.width > 512 || c.height > 512) {
           __builtin_trap();
         }

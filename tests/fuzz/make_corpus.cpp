@@ -56,7 +56,8 @@ int main(int argc, char** argv) {
   write(batches / "seed-mc-zstd-per-block-2", encode_mc_batch(CodecId::kMcZstd, mk.subspan(12, 2), mb.subspan(12, 2)));
   write(batches / "seed-tsdf-zstd-whole-1",
         encode_tsdf_batch(CodecId::kTsdfZstd, tk.first(1), tb.first(1), {3, BatchLayout::kWholeBatch}));
-  write(batches / "seed-tsdf-shuffle-per-block-2", encode_tsdf_batch(CodecId::kTsdfShuffleZstd, tk.subspan(4, 2), tb.subspan(4, 2)));
+  write(batches / "seed-tsdf-shuffle-per-block-2",
+        encode_tsdf_batch(CodecId::kTsdfShuffleZstd, tk.subspan(4, 2), tb.subspan(4, 2)));
   const std::vector<McBlock> empties(3);
   const std::vector<BlockKey> far{BlockKey(BlockKey::kMinCoord, 0, 5), BlockKey(0, BlockKey::kMaxCoord, -1),
                                   BlockKey(7, 7, 7)};

@@ -7,6 +7,7 @@
 #include <memory>
 #include <numeric>
 #include <string>
+#include <type_traits>
 
 #include "slamcast/codec/mc_compact.h"
 #include "slamcast/core/error.h"
@@ -24,7 +25,9 @@ using detail::Reader;
 
 bool known_codec(uint8_t id) { return id >= 1 && id <= 4; }
 
-size_t raw_block_bytes(CodecId codec) { return voxel_kind(codec) == VoxelKind::kTsdf ? sizeof(TsdfBlock) : sizeof(McBlock); }
+size_t raw_block_bytes(CodecId codec) {
+  return voxel_kind(codec) == VoxelKind::kTsdf ? sizeof(TsdfBlock) : sizeof(McBlock);
+}
 
 // Largest per-block payload a decoder accepts: a zstd frame of incompressible data, or a
 // verbatim mc-compact block.
@@ -246,7 +249,8 @@ std::vector<uint8_t> encode_batch(CodecId codec, std::span<const BlockKey> keys,
   const size_t key_bytes = out.size() - kBatchHeaderBytes;
   if (!sorted.empty()) zstd_append(raw.data(), raw.size(), options.zstd_level, out);
   std::vector<uint8_t> header;
-  put_header(header, codec, BatchLayout::kWholeBatch, sorted.size(), key_bytes, out.size() - kBatchHeaderBytes - key_bytes);
+  put_header(header, codec, BatchLayout::kWholeBatch, sorted.size(), key_bytes,
+             out.size() - kBatchHeaderBytes - key_bytes);
   std::copy(header.begin(), header.end(), out.begin());
   return out;
 }
@@ -307,10 +311,14 @@ void decode_batch(std::span<const uint8_t> batch, const DecodeLimits& limits, Vo
 
 std::string_view codec_name(CodecId codec) {
   switch (codec) {
-    case CodecId::kTsdfZstd: return "tsdf-zstd";
-    case CodecId::kTsdfShuffleZstd: return "tsdf-shuffle-zstd";
-    case CodecId::kMcZstd: return "mc-zstd";
-    case CodecId::kMcCompact: return "mc-compact";
+    case CodecId::kTsdfZstd:
+      return "tsdf-zstd";
+    case CodecId::kTsdfShuffleZstd:
+      return "tsdf-shuffle-zstd";
+    case CodecId::kMcZstd:
+      return "mc-zstd";
+    case CodecId::kMcCompact:
+      return "mc-compact";
   }
   return "unknown";
 }
@@ -325,14 +333,18 @@ CodecId codec_from_name(std::string_view name) {
 VoxelKind voxel_kind(CodecId codec) {
   switch (codec) {
     case CodecId::kTsdfZstd:
-    case CodecId::kTsdfShuffleZstd: return VoxelKind::kTsdf;
+    case CodecId::kTsdfShuffleZstd:
+      return VoxelKind::kTsdf;
     case CodecId::kMcZstd:
-    case CodecId::kMcCompact: return VoxelKind::kMc;
+    case CodecId::kMcCompact:
+      return VoxelKind::kMc;
   }
   invalid("unknown block codec id " + std::to_string(static_cast<int>(codec)));
 }
 
-bool supports_whole_batch(CodecId codec) { return codec != CodecId::kMcCompact && known_codec(static_cast<uint8_t>(codec)); }
+bool supports_whole_batch(CodecId codec) {
+  return codec != CodecId::kMcCompact && known_codec(static_cast<uint8_t>(codec));
+}
 
 BatchHeader read_batch_header(std::span<const uint8_t> batch, const DecodeLimits& limits) {
   Reader r(batch, "block batch header");
@@ -460,7 +472,8 @@ void BatchBuilder::finish(std::vector<uint8_t>& out) {
   for (const Entry& e : entries_) out.insert(out.end(), e.payload.begin(), e.payload.end());
   std::vector<uint8_t> header;
   header.reserve(kBatchHeaderBytes);
-  put_header(header, codec_, BatchLayout::kPerBlock, entries_.size(), key_bytes, out.size() - kBatchHeaderBytes - key_bytes);
+  put_header(header, codec_, BatchLayout::kPerBlock, entries_.size(), key_bytes,
+             out.size() - kBatchHeaderBytes - key_bytes);
   std::copy(header.begin(), header.end(), out.begin());
   entries_.clear();
 }

@@ -2,6 +2,7 @@
 
 #include <zstd.h>
 
+#include <cstring>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -91,16 +92,20 @@ cv::Mat imdecode_checked(std::span<const uint8_t> payload, int flags, const char
 
 std::string_view depth_codec_name(DepthCodec codec) {
   switch (codec) {
-    case DepthCodec::kPng16: return "png16";
-    case DepthCodec::kZstd: return "zstd";
+    case DepthCodec::kPng16:
+      return "png16";
+    case DepthCodec::kZstd:
+      return "zstd";
   }
   return "unknown";
 }
 
 std::string_view colour_codec_name(ColourCodec codec) {
   switch (codec) {
-    case ColourCodec::kJpeg: return "jpeg";
-    case ColourCodec::kRaw: return "raw";
+    case ColourCodec::kJpeg:
+      return "jpeg";
+    case ColourCodec::kRaw:
+      return "raw";
   }
   return "unknown";
 }

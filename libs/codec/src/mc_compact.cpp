@@ -34,9 +34,9 @@ constexpr int kSlotCount = kSlotCorners + kCornerContexts;
 // two classes whose offsets follow as uniform extra bits.
 constexpr int kMagnitudeClasses = 16;
 constexpr int kSymbols = 1 + 2 * kMagnitudeClasses;
-constexpr int kLumaTables = 7;           // neighbour spread (5 buckets), one neighbour, none
+constexpr int kLumaTables = 7;              // neighbour spread (5 buckets), one neighbour, none
 constexpr int kCoTables = kLumaTables * 4;  // x luma residual size (4 buckets)
-constexpr int kCgTables = 4 * 4;         // luma residual size x Co residual size
+constexpr int kCgTables = 4 * 4;            // luma residual size x Co residual size
 constexpr int kTableLuma = 0;
 constexpr int kTableCo = kTableLuma + kLumaTables;
 constexpr int kTableCg = kTableCo + kCoTables;
@@ -201,17 +201,16 @@ struct CornerContexts {
 };
 const CornerContexts kCornerContextTable{};
 
-// Causal neighbours of a voxel (already coded in scan order), by distance.
-constexpr int kFaceNeighbours[3] = {-1, -kPad, -kPad * kPad};
-constexpr int kEdgeNeighbours[6] = {-1 - kPad, 1 - kPad, -1 - kPad * kPad, 1 - kPad * kPad, -kPad - kPad * kPad,
-                                    kPad - kPad * kPad};
-constexpr int kCornerNeighbourVoxels[4] = {-1 - kPad - kPad * kPad, 1 - kPad - kPad * kPad, -1 + kPad - kPad * kPad,
-                                           1 + kPad - kPad * kPad};
+// Causal neighbours of a voxel (already coded in scan order), by distance; kSlice steps z.
+constexpr int kSlice = kPad * kPad;
+constexpr int kFaceNeighbours[3] = {-1, -kPad, -kSlice};
+constexpr int kEdgeNeighbours[6] = {-1 - kPad, 1 - kPad, -1 - kSlice, 1 - kSlice, -kPad - kSlice, kPad - kSlice};
+constexpr int kCornerNeighbourVoxels[4] = {-1 - kPad - kSlice, 1 - kPad - kSlice, -1 + kPad - kSlice,
+                                           1 + kPad - kSlice};
 
 // 2^16 / n rounded, for the neighbour means (n <= 13).
-constexpr std::array<uint32_t, 14> kReciprocal = {0,        65536,    32768,    21845, 16384,
-                                                   13107,    10923,    9362,     8192,  7282,
-                                                   6554,     5958,     5461,     5041};
+constexpr std::array<uint32_t, 14> kReciprocal = {0,    65536, 32768, 21845, 16384, 13107, 10923,
+                                                  9362, 8192,  7282,  6554,  5958,  5461,  5041};
 
 // What the encoder knows about the block.
 struct Truth {
@@ -380,54 +379,54 @@ SLAMCAST_FORCEINLINE int code_residual(C& c, const Model& m, int table, int r) {
 template <class C>
 SLAMCAST_FORCEINLINE void code_colour(C& c, const Model& m, State& s, const Truth* t, int v, int pv, int& prev_luma,
                                       int& prev_co, int& prev_cg, bool& have_prev) {
-    // Branch-free sums over the neighbour sets (colours of empty voxels are multiplied by 0).
-    int n = 0, sum_l = 0, sum_co = 0, sum_cg = 0, lo = 255, hi = 0;
-    auto gather = [&](const int* offsets, int count) {
-      for (int j = 0; j < count; ++j) {
-        const int q = pv + offsets[j];
-        const int o = s.occupied[q];
-        n += o;
-        sum_l += o * s.luma[q];
-        sum_co += o * s.co[q];
-        sum_cg += o * s.cg[q];
-        lo = std::min<int>(lo, o != 0 ? s.luma[q] : 255);
-        hi = std::max<int>(hi, o * s.luma[q]);
-      }
-    };
-    gather(kFaceNeighbours, 3);
-    if (n == 0) gather(kEdgeNeighbours, 6);
-    if (n == 0) gather(kCornerNeighbourVoxels, 4);
-    int pred_l, pred_co, pred_cg, activity;
-    if (n > 0) {
-      // Rounded means by a reciprocal instead of a division (exact for these sums).
-      const uint32_t recip = kReciprocal[n];
-      pred_l = static_cast<int>((static_cast<uint32_t>(sum_l) * recip + (1u << 15)) >> 16);
-      pred_co = static_cast<int>((static_cast<uint32_t>(sum_co) * recip + (1u << 15)) >> 16);
-      pred_cg = static_cast<int>((static_cast<uint32_t>(sum_cg) * recip + (1u << 15)) >> 16);
-      activity = n >= 2 ? spread_bucket(hi - lo) : 5;
-    } else {
-      pred_l = prev_luma;
-      pred_co = prev_co;
-      pred_cg = prev_cg;
-      activity = have_prev ? 5 : 6;
+  // Branch-free sums over the neighbour sets (colours of empty voxels are multiplied by 0).
+  int n = 0, sum_l = 0, sum_co = 0, sum_cg = 0, lo = 255, hi = 0;
+  auto gather = [&](const int* offsets, int count) {
+    for (int j = 0; j < count; ++j) {
+      const int q = pv + offsets[j];
+      const int o = s.occupied[q];
+      n += o;
+      sum_l += o * s.luma[q];
+      sum_co += o * s.co[q];
+      sum_cg += o * s.cg[q];
+      lo = std::min<int>(lo, o != 0 ? s.luma[q] : 255);
+      hi = std::max<int>(hi, o * s.luma[q]);
     }
-    int rl = 0, rco = 0, rcg = 0;
-    if constexpr (C::kEncoding) {
-      rl = ((t->luma[v] - pred_l + 128) & 255) - 128;
-      rco = ((t->co[v] - pred_co + 256) & 511) - 256;
-      rcg = ((t->cg[v] - pred_cg + 256) & 511) - 256;
-    }
-    rl = code_residual(c, m, kTableLuma + activity, rl);
-    const int lb = size_bucket(rl);
-    rco = code_residual(c, m, kTableCo + activity * 4 + lb, rco);
-    rcg = code_residual(c, m, kTableCg + lb * 4 + size_bucket(rco), rcg);
-    s.luma[pv] = static_cast<int16_t>((pred_l + rl) & 255);
-    s.co[pv] = static_cast<int16_t>((pred_co + rco) & 511);
-    s.cg[pv] = static_cast<int16_t>((pred_cg + rcg) & 511);
-    prev_luma = s.luma[pv];
-    prev_co = s.co[pv];
-    prev_cg = s.cg[pv];
-    have_prev = true;
+  };
+  gather(kFaceNeighbours, 3);
+  if (n == 0) gather(kEdgeNeighbours, 6);
+  if (n == 0) gather(kCornerNeighbourVoxels, 4);
+  int pred_l, pred_co, pred_cg, activity;
+  if (n > 0) {
+    // Rounded means by a reciprocal instead of a division (exact for these sums).
+    const uint32_t recip = kReciprocal[n];
+    pred_l = static_cast<int>((static_cast<uint32_t>(sum_l) * recip + (1u << 15)) >> 16);
+    pred_co = static_cast<int>((static_cast<uint32_t>(sum_co) * recip + (1u << 15)) >> 16);
+    pred_cg = static_cast<int>((static_cast<uint32_t>(sum_cg) * recip + (1u << 15)) >> 16);
+    activity = n >= 2 ? spread_bucket(hi - lo) : 5;
+  } else {
+    pred_l = prev_luma;
+    pred_co = prev_co;
+    pred_cg = prev_cg;
+    activity = have_prev ? 5 : 6;
+  }
+  int rl = 0, rco = 0, rcg = 0;
+  if constexpr (C::kEncoding) {
+    rl = ((t->luma[v] - pred_l + 128) & 255) - 128;
+    rco = ((t->co[v] - pred_co + 256) & 511) - 256;
+    rcg = ((t->cg[v] - pred_cg + 256) & 511) - 256;
+  }
+  rl = code_residual(c, m, kTableLuma + activity, rl);
+  const int lb = size_bucket(rl);
+  rco = code_residual(c, m, kTableCo + activity * 4 + lb, rco);
+  rcg = code_residual(c, m, kTableCg + lb * 4 + size_bucket(rco), rcg);
+  s.luma[pv] = static_cast<int16_t>((pred_l + rl) & 255);
+  s.co[pv] = static_cast<int16_t>((pred_co + rco) & 511);
+  s.cg[pv] = static_cast<int16_t>((pred_cg + rcg) & 511);
+  prev_luma = s.luma[pv];
+  prev_co = s.co[pv];
+  prev_cg = s.cg[pv];
+  have_prev = true;
 }
 
 template <class C>
@@ -438,8 +437,8 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
     const int cx = ci & 3, cy = (ci >> 2) & 3, cz = ci >> 4;
     int bit = 1;
     if (ci != 63 || cells != 0) {
-      const int ctx = (cx > 0 ? s.cell[ci - 1] : 0) | (cy > 0 ? s.cell[ci - 4] : 0) << 1 |
-                      (cz > 0 ? s.cell[ci - 16] : 0) << 2;
+      const int ctx =
+          (cx > 0 ? s.cell[ci - 1] : 0) | (cy > 0 ? s.cell[ci - 4] : 0) << 1 | (cz > 0 ? s.cell[ci - 16] : 0) << 2;
       bit = c.bit(p[kSlotCells + ctx], t != nullptr ? t->cell[ci] : 0);
     }
     s.cell[ci] = static_cast<uint8_t>(bit);
@@ -471,7 +470,7 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
         const int corner_state = known_mask == 0 ? 0 : (inside_mask == 0 || inside_mask == known_mask) ? 1 : 2;
         int occupied = 1;
         if (((x & y & z & 1) == 0 || cell_count[ci] != 0) && !(implied != 0 && corner_state == 2)) {
-          const int faces = s.occupied[pv - 1] + s.occupied[pv - kPad] + s.occupied[pv - kPad * kPad];
+          const int faces = s.occupied[pv - 1] + s.occupied[pv - kPad] + s.occupied[pv - kSlice];
           const int ctx = corner_state + 3 * (faces + 4 * (cell_count[ci] != 0));
           occupied = c.bit(p[kSlotOccupancy + ctx], t != nullptr ? t->occupied[voxel_index(x, y, z)] : 0);
         }
@@ -487,8 +486,8 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
             bit = inside_mask == 0 ? 1 : 0;  // the last corner: the case must be neither 0 nor 255
           } else {
             const int ctx =
-                kCornerContextTable.context[kCornerContextTable.pack[i][known_mask] |
-                                            kCornerContextTable.pack[i][inside_mask] << 3];
+                kCornerContextTable
+                    .context[kCornerContextTable.pack[i][known_mask] | kCornerContextTable.pack[i][inside_mask] << 3];
             bit = c.bit(p[kSlotCorners + ctx], static_cast<int>((truth_case >> i) & 1));
           }
           const uint32_t xbit = 1u << (x + kCornerOffsetXYZ[i][0]);
@@ -512,7 +511,6 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
   for (int k = 0; k < s.surface_count; ++k) {
     code_colour(c, m, s, t, s.surface[k].voxel, s.surface[k].padded, prev_luma, prev_co, prev_cg, have_prev);
   }
-
 }
 
 bool is_empty(const McBlock& block) {
@@ -647,8 +645,8 @@ std::string mc_compact_priors_source(const CompactTrainingCounts& counts, const 
   std::vector<uint16_t> priors(kSlotCount);
   for (int i = 0; i < kSlotCount; ++i) {
     // Probability of a 0 with add-one smoothing, kept away from the ends the coder can reach.
-    const double p0 = (static_cast<double>(counts.zeros[i]) + 1.0) /
-                      (static_cast<double>(counts.zeros[i] + counts.ones[i]) + 2.0);
+    const double p0 =
+        (static_cast<double>(counts.zeros[i]) + 1.0) / (static_cast<double>(counts.zeros[i] + counts.ones[i]) + 2.0);
     priors[i] = static_cast<uint16_t>(std::clamp(p0 * detail::kProbOne, 31.0, detail::kProbOne - 31.0));
   }
   std::vector<uint16_t> freqs;

@@ -9,7 +9,7 @@ constexpr int kCorners = kBlockSide + 1;  // corner lattice points per axis
 
 // One row of corner lattice points along x: bit x set when that corner is inside / observed.
 struct CornerRows {
-  uint16_t inside[kCorners][kCorners];    // [z][y]
+  uint16_t inside[kCorners][kCorners];  // [z][y]
   uint16_t observed[kCorners][kCorners];
 };
 
@@ -53,8 +53,8 @@ void convert_block(const TsdfNeighbourhood& n, McBlock& out) {
     for (int y = 0; y < kBlockSide; ++y) {
       const unsigned i00 = rows.inside[z][y], i10 = rows.inside[z][y + 1];
       const unsigned i01 = rows.inside[z + 1][y], i11 = rows.inside[z + 1][y + 1];
-      const unsigned o = rows.observed[z][y] & rows.observed[z][y + 1] & rows.observed[z + 1][y] &
-                         rows.observed[z + 1][y + 1];
+      const unsigned o =
+          rows.observed[z][y] & rows.observed[z][y + 1] & rows.observed[z + 1][y] & rows.observed[z + 1][y + 1];
       const unsigned cube_observed = o & (o >> 1);  // bit x: all eight corners of cube x observed
       McVoxel* dst = &out.voxels[voxel_index(0, y, z)];
       const TsdfVoxel* src = &self->voxels[voxel_index(0, y, z)];

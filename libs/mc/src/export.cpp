@@ -151,7 +151,8 @@ void write_glb(std::ostream& out, const Geometry& g) {
       append_number(s, v.z);
       s += ']';
     };
-    json += R"("scenes":[{"nodes":[0]}],"nodes":[{"mesh":0}],"meshes":[{"primitives":[{"attributes":{"POSITION":0,"COLOR_0":1})";
+    json +=
+        R"("scenes":[{"nodes":[0]}],"nodes":[{"mesh":0}],"meshes":[{"primitives":[{"attributes":{"POSITION":0,"COLOR_0":1})";
     json += g.triangles ? R"(,"indices":2,"mode":4}]}],)" : R"(,"mode":0}]}],)";
     json += R"("buffers":[{"byteLength":)";
     append_number(json, bin_bytes);
@@ -207,8 +208,7 @@ void write_glb(std::ostream& out, const Geometry& g) {
   }
 
   std::string head;
-  const uint32_t total =
-      static_cast<uint32_t>(12 + 8 + json.size() + (bin.empty() ? 0 : 8 + bin.size()));
+  const uint32_t total = static_cast<uint32_t>(12 + 8 + json.size() + (bin.empty() ? 0 : 8 + bin.size()));
   put(head, uint32_t{0x46546C67});  // "glTF"
   put(head, uint32_t{2});
   put(head, total);

@@ -46,8 +46,7 @@ struct ColourSum {
 };
 thread_local std::vector<ColourSum> t_colour_sums;
 
-Vec3f lattice_position(const BlockCoord& block, const std::array<int, 3>& local, int axis, float t,
-                       float voxel_size) {
+Vec3f lattice_position(const BlockCoord& block, const std::array<int, 3>& local, int axis, float t, float voxel_size) {
   float p[3];
   const int32_t base[3] = {block.x * kBlockSide, block.y * kBlockSide, block.z * kBlockSide};
   for (int d = 0; d < 3; ++d) p[d] = static_cast<float>(base[d] + local[d]);

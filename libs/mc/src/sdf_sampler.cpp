@@ -28,7 +28,8 @@ Rgb8 texture(Rgb8 base, Vec3f p) {
   // Smooth shading plus a 10 cm checker, so colours have gradients and edges.
   const float shade = 0.8f + 0.2f * std::sin(6.0f * p.x + 4.0f * p.y + 5.0f * p.z);
   const int checker = (static_cast<int>(std::floor(p.x * 10.0f)) + static_cast<int>(std::floor(p.y * 10.0f)) +
-                       static_cast<int>(std::floor(p.z * 10.0f))) & 1;
+                       static_cast<int>(std::floor(p.z * 10.0f))) &
+                      1;
   const float f = shade * (checker != 0 ? 0.85f : 1.0f);
   return Rgb8{clamp_byte(base.r * f), clamp_byte(base.g * f), clamp_byte(base.b * f)};
 }
@@ -83,9 +84,9 @@ float SdfScene::distance(Vec3f p, Rgb8* colour) const {
 
 SdfScene SdfScene::room() {
   SdfScene s;
-  s.add_plane({0, 0, 1}, 0.0f, {150, 140, 120});    // floor
-  s.add_plane({1, 0, 0}, 0.0f, {200, 200, 190});    // wall
-  s.add_plane({0, 1, 0}, 0.0f, {180, 190, 205});    // wall
+  s.add_plane({0, 0, 1}, 0.0f, {150, 140, 120});                       // floor
+  s.add_plane({1, 0, 0}, 0.0f, {200, 200, 190});                       // wall
+  s.add_plane({0, 1, 0}, 0.0f, {180, 190, 205});                       // wall
   s.add_box({1.5f, 1.5f, 0.72f}, {0.6f, 0.4f, 0.03f}, {120, 80, 50});  // table top
   for (float dx : {-0.55f, 0.55f}) {
     for (float dy : {-0.35f, 0.35f}) s.add_box({1.5f + dx, 1.5f + dy, 0.35f}, {0.03f, 0.03f, 0.35f}, {60, 60, 60});
@@ -130,51 +131,51 @@ TsdfBlockMap sample_sdf_blocks(const SdfScene& scene, const SdfSampling& sp) {
   std::vector<TsdfBlock> blocks(std::min(kChunk, candidates.size()));
   std::vector<uint8_t> keep(blocks.size(), 0);
   for (size_t chunk = 0; chunk < candidates.size(); chunk += kChunk) {
-  const size_t chunk_size = std::min(kChunk, candidates.size() - chunk);
-  ThreadPool::shared().parallel_for(0, chunk_size, 16, [&](size_t begin, size_t end) {
-    for (size_t i = begin; i < end; ++i) {
-      const BlockCoord b = candidates[chunk + i].coord();
-      TsdfBlock& block = blocks[i];
-      block = TsdfBlock{};
-      bool near_surface = false;
-      for (int z = 0; z < kBlockSide; ++z) {
-        for (int y = 0; y < kBlockSide; ++y) {
-          for (int x = 0; x < kBlockSide; ++x) {
-            const int32_t gx = b.x * kBlockSide + x, gy = b.y * kBlockSide + y, gz = b.z * kBlockSide + z;
-            const Vec3f p = Vec3f{float(gx), float(gy), float(gz)} * sp.voxel_size;
-            const bool inside_region = p.x >= sp.min.x && p.y >= sp.min.y && p.z >= sp.min.z && p.x <= sp.max.x &&
-                                       p.y <= sp.max.y && p.z <= sp.max.z;
-            if (!inside_region) continue;
-            Rgb8 base;
-            const float d = scene.distance(p, &base) +
-                            sp.tsdf_noise * sp.truncation * unit_noise(voxel_hash(gx, gy, gz, sp.seed, 1));
-            if (d < -sp.truncation) continue;  // behind the band: never observed
-            TsdfVoxel& v = block.at(x, y, z);
-            v.tsdf = std::clamp(d / sp.truncation, -1.0f, 1.0f);
-            v.weight = static_cast<float>(1 + voxel_hash(gx, gy, gz, sp.seed, 2) % 16);
-            if (std::fabs(d) < sp.truncation) {
-              near_surface = true;
-              const uint64_t h = voxel_hash(gx, gy, gz, sp.seed, 3);
-              auto noisy = [&](uint8_t c, int shift) {
-                const int n = sp.colour_noise == 0 ? 0
-                                                   : static_cast<int>((h >> shift) % (2 * sp.colour_noise + 1)) -
-                                                         sp.colour_noise;
-                return static_cast<uint8_t>(std::clamp(c + n, 0, 255));
-              };
-              v.r = noisy(base.r, 0);
-              v.g = noisy(base.g, 16);
-              v.b = noisy(base.b, 32);
+    const size_t chunk_size = std::min(kChunk, candidates.size() - chunk);
+    ThreadPool::shared().parallel_for(0, chunk_size, 16, [&](size_t begin, size_t end) {
+      for (size_t i = begin; i < end; ++i) {
+        const BlockCoord b = candidates[chunk + i].coord();
+        TsdfBlock& block = blocks[i];
+        block = TsdfBlock{};
+        bool near_surface = false;
+        for (int z = 0; z < kBlockSide; ++z) {
+          for (int y = 0; y < kBlockSide; ++y) {
+            for (int x = 0; x < kBlockSide; ++x) {
+              const int32_t gx = b.x * kBlockSide + x, gy = b.y * kBlockSide + y, gz = b.z * kBlockSide + z;
+              const Vec3f p = Vec3f{float(gx), float(gy), float(gz)} * sp.voxel_size;
+              const bool inside_region = p.x >= sp.min.x && p.y >= sp.min.y && p.z >= sp.min.z && p.x <= sp.max.x &&
+                                         p.y <= sp.max.y && p.z <= sp.max.z;
+              if (!inside_region) continue;
+              Rgb8 base;
+              const float d = scene.distance(p, &base) +
+                              sp.tsdf_noise * sp.truncation * unit_noise(voxel_hash(gx, gy, gz, sp.seed, 1));
+              if (d < -sp.truncation) continue;  // behind the band: never observed
+              TsdfVoxel& v = block.at(x, y, z);
+              v.tsdf = std::clamp(d / sp.truncation, -1.0f, 1.0f);
+              v.weight = static_cast<float>(1 + voxel_hash(gx, gy, gz, sp.seed, 2) % 16);
+              if (std::fabs(d) < sp.truncation) {
+                near_surface = true;
+                const uint64_t h = voxel_hash(gx, gy, gz, sp.seed, 3);
+                auto noisy = [&](uint8_t c, int shift) {
+                  const int n = sp.colour_noise == 0
+                                    ? 0
+                                    : static_cast<int>((h >> shift) % (2 * sp.colour_noise + 1)) - sp.colour_noise;
+                  return static_cast<uint8_t>(std::clamp(c + n, 0, 255));
+                };
+                v.r = noisy(base.r, 0);
+                v.g = noisy(base.g, 16);
+                v.b = noisy(base.b, 32);
+              }
             }
           }
         }
+        keep[i] = near_surface ? 1 : 0;
       }
-      keep[i] = near_surface ? 1 : 0;
-    }
-  });
+    });
 
-  for (size_t i = 0; i < chunk_size; ++i) {
-    if (keep[i] != 0) out.emplace(candidates[chunk + i], blocks[i]);
-  }
+    for (size_t i = 0; i < chunk_size; ++i) {
+      if (keep[i] != 0) out.emplace(candidates[chunk + i], blocks[i]);
+    }
   }
   return out;
 }

@@ -4,13 +4,11 @@ namespace slamcast::mc {
 namespace {
 
 // The six faces as corner cycles; kFaceEdges[f][k] joins kFaceCorners[f][k] and [k + 1].
-constexpr int kFaceCorners[6][4] = {{0, 1, 2, 3}, {4, 5, 6, 7}, {0, 1, 5, 4},
-                                    {3, 2, 6, 7}, {0, 3, 7, 4}, {1, 2, 6, 5}};
+constexpr int kFaceCorners[6][4] = {{0, 1, 2, 3}, {4, 5, 6, 7}, {0, 1, 5, 4}, {3, 2, 6, 7}, {0, 3, 7, 4}, {1, 2, 6, 5}};
 
 constexpr int edge_between(int a, int b) {
   for (int e = 0; e < 12; ++e) {
-    if ((kEdgeCorners[e][0] == a && kEdgeCorners[e][1] == b) ||
-        (kEdgeCorners[e][0] == b && kEdgeCorners[e][1] == a)) {
+    if ((kEdgeCorners[e][0] == a && kEdgeCorners[e][1] == b) || (kEdgeCorners[e][0] == b && kEdgeCorners[e][1] == a)) {
       return e;
     }
   }

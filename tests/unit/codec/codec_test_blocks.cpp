@@ -1,10 +1,9 @@
 #include "codec_test_blocks.h"
 
 #include <algorithm>
-#include <set>
-
 #include <fstream>
 #include <iterator>
+#include <set>
 
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/mc/convert.h"

@@ -4,8 +4,8 @@
 
 #include <atomic>
 #include <cstring>
-#include <thread>
 #include <random>
+#include <thread>
 
 #include "codec_test_blocks.h"
 #include "slamcast/codec/block_batch.h"

@@ -17,7 +17,8 @@ TsdfBlockMap random_model(std::mt19937& rng, double unobserved, int holes) {
     for (int y = -1; y < 2; ++y)
       for (int x = -1; x < 2; ++x) map.emplace(BlockKey(x, y, z), test::random_tsdf_block(rng, unobserved));
   // Missing blocks inside the region test absent neighbours.
-  for (int i = 0; i < holes; ++i) map.erase(BlockKey(static_cast<int>(rng() % 3) - 1, static_cast<int>(rng() % 3) - 1, 0));
+  for (int i = 0; i < holes; ++i)
+    map.erase(BlockKey(static_cast<int>(rng() % 3) - 1, static_cast<int>(rng() % 3) - 1, 0));
   return map;
 }
 
@@ -28,8 +29,7 @@ TEST(Convert, MatchesThePerVoxelReferenceAcrossBlockBorders) {
     for (const auto& [key, block] : map) {
       const McBlock got = convert_block(key, test::map_lookup(map));
       const McBlock want = test::reference_mc_block(map, key);
-      ASSERT_EQ(got, want) << "block " << key.x() << "," << key.y() << "," << key.z() << " unobserved "
-                           << unobserved;
+      ASSERT_EQ(got, want) << "block " << key.x() << "," << key.y() << "," << key.z() << " unobserved " << unobserved;
     }
   }
 }
@@ -71,8 +71,8 @@ TEST(Convert, CasesZeroAnd255AndUnobservedCornersAreStoredAsZero) {
   int surface = 0;
   for (const McVoxel& v : mc.voxels) surface += v.has_surface() ? 1 : 0;
   EXPECT_EQ(surface, 8);
-  EXPECT_EQ(mc.at(4, 4, 4).mc_case, 1);     // the voxel is corner 0 of its own cube
-  EXPECT_EQ(mc.at(3, 3, 3).mc_case, 64);    // and corner 6 of the cube at -1,-1,-1
+  EXPECT_EQ(mc.at(4, 4, 4).mc_case, 1);   // the voxel is corner 0 of its own cube
+  EXPECT_EQ(mc.at(3, 3, 3).mc_case, 64);  // and corner 6 of the cube at -1,-1,-1
   EXPECT_EQ(mc.at(4, 4, 4).r, 10);
   map[BlockKey(0, 0, 0)].at(5, 5, 5).weight = 0.0f;
   mc = convert_block(BlockKey(0, 0, 0), test::map_lookup(map));
@@ -147,7 +147,8 @@ TEST(Convert, NeighboursBeyondTheKeyRangeCountAsAbsent) {
   const BlockKey top(BlockKey::kMaxCoord, BlockKey::kMaxCoord, BlockKey::kMaxCoord);
   map.emplace(top, test::random_tsdf_block(rng, 0.0));
   // Wrapping the coordinate would find this block as the +x neighbour.
-  map.emplace(BlockKey(BlockKey::kMinCoord, BlockKey::kMaxCoord, BlockKey::kMaxCoord), test::random_tsdf_block(rng, 0.0));
+  map.emplace(BlockKey(BlockKey::kMinCoord, BlockKey::kMaxCoord, BlockKey::kMaxCoord),
+              test::random_tsdf_block(rng, 0.0));
   int looked_up_missing = 0;
   const TsdfNeighbourhood n = gather_neighbourhood(top, [&](BlockKey k) -> const TsdfBlock* {
     auto it = map.find(k);

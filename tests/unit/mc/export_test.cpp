@@ -55,7 +55,7 @@ PlyData read_ply(const std::string& bytes) {
     }
     if (word == "property") props.push_back(line);
   }
-  const std::vector<std::string> want_props = {"property float x", "property float y", "property float z",
+  const std::vector<std::string> want_props = {"property float x",   "property float y",     "property float z",
                                                "property uchar red", "property uchar green", "property uchar blue"};
   for (size_t i = 0; i < want_props.size(); ++i) EXPECT_EQ(props.at(i), want_props[i]);
   if (d.has_faces) {
@@ -203,7 +203,9 @@ TEST(Export, GlbHasTheChunkLayoutAndAccessorsOfGltf2) {
 
   // Decode the buffer: positions within the accessor's min/max (which are tight), colours and
   // indices as written.
-  auto view_offset = [&](int a) { return json["bufferViews"][acc[a]["bufferView"].get<int>()]["byteOffset"].get<size_t>(); };
+  auto view_offset = [&](int a) {
+    return json["bufferViews"][acc[a]["bufferView"].get<int>()]["byteOffset"].get<size_t>();
+  };
   Vec3f lo{1e30f, 1e30f, 1e30f}, hi{-1e30f, -1e30f, -1e30f};
   for (size_t i = 0; i < mesh.vertex_count(); ++i) {
     const Vec3f p = read_le<Vec3f>(bin, view_offset(pos) + 12 * i);

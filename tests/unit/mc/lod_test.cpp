@@ -25,9 +25,9 @@ TEST(Lod, OnePointPerSurfaceVoxelAtTheCentroidOfItsVertices) {
 TEST(Lod, GroupsOf8And64VoxelsAverageTheirSurfaceVoxels) {
   McBlock block;
   block.at(0, 0, 0) = McVoxel{1, 10, 0, 0};
-  block.at(1, 1, 1) = McVoxel{1, 21, 0, 0};    // same 2^3 group as (0,0,0)
-  block.at(2, 0, 0) = McVoxel{1, 100, 0, 0};   // next 2^3 group, same 4^3 group
-  block.at(7, 7, 7) = McVoxel{1, 0, 0, 200};   // last group of every level
+  block.at(1, 1, 1) = McVoxel{1, 21, 0, 0};   // same 2^3 group as (0,0,0)
+  block.at(2, 0, 0) = McVoxel{1, 100, 0, 0};  // next 2^3 group, same 4^3 group
+  block.at(7, 7, 7) = McVoxel{1, 0, 0, 200};  // last group of every level
   const size_t want_count[3] = {4, 3, 2};
   for (int level = 0; level < kLodLevels; ++level) {
     PointCloud points;

@@ -108,8 +108,8 @@ size_t batch_extent(std::span<const uint8_t> data);
 
 // Encodes blocks[i] under keys[i]; keys are sorted by the encoder and must be valid and
 // distinct (kInvalidArgument otherwise, also for a codec of the other voxel kind).
-std::vector<uint8_t> encode_tsdf_batch(CodecId codec, std::span<const BlockKey> keys,
-                                       std::span<const TsdfBlock> blocks, const EncodeOptions& options = {});
+std::vector<uint8_t> encode_tsdf_batch(CodecId codec, std::span<const BlockKey> keys, std::span<const TsdfBlock> blocks,
+                                       const EncodeOptions& options = {});
 std::vector<uint8_t> encode_mc_batch(CodecId codec, std::span<const BlockKey> keys, std::span<const McBlock> blocks,
                                      const EncodeOptions& options = {});
 

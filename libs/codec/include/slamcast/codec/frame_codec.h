@@ -22,9 +22,9 @@ namespace slamcast::codec {
 enum class DepthCodec : uint8_t { kPng16 = 1, kZstd = 2 };
 enum class ColourCodec : uint8_t { kJpeg = 1, kRaw = 2 };
 
-std::string_view depth_codec_name(DepthCodec codec);    // "png16", "zstd"
-std::string_view colour_codec_name(ColourCodec codec);  // "jpeg", "raw"
-DepthCodec depth_codec_from_name(std::string_view name);    // kInvalidArgument if unknown
+std::string_view depth_codec_name(DepthCodec codec);      // "png16", "zstd"
+std::string_view colour_codec_name(ColourCodec codec);    // "jpeg", "raw"
+DepthCodec depth_codec_from_name(std::string_view name);  // kInvalidArgument if unknown
 ColourCodec colour_codec_from_name(std::string_view name);
 
 struct DepthImage {
@@ -45,8 +45,8 @@ struct FrameLimits {
 };
 
 struct FrameEncodeOptions {
-  int jpeg_quality = 90;      // 1..100
-  int png_compression = 1;    // 0..9 (zlib level)
+  int jpeg_quality = 90;    // 1..100
+  int png_compression = 1;  // 0..9 (zlib level)
   int zstd_level = 1;
 };
 

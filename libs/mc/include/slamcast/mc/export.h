@@ -22,8 +22,7 @@ void write_ply(std::ostream& out, const PointCloud& points, PlyFormat format = P
 void write_glb(std::ostream& out, const Mesh& mesh);
 void write_glb(std::ostream& out, const PointCloud& points);
 
-void write_ply(const std::filesystem::path& path, const Mesh& mesh,
-               PlyFormat format = PlyFormat::kBinaryLittleEndian);
+void write_ply(const std::filesystem::path& path, const Mesh& mesh, PlyFormat format = PlyFormat::kBinaryLittleEndian);
 void write_ply(const std::filesystem::path& path, const PointCloud& points,
                PlyFormat format = PlyFormat::kBinaryLittleEndian);
 void write_glb(const std::filesystem::path& path, const Mesh& mesh);

@@ -56,8 +56,8 @@ struct SdfSampling {
   float truncation = 0.02f;
   Vec3f min{-0.5f, -0.5f, -0.5f};  // sampled region (world units)
   Vec3f max{0.5f, 0.5f, 0.5f};
-  int colour_noise = 6;       // per-voxel colour noise amplitude (+-)
-  float tsdf_noise = 0.02f;   // noise on tsdf values, in units of the truncation
+  int colour_noise = 6;      // per-voxel colour noise amplitude (+-)
+  float tsdf_noise = 0.02f;  // noise on tsdf values, in units of the truncation
   uint32_t seed = 1;
 };
 

@@ -41,12 +41,12 @@ inline constexpr int kEdgeAxis[12] = {0, 1, 0, 1, 0, 1, 0, 1, 2, 2, 2, 2};
 inline constexpr int kMaxCaseTriangles = 5;
 
 struct CaseTriangles {
-  uint8_t count = 0;                           // triangles
-  uint8_t edges[3 * kMaxCaseTriangles] = {};   // edge ids, three per triangle
+  uint8_t count = 0;                          // triangles
+  uint8_t edges[3 * kMaxCaseTriangles] = {};  // edge ids, three per triangle
 };
 
 struct McTables {
-  std::array<uint16_t, 256> cut_edges{};       // bit e set when edge e has a sign change
+  std::array<uint16_t, 256> cut_edges{};  // bit e set when edge e has a sign change
   std::array<CaseTriangles, 256> triangles{};
 };
 
