@@ -1,0 +1,42 @@
+#pragma once
+// The model server's Prometheus series (names and labels as in docs/services.md).
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "slamcast/rpc/metrics.h"
+
+namespace slamcast::model_server {
+
+// The series of one scene (label scene="<id>").
+struct SceneMetrics {
+  prometheus::Counter* ingest_in = nullptr;    // bytes_total{rpc="ingest",direction="in"}
+  prometheus::Counter* ingest_out = nullptr;   // bytes_total{rpc="ingest",direction="out"}
+  prometheus::Counter* explore_in = nullptr;   // bytes_total{rpc="explore",direction="in"}
+  prometheus::Counter* explore_out = nullptr;  // bytes_total{rpc="explore",direction="out"}
+  prometheus::Gauge* active_sessions = nullptr;
+  prometheus::Gauge* model_blocks = nullptr;
+};
+
+class ServerMetrics {
+ public:
+  explicit ServerMetrics(rpc::Metrics& metrics);
+
+  // Created on first use; the same pointers for the same scene afterwards.
+  SceneMetrics scene(const std::string& scene_id);
+
+  prometheus::Counter& blocks_sent;
+  prometheus::Gauge& stream_set_blocks;
+  prometheus::Gauge& scenes;
+  prometheus::Histogram& request_latency;
+  prometheus::Histogram& ingest_lag;
+
+ private:
+  rpc::Metrics& metrics_;
+  std::mutex mutex_;
+  std::map<std::string, SceneMetrics> scenes_;
+};
+
+}  // namespace slamcast::model_server

@@ -1,0 +1,202 @@
+#pragma once
+// The model of one scene and its exploration sessions (paper section 4.2).
+//
+// Model: the TSDF block map (concurrent HashMap key -> slot of a block store), the MC block map
+// (key -> slot holding the current McRecord), a model version that grows with every change,
+// and the generation journal. An incoming TSDF block replaces the stored one; it and its
+// seven neighbours in negative direction are converted again (libs/mc), and every MC block
+// whose content changed becomes a new McRecord (a new version, its payloads encoded once) and
+// goes into the stream set of every session of the scene.
+//
+// Threads: the model changes only through apply_*(), which run one at a time on the scene's
+// strand (post()); the conversion inside runs on the worker pool. Requests (take_keys,
+// mc_record) run on any thread at the same time: the maps are concurrent, records are
+// immutable and shared, and a replaced record stays alive while a request holds it.
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <shared_mutex>
+#include <span>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "slamcast/codec/block_batch.h"
+#include "slamcast/core/block_key.h"
+#include "slamcast/core/thread_pool.h"
+#include "slamcast/core/voxel.h"
+#include "slamcast/hashing/hash_map.h"
+#include "slamcast/model_server/frustum.h"
+#include "slamcast/model_server/journal.h"
+#include "slamcast/model_server/mc_record.h"
+#include "slamcast/model_server/metrics.h"
+#include "slamcast/model_server/session.h"
+#include "slamcast/model_server/slot_store.h"
+#include "slamcast/model_server/storage.h"
+
+namespace slamcast::model_server {
+
+struct SceneOptions {
+  // Codec whose payloads every published record gets right away.
+  codec::CodecId default_codec = codec::CodecId::kMcCompact;
+};
+
+enum class Strategy { kGenerationOrder, kVisibleFirst, kRandom };
+
+class SceneRelay;
+
+class Scene {
+ public:
+  Scene(SceneMeta meta, const SceneOptions& options, ThreadPool& pool, SceneMetrics metrics);
+  ~Scene();
+  Scene(const Scene&) = delete;
+  Scene& operator=(const Scene&) = delete;
+
+  const SceneMeta& meta() const { return meta_; }
+  const std::string& id() const { return meta_.scene_id; }
+
+  // ---- Model changes (on the strand, or before the scene is shared) ----
+
+  // Stores the blocks (replacing stored versions) and publishes the MC blocks that changed;
+  // returns how many were published. `keys` are distinct.
+  size_t apply_blocks(std::span<const BlockKey> keys, std::span<const TsdfBlock> blocks);
+  // Deletes the blocks (unknown keys are ignored) and publishes what that changes; returns how
+  // many blocks were deleted.
+  size_t apply_removal(std::span<const BlockKey> keys);
+
+  // Recovery: TSDF blocks stored or deleted without conversion, then every MC block computed.
+  void restore_blocks(std::span<const BlockKey> keys, std::span<const TsdfBlock> blocks);
+  void restore_removal(std::span<const BlockKey> keys);
+  void rebuild_mc();
+
+  // Sequence numbers per source: applied (in the model) and durable (acknowledgeable).
+  SourceSequences& applied_sequences() { return applied_; }
+  SourceSequences& durable_sequences() { return durable_; }
+
+  void attach_storage(std::unique_ptr<SceneStorage> storage) { storage_ = std::move(storage); }
+  SceneStorage* storage() { return storage_.get(); }
+  // Starts a snapshot if the model changed since the last one: the cut is made on the strand
+  // and the blocks are written by a pool thread while ingest goes on (storage.h). False when
+  // there is no storage or a snapshot is running.
+  bool snapshot();
+  // Waits until no snapshot runs.
+  void wait_snapshot();
+
+  // Largest TSDF batch accepted from a source.
+  static constexpr uint32_t kMaxBlocksPerBatch = 65536;
+  // Error(kResourceExhausted) when storing these keys would exceed the scene's block store.
+  void require_room(std::span<const BlockKey> keys) const;
+
+  // Runs jobs one at a time, in order, on the pool.
+  void post(std::function<void()> job);
+  // Jobs posted and not yet started.
+  size_t queued_jobs();
+  // Blocks until every job posted so far has run.
+  void drain();
+
+  // ---- Reads (any thread) ----
+
+  uint64_t model_version() const { return model_version_.load(std::memory_order_acquire); }
+  size_t tsdf_block_count() const { return tsdf_index_.size(); }
+  // MC blocks with a surface.
+  size_t surface_block_count() const { return surface_blocks_.load(std::memory_order_relaxed); }
+  // The current record of `key`; nullptr when the scene has no MC block there.
+  std::shared_ptr<const McRecord> mc_record(BlockKey key) const;
+  // Copies the TSDF block; false when there is none.
+  bool copy_tsdf_block(BlockKey key, TsdfBlock& out) const;
+  std::vector<BlockKey> tsdf_keys() const;
+  std::vector<BlockKey> surface_keys() const;
+  // Codec payloads every new record gets: the default plus those sessions use.
+  void use_codec(codec::CodecId codec, int delta);
+
+  // ---- Sessions ----
+
+  // A fresh session whose set holds every MC block with a surface.
+  std::shared_ptr<Session> create_session(const std::string& id, uint64_t peer_id);
+  std::shared_ptr<Session> find_session(const std::string& id) const;
+  void remove_session(const std::string& id);
+  std::vector<std::shared_ptr<Session>> sessions() const;
+  // Up to n keys taken out of the session's set by the strategy (visible_first needs a view);
+  // the caller holds session.take_mutex().
+  std::vector<BlockKey> take_keys(Session& session, size_t n, Strategy strategy, const BlockFrustum* view);
+  // Puts keys back into the session's set (resumption).
+  void requeue(Session& session, std::span<const BlockKey> keys);
+  // Sum of all sessions' set sizes.
+  size_t pending_blocks() const;
+
+  // Viewers, the capture source and the messages between them (src/relay.h).
+  SceneRelay& relay() { return *relay_; }
+
+  const SceneMetrics& metrics() const { return metrics_; }
+
+ private:
+  using TsdfStore = SlotStore<TsdfBlock, 256, 16384>;
+  using McSlot = std::atomic<std::shared_ptr<const McRecord>>;
+  using McStore = SlotStore<McSlot, 1024, 4096>;
+
+  struct Change {
+    BlockKey key;
+    std::shared_ptr<const McRecord> record;  // nullptr: the MC block is gone
+    uint64_t surface_until = 0;              // for removals: as the record would have had it
+  };
+
+  void store_tsdf(BlockKey key, const TsdfBlock& block);
+  bool erase_tsdf(BlockKey key);
+  const TsdfBlock* find_tsdf(BlockKey key) const;
+  // Converts `keys` again and publishes the changed MC blocks; returns how many.
+  size_t reconvert(const std::vector<BlockKey>& keys);
+  void publish(std::vector<Change>& changes);
+  void compact_journal();
+
+  void run_strand();
+
+  const SceneMeta meta_;
+  ThreadPool& pool_;
+  SceneMetrics metrics_;
+  std::unique_ptr<SceneStorage> storage_;
+
+  // TSDF: written on the strand under the unique lock; readers off the strand take it shared.
+  hashing::HashMap<BlockKey, uint32_t> tsdf_index_;
+  TsdfStore tsdf_store_;
+  mutable std::shared_mutex tsdf_mutex_;
+
+  // MC: records are replaced atomically; a reader checks the record's key (slots are reused).
+  hashing::HashMap<BlockKey, uint32_t> mc_index_;
+  McStore mc_store_;
+  std::atomic<size_t> surface_blocks_{0};
+  std::atomic<uint64_t> model_version_{0};
+  std::array<std::atomic<int>, kMcCodecCount> codec_users_{};
+
+  GenerationJournal journal_;
+
+  // Publishing and session creation exclude each other, so that a new session either sees a
+  // change in the maps or gets its key inserted (and its base version is right for both).
+  std::mutex publish_mutex_;
+  mutable std::mutex sessions_mutex_;
+  std::map<std::string, std::shared_ptr<Session>> sessions_;
+
+  SourceSequences applied_;
+  SourceSequences durable_;
+
+  std::atomic<bool> snapshot_running_{false};
+  uint64_t snapshot_version_ = 0;  // strand
+  std::mutex snapshot_mutex_;
+  std::condition_variable snapshot_done_;
+  std::thread snapshot_thread_;
+
+  std::mutex strand_mutex_;
+  std::condition_variable strand_idle_;
+  std::deque<std::function<void()>> strand_jobs_;
+  bool strand_running_ = false;
+
+  std::unique_ptr<SceneRelay> relay_;
+};
+
+}  // namespace slamcast::model_server

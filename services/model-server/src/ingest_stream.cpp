@@ -1,0 +1,342 @@
+#include <cmath>
+
+#include <spdlog/spdlog.h>
+
+#include "proto_convert.h"
+#include "relay.h"
+#include "slamcast/rpc/scene_id.h"
+#include "slamcast/rpc/status.h"
+#include "streams.h"
+
+namespace slamcast::model_server {
+namespace {
+
+constexpr size_t kMaxOverflow = 1024;
+constexpr size_t kMaxSourceId = 128;
+constexpr size_t kMaxDeviceName = 256;
+// Unsynced log bytes after which the strand syncs even with more work queued.
+constexpr uint64_t kSyncBytes = 16 << 20;
+
+codec::CodecId tsdf_codec(v1::BlockCodec codec) {
+  switch (codec) {
+    case v1::BLOCK_CODEC_TSDF_ZSTD: return codec::CodecId::kTsdfZstd;
+    case v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD: return codec::CodecId::kTsdfShuffleZstd;
+    default: throw Error(ErrorCode::kInvalidArgument, "TsdfBlocks need a TSDF block codec");
+  }
+}
+
+uint64_t sequence_of(const v1::IngestRequest& request) {
+  switch (request.message_case()) {
+    case v1::IngestRequest::kBlocks: return request.blocks().sequence();
+    case v1::IngestRequest::kRemoval: return request.removal().sequence();
+    case v1::IngestRequest::kEnd: return request.end().sequence();
+    default: return 0;
+  }
+}
+
+v1::IngestResponse error_response(ErrorCode code, const std::string& text, uint64_t request_id) {
+  v1::IngestResponse response;
+  auto* error = response.mutable_error();
+  error->set_code(static_cast<int32_t>(rpc::to_grpc_code(code)));
+  error->set_message(text);
+  error->set_request_id(request_id);
+  return response;
+}
+
+}  // namespace
+
+IngestStream::IngestStream(grpc::CallbackServerContext* context, ServiceContext& service)
+    : ServerBidiStream(context, rpc::QueueLimits{256, 0}), service_(service) {}
+
+IngestStream::~IngestStream() = default;
+
+void IngestStream::send_locked(v1::IngestResponse&& message) {
+  const size_t bytes = message.ByteSizeLong();
+  if (overflow_.empty()) {
+    const auto result = send(std::move(message));
+    if (result == rpc::SendResult::kQueued && metrics_.ingest_out) metrics_.ingest_out->Increment(static_cast<double>(bytes));
+    if (result != rpc::SendResult::kFull) return;
+  }
+  if (overflow_.size() >= kMaxOverflow) {
+    finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "the source does not read its call"));
+    return;
+  }
+  overflow_.push_back(std::move(message));
+}
+
+void IngestStream::deliver(v1::IngestResponse&& message) {
+  std::lock_guard lock(mutex_);
+  send_locked(std::move(message));
+}
+
+void IngestStream::acknowledge(uint64_t durable) {
+  std::lock_guard lock(mutex_);
+  if (durable <= sent_ack_ || durable <= pending_ack_) return;
+  if (!overflow_.empty()) {
+    pending_ack_ = durable;
+    return;
+  }
+  v1::IngestResponse response;
+  response.mutable_ack()->set_durable_sequence(durable);
+  const size_t bytes = response.ByteSizeLong();
+  const auto result = send(std::move(response));
+  if (result == rpc::SendResult::kQueued) {
+    sent_ack_ = durable;
+    if (metrics_.ingest_out) metrics_.ingest_out->Increment(static_cast<double>(bytes));
+  } else if (result == rpc::SendResult::kFull) {
+    pending_ack_ = durable;
+  }
+}
+
+void IngestStream::on_writable() {
+  std::lock_guard lock(mutex_);
+  while (!overflow_.empty()) {
+    const size_t bytes = overflow_.front().ByteSizeLong();
+    const auto result = send(std::move(overflow_.front()));
+    if (result == rpc::SendResult::kFull) return;
+    if (result == rpc::SendResult::kQueued && metrics_.ingest_out) metrics_.ingest_out->Increment(static_cast<double>(bytes));
+    overflow_.pop_front();
+  }
+  if (pending_ack_ > sent_ack_) {
+    const uint64_t ack = pending_ack_;
+    pending_ack_ = 0;
+    acknowledge(ack);
+  }
+}
+
+void IngestStream::on_message(v1::IngestRequest& request) {
+  const auto received = Clock::now();
+  std::lock_guard lock(mutex_);
+  if (!greeted_) {
+    if (request.message_case() != v1::IngestRequest::kHello) {
+      throw Error(ErrorCode::kInvalidArgument, "the first message of an Ingest call must be an IngestHello");
+    }
+    greeted_ = true;
+    // Creating a scene writes its directory: not in a reaction.
+    reads_held_ = true;
+    pause_reads();
+    auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
+    service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
+    return;
+  }
+  if (metrics_.ingest_in) metrics_.ingest_in->Increment(static_cast<double>(request.ByteSizeLong()));
+  switch (request.message_case()) {
+    case v1::IngestRequest::kBlocks:
+    case v1::IngestRequest::kRemoval:
+    case v1::IngestRequest::kEnd: sequenced(request, received); return;
+    default: break;
+  }
+  // Unsequenced messages: a bad one is answered with an Error and the call goes on.
+  try {
+    switch (request.message_case()) {
+      case v1::IngestRequest::kCamera: {
+        const auto& camera = request.camera();
+        if (!camera.has_pose()) throw Error(ErrorCode::kInvalidArgument, "CameraUpdate without pose");
+        to_pose(camera.pose(), "camera.pose");
+        if (camera.has_intrinsics()) to_intrinsics(camera.intrinsics(), "camera.intrinsics");
+        scene_->relay().update_camera(camera);
+        return;
+      }
+      case v1::IngestRequest::kTexture: {
+        auto& image = *request.mutable_texture();
+        const uint64_t id = image.request_id();
+        if (!scene_->relay().deliver_texture(image)) {
+          send_locked(error_response(ErrorCode::kNotFound,
+                                     "no viewer waits for texture request " + std::to_string(id), id));
+        }
+        return;
+      }
+      case v1::IngestRequest::kHello: throw Error(ErrorCode::kInvalidArgument, "a second IngestHello in one call");
+      default: throw Error(ErrorCode::kInvalidArgument, "an empty IngestRequest");
+    }
+  } catch (const Error& e) {
+    send_locked(error_response(e.code(), e.what(), 0));
+  }
+}
+
+void IngestStream::hello(const v1::IngestHello& hello) {
+  try {
+    rpc::require_valid_scene_id(hello.scene_id());
+    if (hello.source_id().empty()) throw Error(ErrorCode::kInvalidArgument, "source_id must not be empty");
+    check_length(hello.source_id(), kMaxSourceId, "source_id");
+    check_length(hello.device_name(), kMaxDeviceName, "device_name");
+    const float voxel = hello.voxel_size();
+    const float truncation = hello.truncation_distance();
+    if (!std::isfinite(voxel) || voxel <= 0 || voxel > 1) {
+      throw Error(ErrorCode::kInvalidArgument, "voxel_size must be in (0, 1] metres");
+    }
+    if (!std::isfinite(truncation) || truncation <= 0 || truncation > 10) {
+      throw Error(ErrorCode::kInvalidArgument, "truncation_distance must be in (0, 10] metres");
+    }
+    auto scene = service_.scenes.get_or_create(SceneMeta{hello.scene_id(), voxel, truncation});
+    auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
+    // On the strand: ordered with the work of a call this one replaces.
+    scene->post([self, scene, hello] {
+      try {
+        if (self->closed()) return;
+        const auto metrics = self->service_.metrics.scene(scene->id());
+        if (metrics.ingest_in) metrics.ingest_in->Increment(static_cast<double>(hello.ByteSizeLong()));
+        auto previous =
+            scene->relay().claim_source(self, hello.source_id(), hello.device_name(), self->service_.ids.next());
+        if (previous) {
+          previous->fail(grpc::Status(grpc::StatusCode::ABORTED, "replaced by a new call of the same source"));
+        }
+        v1::IngestResponse response;
+        auto* welcome = response.mutable_welcome();
+        const auto durable = scene->durable_sequences().find(hello.source_id());
+        welcome->set_last_durable_sequence(durable == scene->durable_sequences().end() ? 0 : durable->second);
+        welcome->set_scene_blocks(scene->tsdf_block_count());
+        welcome->set_max_message_bytes(static_cast<uint64_t>(self->service_.config.flags.server.max_message_bytes));
+        std::lock_guard lock(self->mutex_);
+        self->scene_ = scene;
+        self->source_id_ = hello.source_id();
+        self->metrics_ = metrics;
+        self->ready_ = true;
+        self->send_locked(std::move(response));
+        self->reads_held_ = false;
+        self->resume_reads();
+      } catch (...) {
+        self->finish(rpc::to_status(std::current_exception()));
+      }
+    });
+  } catch (...) {
+    finish(rpc::to_status(std::current_exception()));
+  }
+}
+
+void IngestStream::sequenced(v1::IngestRequest& request, Clock::time_point received) {
+  if (sequence_of(request) == 0) throw Error(ErrorCode::kInvalidArgument, "sequence numbers start at 1");
+  if (request.has_blocks()) tsdf_codec(request.blocks().batch().codec());
+  ++in_flight_;
+  if (in_flight_ >= kMaxInFlight && !reads_held_) {
+    reads_held_ = true;
+    pause_reads();
+  }
+  auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
+  scene_->post([self, message = std::move(request), received]() mutable {
+    try {
+      self->apply(message, received);
+    } catch (...) {
+      self->fail(rpc::to_status(std::current_exception()));
+    }
+    self->job_done();
+  });
+}
+
+void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received) {
+  // A call that ended or was replaced applies nothing more: its source resends after the
+  // last durable sequence number.
+  if (closed() || scene_->relay().source().get() != this) return;
+  Scene& scene = *scene_;
+  uint64_t& applied = scene.applied_sequences()[source_id_];
+  uint64_t& durable = scene.durable_sequences()[source_id_];
+  SceneStorage* storage = scene.storage();
+  const uint64_t sequence = sequence_of(request);
+  if (sequence <= applied) {
+    // A resend after a reconnect: already applied. Make it durable if it is not yet.
+    if (durable < applied && storage != nullptr) {
+      storage->sync();
+      for (auto& [source, value] : scene.durable_sequences()) value = scene.applied_sequences()[source];
+    }
+    acknowledge(std::min(durable, sequence));
+    return;
+  }
+  if (sequence != applied + 1) {
+    fail(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
+                      "sequence gap: expected " + std::to_string(applied + 1) + ", got " + std::to_string(sequence)));
+    return;
+  }
+  try {
+    LogRecord record;
+    record.source_id = source_id_;
+    record.sequence = sequence;
+    switch (request.message_case()) {
+      case v1::IngestRequest::kBlocks: {
+        const auto& batch = request.blocks().batch();
+        const auto codec = tsdf_codec(batch.codec());
+        const std::span<const uint8_t> bytes(reinterpret_cast<const uint8_t*>(batch.payload().data()),
+                                             batch.payload().size());
+        // Everything is checked before anything is stored.
+        const codec::DecodeLimits limits{Scene::kMaxBlocksPerBatch};
+        if (codec::read_batch_header(bytes, limits).codec != codec) {
+          throw Error(ErrorCode::kInvalidArgument, "the payload's codec differs from BlockBatch.codec");
+        }
+        codec::TsdfBatch decoded = codec::decode_tsdf_batch(bytes, limits);
+        if (decoded.keys.size() != batch.block_count()) {
+          throw Error(ErrorCode::kInvalidArgument, "block_count " + std::to_string(batch.block_count()) +
+                                                       " but the payload holds " + std::to_string(decoded.keys.size()));
+        }
+        scene.require_room(decoded.keys);
+        record.type = LogRecord::Type::kBlocks;
+        record.batch.assign(bytes.begin(), bytes.end());
+        if (storage != nullptr) storage->append(record);
+        scene.apply_blocks(decoded.keys, decoded.blocks);
+        break;
+      }
+      case v1::IngestRequest::kRemoval: {
+        const auto& removal = request.removal();
+        record.type = LogRecord::Type::kRemoval;
+        record.keys.reserve(static_cast<size_t>(removal.keys_size()));
+        for (uint64_t packed : removal.keys()) {
+          const BlockKey key(packed);
+          if (!key.valid()) throw Error(ErrorCode::kInvalidArgument, "BlockRemoval holds an invalid key");
+          record.keys.push_back(key);
+        }
+        if (storage != nullptr) storage->append(record);
+        const size_t removed = scene.apply_removal(record.keys);
+        if (removal.reset_id() != 0) scene.relay().reset_done(removal.reset_id(), static_cast<uint32_t>(removed));
+        break;
+      }
+      default:
+        record.type = LogRecord::Type::kEnd;
+        if (storage != nullptr) storage->append(record);
+        break;
+    }
+    applied = sequence;
+    service_.metrics.ingest_lag.Observe(std::chrono::duration<double>(Clock::now() - received).count());
+    // Group commit: one sync when the strand has no more work queued (or much is unsynced).
+    if (storage == nullptr) {
+      durable = applied;
+    } else if (scene.queued_jobs() == 0 || storage->unsynced_bytes() > kSyncBytes) {
+      storage->sync();
+      for (auto& [source, value] : scene.durable_sequences()) value = scene.applied_sequences()[source];
+    }
+    acknowledge(durable);
+  } catch (...) {
+    fail(rpc::to_status(std::current_exception()));
+  }
+}
+
+
+void IngestStream::job_done() {
+  bool resume = false;
+  bool finish_now = false;
+  {
+    std::lock_guard lock(mutex_);
+    --in_flight_;
+    if (reads_held_ && in_flight_ < kMaxInFlight && ready_ && !half_closed_) {
+      reads_held_ = false;
+      resume = true;
+    }
+    finish_now = half_closed_ && in_flight_ == 0;
+  }
+  if (finish_now) finish(grpc::Status::OK);
+  if (resume) resume_reads();
+}
+
+void IngestStream::on_reads_done() {
+  std::lock_guard lock(mutex_);
+  half_closed_ = true;
+  if (in_flight_ == 0) finish(grpc::Status::OK);
+}
+
+void IngestStream::on_done() {
+  std::shared_ptr<Scene> scene;
+  {
+    std::lock_guard lock(mutex_);
+    scene = scene_;
+  }
+  if (scene) scene->relay().release_source(this);
+}
+
+}  // namespace slamcast::model_server

@@ -1,0 +1,44 @@
+#include "slamcast/model_server/metrics.h"
+
+namespace slamcast::model_server {
+namespace {
+
+constexpr const char* kBytes = "slamcast_model_server_bytes_total";
+constexpr const char* kBytesHelp = "Bytes of the messages received (in) and sent (out), by RPC and scene";
+
+}  // namespace
+
+ServerMetrics::ServerMetrics(rpc::Metrics& metrics)
+    : blocks_sent(metrics.counter("slamcast_model_server_blocks_sent_total", "MC blocks sent to viewers")),
+      stream_set_blocks(metrics.gauge("slamcast_model_server_stream_set_blocks",
+                                      "Blocks waiting in the stream sets of all sessions")),
+      scenes(metrics.gauge("slamcast_model_server_scenes", "Scenes this server holds")),
+      request_latency(metrics.histogram("slamcast_model_server_request_latency_seconds",
+                                        "From a block request's arrival to its batch being queued for sending",
+                                        rpc::Metrics::latency_buckets())),
+      ingest_lag(metrics.histogram("slamcast_model_server_ingest_lag_seconds",
+                                   "From a sequenced ingest message's arrival to its changes being in the stream sets",
+                                   rpc::Metrics::latency_buckets())),
+      metrics_(metrics) {}
+
+SceneMetrics ServerMetrics::scene(const std::string& scene_id) {
+  std::lock_guard lock(mutex_);
+  auto it = scenes_.find(scene_id);
+  if (it != scenes_.end()) return it->second;
+  SceneMetrics m;
+  auto bytes = [&](const char* rpc, const char* direction) {
+    return &metrics_.counter(kBytes, kBytesHelp, {{"rpc", rpc}, {"direction", direction}, {"scene", scene_id}});
+  };
+  m.ingest_in = bytes("ingest", "in");
+  m.ingest_out = bytes("ingest", "out");
+  m.explore_in = bytes("explore", "in");
+  m.explore_out = bytes("explore", "out");
+  m.active_sessions = &metrics_.gauge("slamcast_model_server_active_sessions", "Viewers connected now, by scene",
+                                      {{"scene", scene_id}});
+  m.model_blocks = &metrics_.gauge("slamcast_model_server_model_blocks", "MC blocks with a surface, by scene",
+                                   {{"scene", scene_id}});
+  scenes_.emplace(scene_id, m);
+  return m;
+}
+
+}  // namespace slamcast::model_server

@@ -1,0 +1,119 @@
+#include "slamcast/model_server/scene_registry.h"
+
+#include <spdlog/spdlog.h>
+
+#include "slamcast/codec/block_batch.h"
+
+namespace slamcast::model_server {
+namespace fs = std::filesystem;
+
+SceneRegistry::SceneRegistry(const ServerConfig& config, ThreadPool& pool, ServerMetrics& metrics)
+    : config_(config), pool_(pool), metrics_(metrics) {}
+
+SceneRegistry::~SceneRegistry() = default;
+
+std::shared_ptr<Scene> SceneRegistry::make_scene(const SceneMeta& meta) {
+  SceneOptions options;
+  options.default_codec = config_.compress_once ? config_.codec : codec::CodecId::kMcCompact;
+  return std::make_shared<Scene>(meta, options, pool_, metrics_.scene(meta.scene_id));
+}
+
+void SceneRegistry::recover() {
+  if (config_.data_dir.empty()) return;
+  const fs::path root = fs::path(config_.data_dir) / "scenes";
+  std::error_code ec;
+  fs::create_directories(root, ec);
+  if (ec) throw Error(ErrorCode::kUnavailable, "cannot create " + root.string() + ": " + ec.message());
+  for (const auto& entry : fs::directory_iterator(root)) {
+    if (!entry.is_directory() || !fs::exists(entry.path() / "scene.meta")) continue;
+    const SceneMeta meta = SceneStorage::read_meta(entry.path());
+    if (meta.scene_id != entry.path().filename().string()) {
+      throw Error(ErrorCode::kDataLoss, entry.path().string() + " holds scene '" + meta.scene_id + "'");
+    }
+    auto scene = make_scene(meta);
+    SourceSequences applied;
+    RecoveryVisitor visitor;
+    visitor.snapshot_sources = [&](const SourceSequences& sources) { applied = sources; };
+    visitor.snapshot_blocks = [&](std::vector<BlockKey>& keys, std::vector<TsdfBlock>& blocks) {
+      scene->restore_blocks(keys, blocks);
+    };
+    visitor.record = [&](LogRecord& record) {
+      uint64_t& sequence = applied[record.source_id];
+      if (record.sequence <= sequence) return;  // the snapshot has it
+      if (record.type == LogRecord::Type::kBlocks) {
+        codec::TsdfBatch batch;
+        try {
+          batch = codec::decode_tsdf_batch(record.batch, codec::DecodeLimits{Scene::kMaxBlocksPerBatch});
+        } catch (const Error& e) {
+          throw Error(ErrorCode::kDataLoss, "scene " + meta.scene_id + ": a logged batch does not decode: " + e.what());
+        }
+        scene->restore_blocks(batch.keys, batch.blocks);
+      } else if (record.type == LogRecord::Type::kRemoval) {
+        scene->restore_removal(record.keys);
+      }
+      sequence = record.sequence;
+    };
+    RecoveryReport report;
+    auto storage = SceneStorage::open(entry.path(), visitor, &report);
+    scene->applied_sequences() = applied;
+    scene->durable_sequences() = applied;
+    scene->rebuild_mc();
+    scene->attach_storage(std::move(storage));
+    spdlog::info("scene {}: recovered {} TSDF blocks ({} from snapshot {}, then {} log records{})", meta.scene_id,
+                 scene->tsdf_block_count(), report.snapshot_blocks, report.snapshot_segment, report.records,
+                 report.dropped_bytes ? ", " + std::to_string(report.dropped_bytes) + " torn bytes dropped" : "");
+    std::lock_guard lock(mutex_);
+    scenes_[meta.scene_id] = scene;
+  }
+  metrics_.scenes.Set(static_cast<double>(scenes_.size()));
+}
+
+std::shared_ptr<Scene> SceneRegistry::find(const std::string& id) const {
+  std::lock_guard lock(mutex_);
+  const auto it = scenes_.find(id);
+  return it == scenes_.end() ? nullptr : it->second;
+}
+
+std::shared_ptr<Scene> SceneRegistry::get_or_create(const SceneMeta& meta) {
+  std::lock_guard lock(mutex_);
+  if (const auto it = scenes_.find(meta.scene_id); it != scenes_.end()) {
+    const SceneMeta& have = it->second->meta();
+    if (have.voxel_size != meta.voxel_size || have.truncation != meta.truncation) {
+      throw Error(ErrorCode::kFailedPrecondition,
+                  "scene '" + meta.scene_id + "' exists with voxel size " + std::to_string(have.voxel_size) +
+                      " m and truncation " + std::to_string(have.truncation) + " m");
+    }
+    return it->second;
+  }
+  auto scene = make_scene(meta);
+  if (!config_.data_dir.empty()) {
+    scene->attach_storage(SceneStorage::create(fs::path(config_.data_dir) / "scenes" / meta.scene_id, meta));
+  }
+  scenes_[meta.scene_id] = scene;
+  metrics_.scenes.Set(static_cast<double>(scenes_.size()));
+  spdlog::info("scene {}: created (voxel size {} m, truncation {} m)", meta.scene_id, meta.voxel_size, meta.truncation);
+  return scene;
+}
+
+std::vector<std::shared_ptr<Scene>> SceneRegistry::all() const {
+  std::lock_guard lock(mutex_);
+  std::vector<std::shared_ptr<Scene>> out;
+  for (const auto& [id, scene] : scenes_) out.push_back(scene);
+  return out;
+}
+
+void SceneRegistry::flush() {
+  for (const auto& scene : all()) {
+    scene->drain();
+    scene->wait_snapshot();
+    if (scene->storage() != nullptr) {
+      try {
+        scene->storage()->sync();
+      } catch (const std::exception& e) {
+        spdlog::error("scene {}: {}", scene->id(), e.what());
+      }
+    }
+  }
+}
+
+}  // namespace slamcast::model_server

@@ -1,0 +1,225 @@
+#include "services.h"
+
+#include <algorithm>
+
+#include "relay.h"
+#include "slamcast/rpc/scene_id.h"
+#include "slamcast/rpc/status.h"
+
+namespace slamcast::model_server {
+
+grpc::ServerBidiReactor<v1::ExploreRequest, v1::ExploreResponse>* ExploreService::Stream(
+    grpc::CallbackServerContext* ctx) {
+  auto stream = rpc::start_stream<ExploreStream>(ctx, context_);
+  streams_.add(stream);
+  return stream.get();
+}
+
+grpc::ServerBidiReactor<v1::IngestRequest, v1::IngestResponse>* IngestService::Stream(grpc::CallbackServerContext* ctx) {
+  auto stream = rpc::start_stream<IngestStream>(ctx, context_);
+  streams_.add(stream);
+  return stream.get();
+}
+
+namespace {
+
+void describe(Scene& scene, const ServerConfig& config, v1::SceneInfo& info) {
+  info.set_scene_id(scene.id());
+  info.set_voxel_size(scene.meta().voxel_size);
+  info.set_truncation_distance(scene.meta().truncation);
+  info.set_tsdf_blocks(scene.tsdf_block_count());
+  info.set_mc_blocks(scene.surface_block_count());
+  info.set_model_version(scene.model_version());
+  const auto now = Clock::now();
+  uint32_t connected = 0, resumable = 0;
+  for (const auto& session : scene.sessions()) {
+    if (session->attached()) {
+      ++connected;
+    } else if (!session->expired(now, config.session_ttl)) {
+      ++resumable;
+    }
+  }
+  info.set_connected_sessions(connected);
+  info.set_resumable_sessions(resumable);
+  info.set_capture_active(scene.relay().capture_active());
+  info.set_stored_bytes(scene.storage() ? scene.storage()->stored_bytes() : 0);
+}
+
+// Streams a scene's blocks in key order; each batch is encoded on the pool, one write at a time.
+class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
+ public:
+  ExportReactor(ServiceContext& context, std::shared_ptr<Scene> scene, const v1::ExportSceneRequest& request)
+      : context_(context), scene_(std::move(scene)) {
+    kind_ = request.kind() == v1::BLOCK_KIND_UNSPECIFIED ? v1::BLOCK_KIND_MC : request.kind();
+    if (kind_ != v1::BLOCK_KIND_TSDF && kind_ != v1::BLOCK_KIND_MC) {
+      throw Error(ErrorCode::kInvalidArgument, "unknown block kind");
+    }
+    const bool tsdf = kind_ == v1::BLOCK_KIND_TSDF;
+    switch (request.codec()) {
+      case v1::BLOCK_CODEC_UNSPECIFIED:
+        codec_ = tsdf ? codec::CodecId::kTsdfShuffleZstd : codec::CodecId::kMcCompact;
+        break;
+      case v1::BLOCK_CODEC_TSDF_ZSTD: codec_ = codec::CodecId::kTsdfZstd; break;
+      case v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD: codec_ = codec::CodecId::kTsdfShuffleZstd; break;
+      case v1::BLOCK_CODEC_MC_ZSTD: codec_ = codec::CodecId::kMcZstd; break;
+      case v1::BLOCK_CODEC_MC_COMPACT: codec_ = codec::CodecId::kMcCompact; break;
+      default: throw Error(ErrorCode::kInvalidArgument, "unknown codec");
+    }
+    if ((codec::voxel_kind(codec_) == codec::VoxelKind::kTsdf) != tsdf) {
+      throw Error(ErrorCode::kInvalidArgument, "the codec does not fit the block kind");
+    }
+    batch_blocks_ = request.max_blocks_per_batch() == 0 ? 1024u
+                                                        : std::min(request.max_blocks_per_batch(), codec::kDefaultMaxBlocks);
+    keys_ = tsdf ? scene_->tsdf_keys() : scene_->surface_keys();
+    std::sort(keys_.begin(), keys_.end());
+  }
+
+  void begin(std::shared_ptr<ExportReactor> self) {
+    self_ = std::move(self);
+    std::lock_guard lock(mutex_);
+    build_locked();
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard lock(mutex_);
+    writing_ = false;
+    if (!ok || cancelled_) {
+      finish_locked(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"));
+      return;
+    }
+    build_locked();
+  }
+  void OnCancel() override {
+    std::lock_guard lock(mutex_);
+    cancelled_ = true;
+    if (!writing_ && !building_) finish_locked(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"));
+  }
+  void OnDone() override {
+    std::shared_ptr<ExportReactor> self = std::move(self_);  // may destroy this: nothing may follow
+  }
+
+ private:
+  void finish_locked(const grpc::Status& status) {
+    if (finished_) return;
+    finished_ = true;
+    Finish(status);
+  }
+
+  void build_locked() {
+    if (next_ >= keys_.size()) {
+      finish_locked(grpc::Status::OK);
+      return;
+    }
+    building_ = true;
+    context_.pool.submit([this, self = self_] {
+      v1::BlockBatch batch;
+      grpc::Status status;
+      try {
+        make(batch);
+      } catch (...) {
+        status = rpc::to_status(std::current_exception());
+      }
+      std::lock_guard lock(mutex_);
+      building_ = false;
+      if (cancelled_) {
+        finish_locked(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"));
+      } else if (!status.ok()) {
+        finish_locked(status);
+      } else {
+        current_ = std::move(batch);
+        writing_ = true;
+        StartWrite(&current_);
+      }
+    });
+  }
+
+  void make(v1::BlockBatch& batch) {
+    std::vector<BlockKey> keys;
+    std::vector<uint8_t> bytes;
+    if (kind_ == v1::BLOCK_KIND_TSDF) {
+      std::vector<TsdfBlock> blocks;
+      TsdfBlock block;
+      for (; next_ < keys_.size() && keys.size() < batch_blocks_; ++next_) {
+        if (!scene_->copy_tsdf_block(keys_[next_], block)) continue;  // removed meanwhile
+        keys.push_back(keys_[next_]);
+        blocks.push_back(block);
+      }
+      bytes = codec::encode_tsdf_batch(codec_, keys, blocks);
+    } else {
+      std::vector<McBlock> blocks;
+      for (; next_ < keys_.size() && keys.size() < batch_blocks_; ++next_) {
+        const auto record = scene_->mc_record(keys_[next_]);
+        if (!record || !record->surface()) continue;
+        keys.push_back(keys_[next_]);
+        blocks.push_back(record->block());
+      }
+      bytes = codec::encode_mc_batch(codec_, keys, blocks);
+    }
+    batch.set_codec(static_cast<v1::BlockCodec>(codec_));
+    batch.set_payload(bytes.data(), bytes.size());
+    batch.set_block_count(static_cast<uint32_t>(keys.size()));
+  }
+
+  ServiceContext& context_;
+  std::shared_ptr<Scene> scene_;
+  v1::BlockKind kind_;
+  codec::CodecId codec_ = codec::CodecId::kMcCompact;
+  uint32_t batch_blocks_ = 1024;
+  std::vector<BlockKey> keys_;
+  size_t next_ = 0;
+  std::recursive_mutex mutex_;
+  bool writing_ = false;
+  bool building_ = false;
+  bool cancelled_ = false;
+  bool finished_ = false;
+  v1::BlockBatch current_;
+  std::shared_ptr<ExportReactor> self_;
+};
+
+// A write reactor that only reports an error.
+class FailedWrite final : public grpc::ServerWriteReactor<v1::BlockBatch> {
+ public:
+  explicit FailedWrite(const grpc::Status& status) { Finish(status); }
+  void OnDone() override { delete this; }
+};
+
+}  // namespace
+
+grpc::ServerUnaryReactor* AdminService::ListScenes(grpc::CallbackServerContext* ctx, const v1::ListScenesRequest*,
+                                                   v1::ListScenesResponse* response) {
+  auto* reactor = ctx->DefaultReactor();
+  for (const auto& scene : context_.scenes.all()) describe(*scene, context_.config, *response->add_scenes());
+  reactor->Finish(grpc::Status::OK);
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* AdminService::GetScene(grpc::CallbackServerContext* ctx, const v1::GetSceneRequest* request,
+                                                 v1::SceneInfo* response) {
+  auto* reactor = ctx->DefaultReactor();
+  try {
+    rpc::require_valid_scene_id(request->scene_id());
+    const auto scene = context_.scenes.find(request->scene_id());
+    if (!scene) throw Error(ErrorCode::kNotFound, "scene '" + request->scene_id() + "' is not held by this server");
+    describe(*scene, context_.config, *response);
+    reactor->Finish(grpc::Status::OK);
+  } catch (...) {
+    reactor->Finish(rpc::to_status(std::current_exception()));
+  }
+  return reactor;
+}
+
+grpc::ServerWriteReactor<v1::BlockBatch>* AdminService::ExportScene(grpc::CallbackServerContext*,
+                                                                    const v1::ExportSceneRequest* request) {
+  try {
+    rpc::require_valid_scene_id(request->scene_id());
+    auto scene = context_.scenes.find(request->scene_id());
+    if (!scene) throw Error(ErrorCode::kNotFound, "scene '" + request->scene_id() + "' is not held by this server");
+    auto reactor = std::make_shared<ExportReactor>(context_, std::move(scene), *request);
+    reactor->begin(reactor);
+    return reactor.get();
+  } catch (...) {
+    return new FailedWrite(rpc::to_status(std::current_exception()));
+  }
+}
+
+}  // namespace slamcast::model_server
