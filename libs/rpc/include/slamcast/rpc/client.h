@@ -26,6 +26,9 @@ struct ChannelOptions {
   // Sent as "authorization: Bearer <token>" on every call when not empty.
   std::string bearer_token;
   int max_message_bytes = 64 << 20;
+  // A connection of this channel's own instead of the one gRPC shares between channels with
+  // the same target and arguments (load tests that stand in for many clients).
+  bool own_connection = false;
   // Client keepalive pings (servers allow one per 5 s by default; do not go below).
   std::chrono::milliseconds keepalive_time{std::chrono::seconds(20)};
   std::chrono::milliseconds keepalive_timeout{std::chrono::seconds(10)};
