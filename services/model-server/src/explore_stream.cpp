@@ -124,6 +124,13 @@ void ExploreStream::on_message(v1::ExploreRequest& request) {
   }
 }
 
+void ExploreStream::on_reads_done() {
+  std::lock_guard lock(mutex_);
+  // A call without a hello (or whose first message did not parse) was never a session.
+  finish(greeted_ ? grpc::Status::OK
+                  : grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "the call ended before its ExploreHello"));
+}
+
 void ExploreStream::hello(const v1::ExploreHello& hello) {
   try {
     rpc::require_valid_scene_id(hello.scene_id());

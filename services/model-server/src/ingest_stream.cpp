@@ -326,6 +326,10 @@ void IngestStream::job_done() {
 
 void IngestStream::on_reads_done() {
   std::lock_guard lock(mutex_);
+  if (!greeted_) {
+    finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "the call ended before its IngestHello"));
+    return;
+  }
   half_closed_ = true;
   if (in_flight_ == 0) finish(grpc::Status::OK);
 }

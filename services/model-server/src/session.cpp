@@ -7,8 +7,9 @@ namespace {
 
 hashing::TableOptions set_options(size_t expected_blocks) {
   hashing::TableOptions options;
-  // Room for the whole model at the set's load limit, so a fresh session fills without growing.
-  options.capacity = std::max<size_t>(1024, expected_blocks + expected_blocks / 4);
+  // The smallest table that holds the whole model below 95% load: a fresh session fills
+  // without growing, at 10 bytes per slot (the memory bound per queued key is 10 / load).
+  options.capacity = std::max<size_t>(1024, expected_blocks + expected_blocks / 20);
   return options;
 }
 

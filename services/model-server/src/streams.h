@@ -38,6 +38,7 @@ class ExploreStream final : public rpc::ServerBidiStream<v1::ExploreRequest, v1:
 
  protected:
   void on_message(v1::ExploreRequest& request) override;
+  void on_reads_done() override;
   void on_writable() override;
   void on_done() override;
 
