@@ -1,0 +1,20 @@
+add_library(model_server_test_support STATIC support.cpp)
+target_link_libraries(model_server_test_support PUBLIC slamcast::model_server)
+target_compile_options(model_server_test_support PRIVATE ${SLAMCAST_WARNINGS})
+
+# Real servers on loopback (in-process and the binary as a child process).
+slamcast_test(model_server_tests
+  SOURCES
+    bad_input_test.cpp
+    bench_client_test.cpp
+    parts_test.cpp
+    persistence_test.cpp
+    service_test.cpp
+    sync_test.cpp
+  DEPS model_server_test_support rpc_test_support slamcast::explore_bench slamcast::protos
+  LABELS integration
+  TIMEOUT 300)
+target_include_directories(model_server_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/rpc)
+target_compile_definitions(model_server_tests PRIVATE
+  SLAMCAST_MODEL_SERVER_BINARY="$<TARGET_FILE:slamcast-model-server>")
+add_dependencies(model_server_tests slamcast-model-server)
