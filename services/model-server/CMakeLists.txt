@@ -32,3 +32,9 @@ slamcast_library(model_server
 add_executable(slamcast-model-server main.cpp)
 target_link_libraries(slamcast-model-server PRIVATE slamcast::model_server)
 target_compile_options(slamcast-model-server PRIVATE ${SLAMCAST_WARNINGS})
+
+# The paper's fixed-rate benchmark client (benchmarks/server, the explore CLI's --bench).
+slamcast_library(explore_bench
+  SOURCES bench/src/bench_client.cpp
+  DEPS slamcast::rpc slamcast::protos)
+target_include_directories(slamcast_explore_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/bench/include)
