@@ -7,7 +7,8 @@
 // leave. Where membarrier is unavailable, under ThreadSanitizer (which cannot
 // see it), or for threads beyond the 63 owned stripes, readers use atomic
 // increments instead. The stripes also hold each thread's share of the element
-// count, so leaving the gate and counting a change is one store.
+// count, so leaving the gate and counting a change is one store, and of the
+// erased slots that lock-free insertion leaves for the next rebuild.
 
 #include <linux/membarrier.h>
 #include <sys/syscall.h>
@@ -31,6 +32,7 @@ class Gate {
   // (signed) above.
   struct alignas(64) Stripe {
     std::atomic<int64_t> word{0};
+    std::atomic<int64_t> erased{0};  // the stripe's share of the erased-slot count
   };
   static constexpr int kSizeShift = 16;
   static constexpr int64_t kSizeOne = int64_t{1} << kSizeShift;
@@ -60,7 +62,9 @@ class Gate {
     }
   }
   // Leaves the gate and adds `size_delta` to the element count.
-  void unlock_shared(size_t s, int64_t size_delta = 0) { add(s, size_delta * kSizeOne - 1, std::memory_order_release); }
+  void unlock_shared(size_t s, int64_t size_delta = 0) {
+    add(stripes_[s].word, s, size_delta * kSizeOne - 1, std::memory_order_release);
+  }
 
   void lock() {
     writer_mutex_.lock();
@@ -78,8 +82,18 @@ class Gate {
 
   // For threads that work inside another thread's hold (bulk calls).
   void add_size(size_t s, int64_t delta) {
-    if (delta != 0) add(s, delta * kSizeOne, std::memory_order_relaxed);
+    if (delta != 0) add(stripes_[s].word, s, delta * kSizeOne, std::memory_order_relaxed);
   }
+  void add_erased(size_t s, int64_t delta) {
+    if (delta != 0) add(stripes_[s].erased, s, delta, std::memory_order_relaxed);
+  }
+  int64_t erased_sum() const {
+    int64_t sum = base_erased_.load(std::memory_order_relaxed);
+    for (const auto& s : stripes_) sum += s.erased.load(std::memory_order_relaxed);
+    return sum;
+  }
+  // Exclusive holder only, like reset_size.
+  void reset_erased() { base_erased_.fetch_add(-erased_sum(), std::memory_order_relaxed); }
   int64_t size_sum() const {
     int64_t sum = base_.load(std::memory_order_relaxed);
     for (const auto& s : stripes_) {
@@ -95,8 +109,7 @@ class Gate {
  private:
   static bool plain(size_t s) { return s != kSharedStripe && membarrier_ok(); }
 
-  void add(size_t s, int64_t v, std::memory_order order) {
-    std::atomic<int64_t>& w = stripes_[s].word;
+  static void add(std::atomic<int64_t>& w, size_t s, int64_t v, std::memory_order order) {
     if (plain(s)) {
       w.store(w.load(std::memory_order_relaxed) + v, order);
     } else {
@@ -142,22 +155,28 @@ class Gate {
   std::array<Stripe, kStripes> stripes_;
   std::atomic<bool> writer_{false};
   std::atomic<int64_t> base_{0};
+  std::atomic<int64_t> base_erased_{0};
   std::mutex writer_mutex_;
 };
 
 class SharedGuard {
  public:
   explicit SharedGuard(Gate& g) : gate_(g), stripe_(Gate::my_stripe()) { gate_.lock_shared(stripe_); }
-  ~SharedGuard() { gate_.unlock_shared(stripe_, size_delta_); }
+  ~SharedGuard() {
+    gate_.add_erased(stripe_, erased_delta_);
+    gate_.unlock_shared(stripe_, size_delta_);
+  }
   SharedGuard(const SharedGuard&) = delete;
   SharedGuard& operator=(const SharedGuard&) = delete;
   // Counted when the guard is left.
   void add_size(int64_t delta) { size_delta_ += delta; }
+  void add_erased(int64_t delta) { erased_delta_ += delta; }
 
  private:
   Gate& gate_;
   size_t stripe_;
   int64_t size_delta_ = 0;
+  int64_t erased_delta_ = 0;
 };
 
 class ExclusiveGuard {

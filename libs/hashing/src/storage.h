@@ -36,13 +36,14 @@ struct Geometry<BucketCore<V>> {
              {buckets * sizeof(uint64_t), 0},            // control words
              {kHasValues<V> ? slots(buckets) * sizeof(V) : 0, 0}}};
   }
-  static Core bind(const BufferPointers& p, uint64_t buckets) {
+  static Core bind(const BufferPointers& p, uint64_t buckets, Insertion insertion) {
     Core c;
     c.keys = static_cast<uint64_t*>(p[0]);
     c.ctrl = static_cast<uint64_t*>(p[1]);
     c.values = static_cast<V*>(p[2]);
     c.mask = buckets - 1;
     c.max_probe = static_cast<uint32_t>(std::min<uint64_t>(Core::kMaxProbe, buckets - 1));
+    c.insertion = insertion;
     return c;
   }
   // A slot's key and value while nothing else runs.
@@ -53,7 +54,8 @@ struct Geometry<BucketCore<V>> {
     return true;
   }
   static const void* home_address(const Core& c, uint64_t hv) { return c.keys + c.home(hv) * Core::kSlots; }
-  static const void* lock_address(const Core& c, uint64_t hv) { return c.ctrl + c.home(hv); }
+  // The word an insertion locks, or nullptr when it takes none.
+  static const void* lock_address(const Core& c, uint64_t hv) { return c.lock_free() ? nullptr : c.ctrl + c.home(hv); }
 };
 
 template <class V>
@@ -67,7 +69,7 @@ struct Geometry<PaperCore<V>> {
              {kHasValues<V> ? slots(buckets) * sizeof(V) : 0, 0},
              {sizeof(uint64_t), 0}}};
   }
-  static Core bind(const BufferPointers& p, uint64_t buckets) {
+  static Core bind(const BufferPointers& p, uint64_t buckets, Insertion) {
     Core c;
     c.entries = static_cast<PaperEntry*>(p[0]);
     c.values = static_cast<V*>(p[1]);

@@ -26,6 +26,8 @@ std::string_view to_string(Status status) {
 
 std::string_view to_string(Layout layout) { return layout == Layout::kBuckets ? "buckets" : "paper"; }
 
+std::string_view to_string(Insertion insertion) { return insertion == Insertion::kLockFree ? "lock-free" : "locked"; }
+
 namespace detail {
 
 template <class V>

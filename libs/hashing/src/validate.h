@@ -38,8 +38,12 @@ inline bool check_keys(std::vector<uint64_t>& keys, size_t expected_size, Valida
   return true;
 }
 
+// `expected_erased`: the erased-slot count a lock-free table keeps (its
+// kErased slots must number exactly that), or kUntracked.
+inline constexpr size_t kUntracked = ~size_t{0};
+
 template <class V>
-ValidationReport validate_core(const BucketCore<V>& c, size_t expected_size) {
+ValidationReport validate_core(const BucketCore<V>& c, size_t expected_size, size_t expected_erased = kUntracked) {
   using Core = BucketCore<V>;
   ValidationReport r;
   auto fail = [&](const std::string& m) {
@@ -60,9 +64,11 @@ ValidationReport validate_core(const BucketCore<V>& c, size_t expected_size) {
   for (uint64_t b = 0; b < buckets; ++b) {
     if (c.ctrl[b] & ctrl::kLock) return fail("bucket " + std::to_string(b) + " is still locked");
   }
+  size_t erased = 0;
   for (uint64_t slot = 0; slot < c.slot_count(); ++slot) {
     const uint64_t k = c.keys[slot];
     if (k == kReservedKey) return fail("slot " + std::to_string(slot) + " is still reserved by an insertion");
+    erased += k == kErasedKey;
     if (!is_valid_key(k)) continue;
     keys.push_back(k);
     const uint64_t hv = hash_key(k);
@@ -95,12 +101,16 @@ ValidationReport validate_core(const BucketCore<V>& c, size_t expected_size) {
                   " displaced keys but " + std::to_string(displaced[h]) + " are stored");
     }
   }
+  if (expected_erased != kUntracked && erased != expected_erased) {
+    return fail("the table counts " + std::to_string(expected_erased) + " erased slots but " + std::to_string(erased) +
+                " are erased");
+  }
   check_keys(keys, expected_size, r);
   return r;
 }
 
 template <class V>
-ValidationReport validate_core(const PaperCore<V>& c, size_t expected_size) {
+ValidationReport validate_core(const PaperCore<V>& c, size_t expected_size, size_t = kUntracked) {
   ValidationReport r;
   auto fail = [&](const std::string& m) {
     r.ok = false;

@@ -170,14 +170,25 @@ class ConcurrencyTest : public ::testing::TestWithParam<Param> {
     const Param p = GetParam();
     Table table(options_for(p, 1024));
     Driver<Table> d{table};
-    std::unordered_set<uint64_t> oracle;
     std::mt19937_64 rng(p.layout == Layout::kBuckets ? 1 : 2);
+    // The oracle is indexed by position in the key range (flat arrays: the
+    // reconciliation must not cost more than the table under test).
     const size_t range = 2 * batch;
     std::vector<uint64_t> pool(range);
-    for (size_t i = 0; i < range; ++i) pool[i] = (i + 1) * 0x9E3779B97F4A7C15ull >> 1;
+    std::unordered_map<uint64_t, uint32_t> index_of;
+    index_of.reserve(range);
+    for (size_t i = 0; i < range; ++i) {
+      pool[i] = (i + 1) * 0x9E3779B97F4A7C15ull >> 1;
+      index_of.emplace(pool[i], static_cast<uint32_t>(i));
+    }
+    std::vector<char> oracle(range, 0), next(range, 0), touched(range, 0);
+    std::vector<int> times_extracted(range, 0);
+    size_t oracle_size = 0;
+    std::vector<uint32_t> order(range);
+    for (uint32_t i = 0; i < range; ++i) order[i] = i;
     for (size_t round = 0; round < rounds; ++round) {
       // Distinct keys within a round; insert 40%, erase 30%, find 30%.
-      std::shuffle(pool.begin(), pool.end(), rng);
+      std::shuffle(order.begin(), order.end(), rng);
       std::vector<std::pair<OpKind, uint64_t>> ops(batch);
       for (size_t i = 0; i < batch; ++i) {
         const unsigned r = rng() % 10;
@@ -185,45 +196,53 @@ class ConcurrencyTest : public ::testing::TestWithParam<Param> {
         if (kind == OpKind::kInsert && std::is_same_v<Table, HashMap<uint64_t, uint32_t>> && (rng() & 1)) {
           kind = OpKind::kInsertOrAssign;
         }
-        ops[i] = {kind, pool[i]};
+        ops[i] = {kind, pool[order[i]]};
       }
       const bool single = !on_gpu(p) && round % 2 == 0;
       auto [status, extracted] =
           run_concurrently(d, ops, single, on_gpu(p) ? batch / 8 : 256, on_gpu(p) ? 4096 : 32, batch / 10);
-      std::unordered_set<uint64_t> next;
-      std::unordered_set<uint64_t> touched;
-      for (size_t i = 0; i < batch; ++i) {
-        const uint64_t k = ops[i].second;
-        touched.insert(k);
-        const auto it = extracted.find(k);
-        bool present = false;
-        ASSERT_TRUE(reconcile(ops[i].first, oracle.count(k) != 0, status[i], it == extracted.end() ? 0 : it->second,
-                              present))
-            << "round " << round << " key " << k;
-        if (present) next.insert(k);
-      }
-      for (uint64_t k : oracle) {
-        if (touched.count(k)) continue;
-        const auto it = extracted.find(k);
-        const int x = it == extracted.end() ? 0 : it->second;
-        ASSERT_LE(x, 1) << "key " << k << " extracted twice";
-        if (x == 0) next.insert(k);
-      }
+      std::fill(times_extracted.begin(), times_extracted.end(), 0);
       for (const auto& [k, x] : extracted) {
-        ASSERT_TRUE(oracle.count(k) || touched.count(k)) << "extracted a key never stored: " << k;
+        const auto it = index_of.find(k);
+        ASSERT_NE(it, index_of.end()) << "extracted a key never stored: " << k;
+        times_extracted[it->second] = x;
+      }
+      std::fill(touched.begin(), touched.end(), 0);
+      std::fill(next.begin(), next.end(), 0);
+      for (size_t i = 0; i < batch; ++i) {
+        const uint32_t j = order[i];
+        touched[j] = 1;
+        bool present = false;
+        ASSERT_TRUE(reconcile(ops[i].first, oracle[j] != 0, status[i], times_extracted[j], present))
+            << "round " << round << " key " << pool[j];
+        next[j] = present;
+      }
+      for (size_t j = 0; j < range; ++j) {
+        if (touched[j]) continue;
+        if (!oracle[j]) {
+          ASSERT_EQ(times_extracted[j], 0) << "extracted a key not stored: " << pool[j];
+          continue;
+        }
+        ASSERT_LE(times_extracted[j], 1) << "key " << pool[j] << " extracted twice";
+        next[j] = times_extracted[j] == 0;
       }
       oracle.swap(next);
-      ASSERT_EQ(table.size(), oracle.size()) << "round " << round;
+      oracle_size = static_cast<size_t>(std::count(oracle.begin(), oracle.end(), 1));
+      ASSERT_EQ(table.size(), oracle_size) << "round " << round;
       const std::vector<uint64_t> keys = d.keys();
-      ASSERT_EQ(keys.size(), oracle.size());
-      for (uint64_t k : keys) ASSERT_TRUE(oracle.count(k)) << "round " << round << " stray key " << k;
+      ASSERT_EQ(keys.size(), oracle_size);
+      for (uint64_t k : keys) {
+        const auto it = index_of.find(k);
+        ASSERT_TRUE(it != index_of.end() && oracle[it->second]) << "round " << round << " stray key " << k;
+      }
       const ValidationReport report = table.validate();
       ASSERT_TRUE(report.ok) << "round " << round << ": " << report.message;
     }
   }
 };
 
-// At normal scale 3 x 10^6 set and 2 x 10^6 map operations per layout (10^7 in all).
+// At normal scale 3 x 10^6 set and 2 x 10^6 map operations per layout and
+// insertion mode (1.5 x 10^7 in all).
 TEST_P(ConcurrencyTest, MixedSetRoundsReconcile) {
   mixed_rounds<HashSet<uint64_t>>(scaled(30, 8), scaled(100000, 8000));
 }
@@ -309,6 +328,68 @@ TEST_P(ConcurrencyTest, EraseHeadWhileChainGrows) {
     for (uint64_t k : heads) ASSERT_EQ(net[k], static_cast<long>(set.contains_one(k)) - 1) << k;
     for (uint64_t k : chain) ASSERT_EQ(net[k], static_cast<long>(set.contains_one(k))) << k;
     for (uint64_t k : tails) ASSERT_TRUE(set.contains_one(k));
+    const ValidationReport report = set.validate();
+    ASSERT_TRUE(report.ok) << "round " << round << ": " << report.message;
+  }
+}
+
+// Lock-free insertion's own race: many threads insert the same keys at once
+// (on the GPU, thousands of copies of a key in one kernel) while others erase
+// them, with keys of one home bucket only, so that erased slots pile up in
+// front and the keys are displaced (control-word registration and release
+// race too), growth off (a lock-free table rebuilds at its size when the probe
+// sequence runs out of empty slots). Resident keys, stored behind the churn,
+// must be found at every moment; successful inserts and erases of a key
+// alternate; validate() checks uniqueness and the exact control words.
+TEST_P(ConcurrencyTest, DuplicateInsertsBehindErasedSlots) {
+  const Param p = GetParam();
+  const TableOptions options = options_for(p, 4096, /*grow=*/false);
+  HashSet<uint64_t> set(options);
+  Driver<HashSet<uint64_t>> d{set};
+  const std::vector<uint64_t> keys = colliding_keys(options, 30, 91);
+  const std::vector<uint64_t> fill(keys.begin(), keys.begin() + 6), resident(keys.begin() + 6, keys.begin() + 10),
+      churn(keys.begin() + 10, keys.end());
+  const size_t rounds = scaled(12, 3), per_round = scaled(100000, 8000);
+  std::mt19937_64 rng(93);
+  for (size_t round = 0; round < rounds; ++round) {
+    set.clear();
+    // The home bucket and the next one on the probe sequence hold erased slots
+    // (kLockFree) or reusable ones (kLocked) in front of the resident keys.
+    set.insert(fill);
+    set.insert(resident);
+    set.erase(fill);
+    std::map<uint64_t, bool> before;
+    for (uint64_t k : churn) before[k] = set.contains_one(k);
+    std::vector<std::pair<OpKind, uint64_t>> ops(per_round);
+    for (auto& op : ops) {
+      const unsigned r = rng() % 10;
+      if (r < 1) {
+        op = {r == 0 ? OpKind::kFind : OpKind::kInsert, resident[rng() % resident.size()]};
+      } else {
+        const std::vector<uint64_t>& pool = r < 3 ? fill : churn;
+        op = {r < 7 ? OpKind::kInsert : r < 9 ? OpKind::kErase : OpKind::kFind, pool[rng() % pool.size()]};
+      }
+    }
+    auto [status, extracted] =
+        run_concurrently(d, ops, !on_gpu(p) && round % 2 == 0, on_gpu(p) ? 25000 : 64, 1, 0);
+    std::map<uint64_t, long> net;
+    for (size_t i = 0; i < ops.size(); ++i) {
+      const uint64_t k = ops[i].second;
+      ASSERT_NE(status[i], Status::kFull) << "round " << round << ": 30 keys must fit their probe sequence";
+      if (std::find(resident.begin(), resident.end(), k) != resident.end()) {
+        ASSERT_TRUE(status[i] == Status::kPresent || status[i] == Status::kFound)
+            << "round " << round << ": a resident key got " << to_string(status[i]);
+      }
+      if (status[i] == Status::kInserted) ++net[k];
+      if (status[i] == Status::kErased) --net[k];
+    }
+    for (uint64_t k : fill) ASSERT_EQ(net[k], static_cast<long>(set.contains_one(k))) << "round " << round << " " << k;
+    for (uint64_t k : churn) {
+      ASSERT_EQ(net[k], static_cast<long>(set.contains_one(k)) - static_cast<long>(before[k]))
+          << "round " << round << " " << k;
+    }
+    for (uint64_t k : resident) ASSERT_TRUE(set.contains_one(k));
+    EXPECT_EQ(set.capacity(), HashSet<uint64_t>(options).capacity()) << "growth is off";
     const ValidationReport report = set.validate();
     ASSERT_TRUE(report.ok) << "round " << round << ": " << report.message;
   }

@@ -42,9 +42,22 @@ __global__ void allocate_blocks(View view, const BlockKey* keys, size_t n, uint3
   ids[i] = id;
 }
 
-TEST(DeviceView, MixedKernelOpsMatchTheOracle) {
+// One thread inserts and erases one key over and over through the view; out[0]
+// receives the number of cycles before the first kFull (or `cycles`).
+__global__ void churn_one_key(SetView<uint64_t> view, uint64_t key, uint32_t cycles, uint32_t* out) {
+  uint32_t c = 0;
+  for (; c < cycles; ++c) {
+    if (view.insert(key) != Status::kInserted) break;
+    if (view.erase(key) != Status::kErased) break;
+  }
+  out[0] = c;
+}
+
+class DeviceViewTest : public ::testing::TestWithParam<Insertion> {};
+
+TEST_P(DeviceViewTest, MixedKernelOpsMatchTheOracle) {
   const size_t n = scaled(1 << 20, 1 << 12);
-  HashSet<uint64_t> set(TableOptions{.capacity = 2 * n, .backend = Backend::kCuda});
+  HashSet<uint64_t> set(TableOptions{.capacity = 2 * n, .backend = Backend::kCuda, .insertion = GetParam()});
   // First half of the keys stored; each key gets one op, so results are exact.
   const std::vector<uint64_t> keys = distinct_keys(n, 99);
   set.insert(std::span<const uint64_t>(keys.data(), n / 2));
@@ -72,10 +85,11 @@ TEST(DeviceView, MixedKernelOpsMatchTheOracle) {
   EXPECT_VALID(set);
 }
 
-TEST(DeviceView, SameKeysFromManyThreadsAllocateOnce) {
+TEST_P(DeviceViewTest, SameKeysFromManyThreadsAllocateOnce) {
   const std::vector<BlockKey> keys = voxel_keys(scaled(1 << 20, 1 << 13), 5);
   for (Layout layout : {Layout::kBuckets, Layout::kPaper}) {
-    HashMap<BlockKey, uint32_t> map(TableOptions{.capacity = 1 << 18, .backend = Backend::kCuda, .layout = layout});
+    HashMap<BlockKey, uint32_t> map(
+        TableOptions{.capacity = 1 << 18, .backend = Backend::kCuda, .layout = layout, .insertion = GetParam()});
     cuda::DeviceBuffer<BlockKey> d_keys;
     d_keys.upload(keys);
     cuda::DeviceBuffer<uint32_t> next(1), ids(keys.size());
@@ -109,6 +123,34 @@ TEST(DeviceView, SameKeysFromManyThreadsAllocateOnce) {
     EXPECT_VALID(map);
   }
 }
+
+// A view never rebuilds: lock-free churn of one key runs out of empty slots on
+// its probe sequence (kFull) until the host reclaims them; locked churn reuses.
+TEST_P(DeviceViewTest, ChurnReportsFullUntilReclaimed) {
+  HashSet<uint64_t> set(TableOptions{.capacity = 4096, .backend = Backend::kCuda, .insertion = GetParam()});
+  cuda::DeviceBuffer<uint32_t> out(1);
+  churn_one_key<<<1, 1>>>(set.view(), 12345, 2000, out.data());
+  SLAMCAST_CUDA_CHECK_LAUNCH();
+  const uint32_t cycles = out.to_host()[0];
+  EXPECT_EQ(set.size(), 0u);
+  EXPECT_VALID(set);
+  if (GetParam() == Insertion::kLocked) {
+    EXPECT_EQ(cycles, 2000u);
+    return;
+  }
+  EXPECT_LE(cycles, 4u * 128u);
+  EXPECT_EQ(set.insert_one(12345), Status::kInserted) << "a host insertion reclaims by itself";
+  EXPECT_EQ(set.erase_one(12345), Status::kErased);
+  churn_one_key<<<1, 1>>>(set.view(), 12345, 100, out.data());
+  SLAMCAST_CUDA_CHECK_LAUNCH();
+  EXPECT_EQ(out.to_host()[0], 100u);
+  EXPECT_VALID(set);
+}
+
+INSTANTIATE_TEST_SUITE_P(Insertions, DeviceViewTest, ::testing::Values(Insertion::kLockFree, Insertion::kLocked),
+                         [](const ::testing::TestParamInfo<Insertion>& info) {
+                           return info.param == Insertion::kLockFree ? std::string("lock_free") : std::string("locked");
+                         });
 
 }  // namespace
 }  // namespace slamcast::hashing::testing

@@ -115,6 +115,48 @@ TEST_P(MapTest, RandomBatchesMatchUnorderedMap) {
   }
 }
 
+// Churn in a map that may not grow (see SetTest.ErasedSlotsAreReclaimed):
+// values of keys stored throughout survive every rebuild, churned keys keep
+// the value of their last assignment.
+TEST_P(MapTest, ErasedSlotsAreReclaimedKeepingValues) {
+  if (GetParam().layout == Layout::kPaper) {
+    GTEST_SKIP() << "the paper layout frees emptied excess entries only when it may grow";
+  }
+  HashMap<uint64_t, uint32_t> map(options_for(GetParam(), 2048, /*grow=*/false));
+  const size_t capacity = map.capacity();
+  const std::vector<uint64_t> resident = distinct_keys(300, 31);
+  std::vector<uint32_t> resident_values(resident.size());
+  for (size_t i = 0; i < resident.size(); ++i) resident_values[i] = static_cast<uint32_t>(i * 7 + 1);
+  map.insert(resident, resident_values);
+  const size_t rounds = scaled(20, 6);
+  const std::vector<uint64_t> churn = distinct_keys(rounds * 1000, 32);
+  for (size_t round = 0; round < rounds; ++round) {
+    const std::vector<uint64_t> part(churn.begin() + round * 1000, churn.begin() + (round + 1) * 1000);
+    std::vector<uint32_t> first(part.size()), second(part.size());
+    for (size_t i = 0; i < part.size(); ++i) {
+      first[i] = static_cast<uint32_t>(round * 100000 + i);
+      second[i] = first[i] ^ 0x5555u;
+    }
+    for (Status st : map.insert_or_assign(part, first)) ASSERT_EQ(st, Status::kInserted) << "round " << round;
+    for (Status st : map.assign(part, second)) ASSERT_EQ(st, Status::kAssigned);
+    const FindResult<uint32_t> found = map.find(part);
+    for (size_t i = 0; i < part.size(); ++i) {
+      ASSERT_EQ(found.status[i], Status::kFound);
+      ASSERT_EQ(found.values[i], second[i]);
+    }
+    for (Status st : map.erase(part)) ASSERT_EQ(st, Status::kErased);
+    ASSERT_EQ(map.capacity(), capacity);
+    const ValidationReport report = map.validate();
+    ASSERT_TRUE(report.ok) << "round " << round << ": " << report.message;
+  }
+  const FindResult<uint32_t> found = map.find(resident);
+  for (size_t i = 0; i < resident.size(); ++i) {
+    ASSERT_EQ(found.status[i], Status::kFound);
+    ASSERT_EQ(found.values[i], resident_values[i]);
+  }
+  EXPECT_EQ(map.size(), resident.size());
+}
+
 TEST_P(MapTest, ExtractReturnsValues) {
   HashMap<uint64_t, uint32_t> map(options_for(GetParam(), 1024));
   const std::vector<uint64_t> keys = distinct_keys(scaled(30000, 3000), 13);

@@ -157,6 +157,39 @@ TEST_P(SetTest, ExhaustionIsReportedNotHidden) {
   EXPECT_VALID(set);
 }
 
+// Keys keep entering and leaving a table that may not grow: with lock-free
+// insertion every key takes a fresh slot, so the host calls must rebuild the
+// table at its size (never report kFull, never grow); with locked insertion
+// erased slots are reused.
+TEST_P(SetTest, ErasedSlotsAreReclaimed) {
+  if (GetParam().layout == Layout::kPaper) {
+    GTEST_SKIP() << "the paper layout frees emptied excess entries only when it may grow";
+  }
+  HashSet<uint64_t> set(options_for(GetParam(), 4096, /*grow=*/false));
+  const size_t capacity = set.capacity();
+  const std::vector<uint64_t> resident = distinct_keys(500, 21);
+  set.insert(resident);
+  const size_t rounds = scaled(30, 8);
+  const std::vector<uint64_t> churn = distinct_keys(rounds * 2000, 22);
+  for (size_t round = 0; round < rounds; ++round) {
+    const std::span<const uint64_t> part(churn.data() + round * 2000, 2000);
+    if (!on_gpu(GetParam()) && round % 3 == 2) {
+      for (uint64_t k : part) ASSERT_EQ(set.insert_one(k), Status::kInserted) << "round " << round;
+    } else {
+      for (Status st : set.insert(part)) ASSERT_EQ(st, Status::kInserted) << "round " << round;
+    }
+    ASSERT_EQ(set.size(), resident.size() + part.size());
+    for (Status st : set.erase(part)) ASSERT_EQ(st, Status::kErased);
+    ASSERT_EQ(set.capacity(), capacity);
+    ASSERT_EQ(set.size(), resident.size());
+    const ValidationReport report = set.validate();
+    ASSERT_TRUE(report.ok) << "round " << round << ": " << report.message;
+  }
+  for (Status st : set.find(resident)) ASSERT_EQ(st, Status::kFound);
+  // 60 000 insertions went through 4096 slots.
+  EXPECT_EQ(set.capacity(), capacity);
+}
+
 TEST_P(SetTest, ExtractRemovesEachKeyOnce) {
   HashSet<uint64_t> set(options_for(GetParam(), 4096));
   const size_t n = scaled(50000, 5000);
@@ -234,6 +267,39 @@ TEST(HashSetBackend, CudaWithoutDeviceIsUnavailable) {
     FAIL() << "no error";
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::kUnavailable);
+  }
+}
+
+// A view never rebuilds: a key inserted and erased over and over through a
+// lock-free table's view uses up the empty slots of its probe sequence and gets
+// kFull, until the owner reclaims the erased slots. A locked table reuses them.
+TEST(HashSetView, ChurnThroughAViewNeedsReclaim) {
+  for (Insertion insertion : {Insertion::kLockFree, Insertion::kLocked}) {
+    HashSet<uint64_t> set(TableOptions{.capacity = 1024, .insertion = insertion});
+    SetView<uint64_t> view = set.view();
+    size_t cycles = 0;
+    for (; cycles < 5000; ++cycles) {
+      const Status st = view.insert(77);
+      if (st == Status::kFull) break;
+      ASSERT_EQ(st, Status::kInserted);
+      ASSERT_EQ(view.erase(77), Status::kErased);
+    }
+    if (insertion == Insertion::kLocked) {
+      EXPECT_EQ(cycles, 5000u);
+      EXPECT_FALSE(set.reclaim_erased());
+      continue;
+    }
+    // At most 4 slots in each of the 128 buckets of the probe sequence.
+    EXPECT_LE(cycles, 4u * 128u);
+    EXPECT_FALSE(set.contains_one(77));
+    EXPECT_EQ(set.size(), 0u);
+    EXPECT_VALID(set);
+    EXPECT_TRUE(set.reclaim_erased());
+    EXPECT_FALSE(set.reclaim_erased());  // nothing left to reclaim
+    view = set.view();
+    EXPECT_EQ(view.insert(77), Status::kInserted);
+    EXPECT_EQ(set.size(), 1u);
+    EXPECT_VALID(set);
   }
 }
 

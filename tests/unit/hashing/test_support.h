@@ -21,21 +21,25 @@ namespace slamcast::hashing::testing {
 struct Param {
   Backend backend;
   Layout layout;
+  Insertion insertion = Insertion::kLockFree;  // kBuckets only
 };
 
 inline std::string param_name(const ::testing::TestParamInfo<Param>& info) {
-  return std::string(to_string(info.param.backend)) + "_" + std::string(to_string(info.param.layout));
+  std::string name = std::string(to_string(info.param.backend)) + "_" + std::string(to_string(info.param.layout));
+  if (info.param.layout == Layout::kBuckets && info.param.insertion == Insertion::kLocked) name += "_locked";
+  return name;
 }
 
 // hashing_tests runs every body on the CPU backend; hashing_gpu_tests on the
-// CUDA backend (with CPU tables as the oracle where results are deterministic).
+// CUDA backend (with CPU tables as the oracle where results are deterministic);
+// both on the bucket layout with each insertion mode, and on the paper layout.
 inline std::vector<Param> params() {
 #if SLAMCAST_TEST_CUDA
   const Backend b = Backend::kCuda;
 #else
   const Backend b = Backend::kCpu;
 #endif
-  return {{b, Layout::kBuckets}, {b, Layout::kPaper}};
+  return {{b, Layout::kBuckets, Insertion::kLockFree}, {b, Layout::kBuckets, Insertion::kLocked}, {b, Layout::kPaper}};
 }
 
 // SLAMCAST_TEST_SCALE=small (ThreadSanitizer, compute-sanitizer) asks for less work.
@@ -51,6 +55,7 @@ inline TableOptions options_for(const Param& p, size_t capacity, bool grow = tru
   TableOptions o;
   o.backend = p.backend;
   o.layout = p.layout;
+  o.insertion = p.insertion;
   o.capacity = capacity;
   o.grow = grow;
   return o;

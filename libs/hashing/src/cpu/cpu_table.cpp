@@ -14,6 +14,7 @@
 #include "growth.h"
 #include "slamcast/core/error.h"
 #include "slamcast/core/thread_pool.h"
+#include "slamcast/hashing/view.h"
 #include "storage.h"
 #include "validate.h"
 
@@ -52,7 +53,7 @@ class CpuTable final : public TableImpl<V> {
 
   const TableOptions& options() const override { return options_; }
   size_t size() const override {
-    const int64_t s = gate_.size_sum() + static_cast<int64_t>(std::atomic_ref<uint64_t>(view_size_).load());
+    const int64_t s = gate_.size_sum() + static_cast<int64_t>(view_counter(kSizeCounter).load());
     return s > 0 ? static_cast<size_t>(s) : 0;
   }
   size_t capacity() const override {
@@ -74,9 +75,10 @@ class CpuTable final : public TableImpl<V> {
     auto op = [&](Core& core, size_t i, uint64_t key, uint64_t hv) {
       return run_upsert<V>(core, mode, key, hv, values ? values[i] : V{});
     };
+    reclaim_if_crowded();
     std::vector<size_t> full;
     uint64_t gen = bulk(n, nullptr, keys, status, true, op, &full);
-    while (!full.empty() && options_.grow) {
+    while (!full.empty()) {
       if (!grow(gen, full.size())) break;
       std::vector<size_t> again;
       gen = bulk(full.size(), full.data(), keys, status, true, op, &again);
@@ -117,9 +119,10 @@ class CpuTable final : public TableImpl<V> {
       }
       return Status::kInvalidKey;
     };
+    reclaim_if_crowded();
     std::vector<size_t> full;
     uint64_t gen = bulk(n, nullptr, keys, status, true, op, &full);
-    while (!full.empty() && options_.grow) {
+    while (!full.empty()) {
       if (!grow(gen, full.size())) break;
       std::vector<size_t> again;
       gen = bulk(full.size(), full.data(), keys, status, true, op, &again);
@@ -195,6 +198,7 @@ class CpuTable final : public TableImpl<V> {
     }
     cursor_.store((start + scanned) % positions, std::memory_order_relaxed);
     guard.add_size(-static_cast<int64_t>(got));
+    if (counts_erased(core)) guard.add_erased(static_cast<int64_t>(got));
     return got;
   }
 
@@ -211,20 +215,24 @@ class CpuTable final : public TableImpl<V> {
   void clear() override {
     ExclusiveGuard guard(gate_);
     fill(storage_);
-    gate_.reset_size(0);
-    std::atomic_ref<uint64_t>(view_size_).store(0);
+    reset_counters(0);
     cursor_.store(0);
     generation_.fetch_add(1);
   }
 
   void rehash(size_t capacity) override {
     ExclusiveGuard guard(gate_);
-    rebuild(std::max(capacity, size()));
+    rebuild(std::max(capacity, size()), true);
+  }
+
+  bool reclaim_erased() override {
+    ExclusiveGuard guard(gate_);
+    return erased_now() > 0 && rebuild(slots_now(), options_.grow);
   }
 
   ValidationReport validate() const override {
     ExclusiveGuard guard(gate_);
-    return validate_core(storage_.core, size());
+    return validate_core(storage_.core, size(), counts_erased(storage_.core) ? erased_now() : kUntracked);
   }
 
   Status upsert_one(UpsertMode mode, uint64_t key, V value) override {
@@ -241,8 +249,7 @@ class CpuTable final : public TableImpl<V> {
         s = run_upsert<V>(storage_.core, mode, key, hv, value);
         guard.add_size(size_delta(s));
       }
-      if (s != Status::kFull || !options_.grow) return s;
-      if (!grow(gen, 1)) return s;
+      if (s != Status::kFull || !grow(gen, 1)) return s;
     }
   }
   Status erase_one(uint64_t key) override {
@@ -250,6 +257,7 @@ class CpuTable final : public TableImpl<V> {
     SharedGuard guard(gate_);
     const Status s = storage_.core.erase(key, hash_key(key)).status;
     guard.add_size(size_delta(s));
+    if (s == Status::kErased && counts_erased(storage_.core)) guard.add_erased(1);
     return s;
   }
   Status find_one(uint64_t key, V* value) const override {
@@ -272,7 +280,7 @@ class CpuTable final : public TableImpl<V> {
       throw Error(ErrorCode::kFailedPrecondition, "the table has the bucket layout");
     }
   }
-  uint64_t* view_size_counter() const override { return &view_size_; }
+  uint64_t* view_counters() const override { return view_counters_; }
 
   void upsert_device(UpsertMode, const uint64_t*, const V*, size_t, Status*, CUstream_st*) override { no_device(); }
   void erase_device(const uint64_t*, size_t, Status*, CUstream_st*) override { no_device(); }
@@ -282,6 +290,20 @@ class CpuTable final : public TableImpl<V> {
  private:
   // Callers hold the gate.
   size_t slots_now() const { return Geo::slots(storage_.buckets); }
+
+  std::atomic_ref<uint64_t> view_counter(int i) const { return std::atomic_ref<uint64_t>(view_counters_[i]); }
+  // Erased slots waiting for a rebuild (lock-free bucket tables; 0 otherwise).
+  size_t erased_now() const {
+    const int64_t e = gate_.erased_sum() + static_cast<int64_t>(view_counter(kErasedCounter).load());
+    return e > 0 ? static_cast<size_t>(e) : 0;
+  }
+  // Exclusive gate held: the table now holds `size` keys and no erased slot.
+  void reset_counters(int64_t size) {
+    gate_.reset_size(size);
+    gate_.reset_erased();
+    view_counter(kSizeCounter).store(0);
+    view_counter(kErasedCounter).store(0);
+  }
 
   struct Storage {
     std::array<HostBuffer, kBuffers> buffers;
@@ -326,7 +348,7 @@ class CpuTable final : public TableImpl<V> {
       s.buffers[i].reset(p);
       ptrs[i] = p;
     }
-    s.core = Geo::bind(ptrs, buckets);
+    s.core = Geo::bind(ptrs, buckets, options_.insertion);
     fill(s);
     return s;
   }
@@ -350,9 +372,10 @@ class CpuTable final : public TableImpl<V> {
     SharedGuard guard(gate_);
     const uint64_t gen = generation_.load(std::memory_order_relaxed);
     Core core = storage_.core;
+    const bool erased_counted = counts_erased(core);
     std::mutex full_mutex;
     pool_.parallel_for(0, count, kGrain, [&](size_t b, size_t e) {
-      int64_t delta = 0;
+      int64_t delta = 0, erased = 0;
       std::vector<size_t> local_full;
       auto index = [&](size_t j) { return idx ? idx[j] : j; };
       for (size_t j = b; j < std::min(e, b + kAhead); ++j) prefetch(core, keys[index(j)], write);
@@ -363,9 +386,11 @@ class CpuTable final : public TableImpl<V> {
         const Status s = is_valid_key(key) ? op(core, i, key, hash_key(key)) : Status::kInvalidKey;
         status[i] = s;
         delta += size_delta(s);
+        erased += erased_counted && s == Status::kErased;
         if (s == Status::kFull && full) local_full.push_back(i);
       }
       gate_.add_size(Gate::my_stripe(), delta);
+      gate_.add_erased(Gate::my_stripe(), erased);
       if (!local_full.empty()) {
         std::lock_guard lock(full_mutex);
         full->insert(full->end(), local_full.begin(), local_full.end());
@@ -376,25 +401,50 @@ class CpuTable final : public TableImpl<V> {
 
   static void prefetch(const Core& core, uint64_t key, bool write) {
     const uint64_t hv = hash_key(key);
-    __builtin_prefetch(Geo::home_address(core, hv), 0);
-    if (write) __builtin_prefetch(Geo::lock_address(core, hv), 1);
+    if (!write) {
+      __builtin_prefetch(Geo::home_address(core, hv), 0);
+      return;
+    }
+    // With write intent: an insertion or removal swaps a slot of the home
+    // bucket (kLocked: also takes the lock word).
+    __builtin_prefetch(Geo::home_address(core, hv), 1);
+    if (const void* lock = Geo::lock_address(core, hv)) __builtin_prefetch(lock, 1);
   }
 
-  // Grows (or rebuilds) unless another thread did since generation `observed`.
-  // False when the table may not grow any more.
+  // After insertions got kFull: grows (or rebuilds at the same size) unless
+  // another thread did since generation `observed`. With growth off only a
+  // table with erased slots is rebuilt, at its size. False when nothing can
+  // make room.
   bool grow(uint64_t observed, size_t pending) {
+    if (!options_.grow && erased_now() == 0) return false;  // without the exclusive gate
     ExclusiveGuard guard(gate_);
     if (generation_.load() != observed) return true;
-    const size_t target = next_capacity(slots_now(), size(), pending);
+    if (!options_.grow) return erased_now() > 0 && rebuild(slots_now(), false);
+    const size_t target = next_capacity(slots_now(), size(), pending, erased_now());
     if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, slots_now())) return false;
-    return rebuild(target);
+    return rebuild(target, true);
+  }
+
+  // Host insertions: rebuild at the same size first when erased slots crowd a
+  // lock-free table (growth.h).
+  void reclaim_if_crowded() {
+    uint64_t gen;
+    {
+      SharedGuard guard(gate_);
+      if (!counts_erased(storage_.core) || !crowded_by_erased(slots_now(), size(), erased_now())) return;
+      gen = generation_.load();
+    }
+    ExclusiveGuard guard(gate_);
+    if (generation_.load() == gen) rebuild(slots_now(), options_.grow);
   }
 
   // Exclusive gate held: moves every key into a table of at least `slots`
-  // slots, doubling until all fit. False (nothing changed) past max_capacity.
-  bool rebuild(size_t slots) {
+  // slots, doubling until all fit (when `may_double`). False (nothing changed)
+  // past max_capacity or when the keys do not fit and may not double.
+  bool rebuild(size_t slots, bool may_double) {
     const Core old = storage_.core;
     for (uint64_t buckets = Geo::buckets_for(slots);; buckets *= 2) {
+      if (buckets != Geo::buckets_for(slots) && !may_double) return false;
       if (Geo::slots(buckets) > std::max(options_.max_capacity, slots_now())) return false;
       Storage fresh = make_storage(buckets);
       std::atomic<bool> failed{false};
@@ -415,8 +465,7 @@ class CpuTable final : public TableImpl<V> {
       });
       if (failed.load()) continue;
       storage_ = std::move(fresh);
-      gate_.reset_size(moved.load());
-      std::atomic_ref<uint64_t>(view_size_).store(0);
+      reset_counters(moved.load());
       generation_.fetch_add(1);
       return true;
     }
@@ -426,7 +475,7 @@ class CpuTable final : public TableImpl<V> {
   ThreadPool& pool_;
   mutable Gate gate_;
   Storage storage_;
-  alignas(64) mutable uint64_t view_size_ = 0;  // changed by view operations (atomically)
+  alignas(64) mutable uint64_t view_counters_[kCounters] = {};  // changed by view operations (atomically)
   std::atomic<uint64_t> generation_{0};
   std::atomic<uint64_t> cursor_{0};
   std::mutex rng_mutex_;

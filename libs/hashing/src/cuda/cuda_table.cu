@@ -62,29 +62,24 @@ class CudaTable final : public TableImpl<V> {
 
  public:
   explicit CudaTable(const TableOptions& options) : options_(options), rng_(options.seed) {
-    SLAMCAST_CUDA_CHECK(cudaMalloc(&size_, sizeof(uint64_t)));
-    SLAMCAST_CUDA_CHECK(cudaMemset(size_, 0, sizeof(uint64_t)));
+    SLAMCAST_CUDA_CHECK(cudaMalloc(&counters_, kCounters * sizeof(uint64_t)));
+    SLAMCAST_CUDA_CHECK(cudaMemset(counters_, 0, kCounters * sizeof(uint64_t)));
     storage_ = make_storage(Geo::buckets_for(options.capacity));
   }
   ~CudaTable() override {
     cudaDeviceSynchronize();
-    cudaFree(size_);
+    cudaFree(counters_);
   }
 
   const TableOptions& options() const override { return options_; }
-  size_t size() const override {
-    uint64_t s = 0;
-    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&s, size_, sizeof s, cudaMemcpyDeviceToHost, cudaStreamPerThread));
-    sync(cudaStreamPerThread);
-    return static_cast<int64_t>(s) > 0 ? s : 0;
-  }
+  size_t size() const override { return read_counters()[kSizeCounter]; }
   size_t capacity() const override {
     SharedGuard guard(gate_);
     return slots_now();
   }
   size_t memory_bytes() const override {
     SharedGuard guard(gate_);
-    size_t bytes = sizeof(uint64_t);
+    size_t bytes = kCounters * sizeof(uint64_t);
     for (const BufferSpec& b : Geo::buffers(storage_.buckets)) bytes += b.bytes;
     return bytes;
   }
@@ -94,6 +89,7 @@ class CudaTable final : public TableImpl<V> {
   }
 
   void upsert(UpsertMode mode, const uint64_t* keys, const V* values, size_t n, Status* status) override {
+    reclaim_if_crowded();
     run_growing(n, keys, values, nullptr, status, nullptr,
                 [&](Core core, const uint64_t* k, const V* v, size_t m, Status* s, const OpKind*, V*, uint64_t* f,
                     cudaStream_t stream) { launch_upsert(mode, core, k, v, m, s, f, stream); });
@@ -104,7 +100,7 @@ class CudaTable final : public TableImpl<V> {
     run_host(n, keys, nullptr, nullptr, status, nullptr, gen,
              [&](Core core, const uint64_t* k, const V*, size_t m, Status* s, const OpKind*, V*, uint64_t*,
                  cudaStream_t stream) {
-               kernels::erase<<<grid(m), kBlock, 0, stream>>>(core, k, m, s, size_);
+               kernels::erase<<<grid(m), kBlock, 0, stream>>>(core, k, m, s, counters_);
                SLAMCAST_CUDA_CHECK_LAUNCH();
              });
   }
@@ -122,10 +118,11 @@ class CudaTable final : public TableImpl<V> {
 
   void apply(const OpKind* kinds, const uint64_t* keys, const V* values, size_t n, Status* status,
              V* found) override {
+    reclaim_if_crowded();
     run_growing(n, keys, values, kinds, status, found,
                 [&](Core core, const uint64_t* k, const V* v, size_t m, Status* s, const OpKind* kd, V* fd,
                     uint64_t* f, cudaStream_t stream) {
-                  kernels::apply<<<grid(m), kBlock, 0, stream>>>(core, kd, k, v, m, s, fd, size_, f);
+                  kernels::apply<<<grid(m), kBlock, 0, stream>>>(core, kd, k, v, m, s, fd, counters_, f);
                   SLAMCAST_CUDA_CHECK_LAUNCH();
                 });
   }
@@ -156,7 +153,7 @@ class CudaTable final : public TableImpl<V> {
     ExclusiveGuard guard(gate_);
     SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
     fill(storage_);
-    SLAMCAST_CUDA_CHECK(cudaMemset(size_, 0, sizeof(uint64_t)));
+    SLAMCAST_CUDA_CHECK(cudaMemset(counters_, 0, kCounters * sizeof(uint64_t)));
     SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
     cursor_ = 0;
     ++generation_;
@@ -164,12 +161,17 @@ class CudaTable final : public TableImpl<V> {
 
   void rehash(size_t capacity) override {
     ExclusiveGuard guard(gate_);
-    rebuild(std::max(capacity, size()));
+    rebuild(std::max(capacity, size()), true);
+  }
+
+  bool reclaim_erased() override {
+    ExclusiveGuard guard(gate_);
+    return erased_now() > 0 && rebuild(slots_now(), options_.grow);
   }
 
   ValidationReport validate() const override {
     HostCopy copy = snapshot();
-    return validate_core(copy.core, copy.size);
+    return validate_core(copy.core, copy.size, counts_erased(copy.core) ? copy.erased : kUntracked);
   }
 
   Status upsert_one(UpsertMode mode, uint64_t key, V value) override {
@@ -202,7 +204,7 @@ class CudaTable final : public TableImpl<V> {
       throw Error(ErrorCode::kFailedPrecondition, "the table has the bucket layout");
     }
   }
-  uint64_t* view_size_counter() const override { return size_; }
+  uint64_t* view_counters() const override { return counters_; }
 
   void upsert_device(UpsertMode mode, const uint64_t* keys, const V* values, size_t n, Status* status,
                      CUstream_st* stream) override {
@@ -213,7 +215,7 @@ class CudaTable final : public TableImpl<V> {
   void erase_device(const uint64_t* keys, size_t n, Status* status, CUstream_st* stream) override {
     if (n == 0) return;
     SharedGuard guard(gate_);
-    kernels::erase<<<grid(n), kBlock, 0, stream>>>(storage_.core, keys, n, status, size_);
+    kernels::erase<<<grid(n), kBlock, 0, stream>>>(storage_.core, keys, n, status, counters_);
     SLAMCAST_CUDA_CHECK_LAUNCH();
   }
   void find_device(const uint64_t* keys, size_t n, Status* status, V* values, CUstream_st* stream) const override {
@@ -231,6 +233,18 @@ class CudaTable final : public TableImpl<V> {
  private:
   // Callers hold the gate.
   size_t slots_now() const { return Geo::slots(storage_.buckets); }
+
+  // The counters (view.h) as the device has them now, negative sizes as 0.
+  std::array<size_t, kCounters> read_counters(cudaStream_t stream = cudaStreamPerThread) const {
+    uint64_t c[kCounters] = {};
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(c, counters_, sizeof c, cudaMemcpyDeviceToHost, stream));
+    sync(stream);
+    std::array<size_t, kCounters> out{};
+    for (int i = 0; i < kCounters; ++i) out[i] = static_cast<int64_t>(c[i]) > 0 ? c[i] : 0;
+    return out;
+  }
+  // Erased slots waiting for a rebuild (lock-free tables; 0 otherwise).
+  size_t erased_now() const { return read_counters()[kErasedCounter]; }
 
   struct Storage {
     std::array<void*, kBuffers> ptrs{};
@@ -260,6 +274,7 @@ class CudaTable final : public TableImpl<V> {
     std::array<std::vector<uint64_t>, kBuffers> buffers;
     Core core{};
     size_t size = 0;
+    size_t erased = 0;
   };
 
   Storage make_storage(uint64_t buckets) {
@@ -269,7 +284,7 @@ class CudaTable final : public TableImpl<V> {
     for (int i = 0; i < kBuffers; ++i) {
       SLAMCAST_CUDA_CHECK(cudaMalloc(&s.ptrs[i], std::max<size_t>(specs[i].bytes, 256)));
     }
-    s.core = Geo::bind(s.ptrs, buckets);
+    s.core = Geo::bind(s.ptrs, buckets, options_.insertion);
     fill(s);
     SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
     return s;
@@ -296,10 +311,11 @@ class CudaTable final : public TableImpl<V> {
       }
       ptrs[i] = copy.buffers[i].data();
     }
-    copy.core = Geo::bind(ptrs, storage_.buckets);
-    uint64_t s = 0;
-    SLAMCAST_CUDA_CHECK(cudaMemcpy(&s, size_, sizeof s, cudaMemcpyDeviceToHost));
-    copy.size = s;
+    copy.core = Geo::bind(ptrs, storage_.buckets, options_.insertion);
+    uint64_t c[kCounters] = {};
+    SLAMCAST_CUDA_CHECK(cudaMemcpy(c, counters_, sizeof c, cudaMemcpyDeviceToHost));
+    copy.size = c[kSizeCounter];
+    copy.erased = c[kErasedCounter];
     return copy;
   }
 
@@ -308,28 +324,29 @@ class CudaTable final : public TableImpl<V> {
     switch (mode) {
       case UpsertMode::kInsert:
         kernels::upsert<Core, V, UpsertMode::kInsert><<<grid(n), kBlock, 0, stream>>>(core, keys, values, n, status,
-                                                                                       size_, full);
+                                                                                       counters_, full);
         break;
       case UpsertMode::kInsertOrAssign:
         kernels::upsert<Core, V, UpsertMode::kInsertOrAssign>
-            <<<grid(n), kBlock, 0, stream>>>(core, keys, values, n, status, size_, full);
+            <<<grid(n), kBlock, 0, stream>>>(core, keys, values, n, status, counters_, full);
         break;
       case UpsertMode::kAssign:
         kernels::upsert<Core, V, UpsertMode::kAssign><<<grid(n), kBlock, 0, stream>>>(core, keys, values, n, status,
-                                                                                       size_, full);
+                                                                                       counters_, full);
         break;
     }
     SLAMCAST_CUDA_CHECK_LAUNCH();
   }
 
-  // run_host, then, while keys got kFull and growth is on: grow and run those
-  // keys again (their finds, if any, found nothing to return).
+  // run_host, then, while keys got kFull and grow() can make room: grow (or
+  // rebuild at the same size) and run those keys again (their finds, if any,
+  // found nothing to return).
   template <class Launch>
   void run_growing(size_t n, const uint64_t* keys, const V* values, const OpKind* kinds, Status* status, V* found,
                    const Launch& launch) {
     uint64_t gen = 0;
     uint64_t full = run_host(n, keys, values, kinds, status, found, gen, launch);
-    while (full > 0 && options_.grow) {
+    while (full > 0) {
       if (!grow(gen, full)) return;
       std::vector<size_t> idx;
       for (size_t i = 0; i < n; ++i) {
@@ -389,10 +406,8 @@ class CudaTable final : public TableImpl<V> {
       start = order == ExtractOrder::kRandom ? rng_() % positions : cursor_ % positions;
     }
     if constexpr (std::is_same_v<Core, BucketCore<V>>) start -= start % Core::kSlots;  // coalesced reads
-    Scratch<uint64_t> counters(2, stream);
-    uint64_t live = 0;
-    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&live, size_, sizeof live, cudaMemcpyDeviceToHost, stream));
-    sync(stream);
+    Scratch<uint64_t> tickets(2, stream);
+    const uint64_t live = read_counters(stream)[kSizeCounter];
     size_t written = 0, holes = 0;
     uint64_t scanned = 0;
     while (written - holes < n && scanned < positions) {
@@ -404,14 +419,14 @@ class CudaTable final : public TableImpl<V> {
       const double per_key = static_cast<double>(positions) / static_cast<double>(std::max<uint64_t>(live, 1));
       const uint64_t window =
           std::min<uint64_t>(positions - scanned, static_cast<uint64_t>(static_cast<double>(need) * per_key * 1.25) + 65536);
-      counters.zero(2);
+      tickets.zero(2);
       kernels::extract<<<grid(window), kBlock, 0, stream>>>(core, (start + scanned) % positions, window, positions, need,
                                                           out_keys + written,
-                                                          out_values ? out_values + written : nullptr, counters.get(),
-                                                          size_);
+                                                          out_values ? out_values + written : nullptr, tickets.get(),
+                                                          counters_);
       SLAMCAST_CUDA_CHECK_LAUNCH();
       uint64_t c[2];
-      counters.download(c, 2);
+      tickets.download(c, 2);
       sync(stream);
       written += std::min<uint64_t>(c[0], need);
       holes += c[1];
@@ -441,32 +456,56 @@ class CudaTable final : public TableImpl<V> {
     return kept;
   }
 
+  // As the CPU backend's grow(): grows (or rebuilds at the same size) unless
+  // another thread did since generation `observed`; with growth off only a
+  // table with erased slots is rebuilt, at its size. False when nothing can make room.
   bool grow(uint64_t observed, size_t pending) {
+    if (!options_.grow && erased_now() == 0) return false;
     ExclusiveGuard guard(gate_);
     if (generation_ != observed) return true;
-    const size_t target = next_capacity(slots_now(), size(), pending);
+    const std::array<size_t, kCounters> c = read_counters();
+    if (!options_.grow) return c[kErasedCounter] > 0 && rebuild(slots_now(), false);
+    const size_t target = next_capacity(slots_now(), c[kSizeCounter], pending, c[kErasedCounter]);
     if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, slots_now())) return false;
-    return rebuild(target);
+    return rebuild(target, true);
   }
 
-  // Exclusive gate held.
-  bool rebuild(size_t slots) {
+  // Host insertions: rebuild at the same size first when erased slots crowd a
+  // lock-free table (growth.h).
+  void reclaim_if_crowded() {
+    uint64_t gen;
+    {
+      SharedGuard guard(gate_);
+      if (!counts_erased(storage_.core)) return;
+      const std::array<size_t, kCounters> c = read_counters();
+      if (!crowded_by_erased(slots_now(), c[kSizeCounter], c[kErasedCounter])) return;
+      gen = generation_;
+    }
+    ExclusiveGuard guard(gate_);
+    if (generation_ == gen) rebuild(slots_now(), options_.grow);
+  }
+
+  // Exclusive gate held: moves every key into a table of at least `slots`
+  // slots, doubling until all fit (when `may_double`).
+  bool rebuild(size_t slots, bool may_double) {
     SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
     const Core old = storage_.core;
     for (uint64_t buckets = Geo::buckets_for(slots);; buckets *= 2) {
+      if (buckets != Geo::buckets_for(slots) && !may_double) return false;
       if (Geo::slots(buckets) > std::max(options_.max_capacity, slots_now())) return false;
       Storage fresh = make_storage(buckets);
-      uint64_t* flags;  // [0] moved, [1] failed
-      SLAMCAST_CUDA_CHECK(cudaMalloc(&flags, 2 * sizeof(uint64_t)));
-      SLAMCAST_CUDA_CHECK(cudaMemset(flags, 0, 2 * sizeof(uint64_t)));
-      kernels::rebuild<Core, V><<<grid(old.slot_count()), kBlock>>>(old, fresh.core, flags, flags + 1);
+      uint64_t* flags;  // [0] moved, [1] (erased: unused), [2] failed
+      SLAMCAST_CUDA_CHECK(cudaMalloc(&flags, 3 * sizeof(uint64_t)));
+      SLAMCAST_CUDA_CHECK(cudaMemset(flags, 0, 3 * sizeof(uint64_t)));
+      kernels::rebuild<Core, V><<<grid(old.slot_count()), kBlock>>>(old, fresh.core, flags, flags + 2);
       SLAMCAST_CUDA_CHECK_LAUNCH();
-      uint64_t h[2];
+      uint64_t h[3];
       SLAMCAST_CUDA_CHECK(cudaMemcpy(h, flags, sizeof h, cudaMemcpyDeviceToHost));
       cudaFree(flags);
-      if (h[1]) continue;
+      if (h[2]) continue;
       storage_ = std::move(fresh);
-      SLAMCAST_CUDA_CHECK(cudaMemcpy(size_, &h[0], sizeof(uint64_t), cudaMemcpyHostToDevice));
+      const uint64_t counts[kCounters] = {h[0], 0};  // no erased slot in the new table
+      SLAMCAST_CUDA_CHECK(cudaMemcpy(counters_, counts, sizeof counts, cudaMemcpyHostToDevice));
       ++generation_;
       return true;
     }
@@ -475,7 +514,7 @@ class CudaTable final : public TableImpl<V> {
   TableOptions options_;
   mutable Gate gate_;
   Storage storage_;
-  uint64_t* size_ = nullptr;  // device: the element count, kept by the kernels and views
+  uint64_t* counters_ = nullptr;  // device, kCounters words (view.h): kept by the kernels and views
   std::atomic<uint64_t> generation_{0};
   std::mutex rng_mutex_;
   std::mt19937_64 rng_;

@@ -46,6 +46,7 @@ class HashMap {
 
   Backend backend() const { return impl_->options().backend; }
   Layout layout() const { return impl_->options().layout; }
+  Insertion insertion() const { return impl_->options().insertion; }
   const TableOptions& options() const { return impl_->options(); }
   size_t size() const { return impl_->size(); }
   bool empty() const { return size() == 0; }
@@ -146,6 +147,12 @@ class HashMap {
     if (n > capacity() * 4 / 5) impl_->rehash(n + n / 4);
   }
   void rehash(size_t capacity) { impl_->rehash(capacity); }
+  // Lock-free insertion (the default) never reuses an erased slot: host calls
+  // that insert rebuild the table at its size when erased slots crowd it, but
+  // views and device calls report kFull instead. Their owner calls this then
+  // (or now and then): rebuilds at the same size if any slot is erased, and
+  // says whether it did. Invalidates views.
+  bool reclaim_erased() { return impl_->reclaim_erased(); }
   ValidationReport validate() const { return impl_->validate(); }
 
   // Single keys, from any number of threads at once.
@@ -166,9 +173,9 @@ class HashMap {
   MapView<Key, Value, L> view() {
     require(layout() == L, ErrorCode::kFailedPrecondition, "view: the table has another layout");
     if constexpr (L == Layout::kBuckets) {
-      return MapView<Key, Value, L>(impl_->bucket_core(), impl_->view_size_counter());
+      return MapView<Key, Value, L>(impl_->bucket_core(), impl_->view_counters());
     } else {
-      return MapView<Key, Value, L>(impl_->paper_core(), impl_->view_size_counter());
+      return MapView<Key, Value, L>(impl_->paper_core(), impl_->view_counters());
     }
   }
 

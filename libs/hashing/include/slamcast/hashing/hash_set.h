@@ -42,6 +42,7 @@ class HashSet {
 
   Backend backend() const { return impl_->options().backend; }
   Layout layout() const { return impl_->options().layout; }
+  Insertion insertion() const { return impl_->options().insertion; }
   const TableOptions& options() const { return impl_->options(); }
   // Exact when no call runs at the same time.
   size_t size() const { return impl_->size(); }
@@ -136,6 +137,12 @@ class HashSet {
     if (n > capacity() * 4 / 5) impl_->rehash(n + n / 4);
   }
   void rehash(size_t capacity) { impl_->rehash(capacity); }
+  // Lock-free insertion (the default) never reuses an erased slot: host calls
+  // that insert rebuild the table at its size when erased slots crowd it, but
+  // views and device calls report kFull instead. Their owner calls this then
+  // (or now and then): rebuilds at the same size if any slot is erased, and
+  // says whether it did. Invalidates views.
+  bool reclaim_erased() { return impl_->reclaim_erased(); }
   // Checks every invariant of the storage; call while no other call runs.
   ValidationReport validate() const { return impl_->validate(); }
 
@@ -154,9 +161,9 @@ class HashSet {
   SetView<Key, L> view() {
     require(layout() == L, ErrorCode::kFailedPrecondition, "view: the table has another layout");
     if constexpr (L == Layout::kBuckets) {
-      return SetView<Key, L>(impl_->bucket_core(), impl_->view_size_counter());
+      return SetView<Key, L>(impl_->bucket_core(), impl_->view_counters());
     } else {
-      return SetView<Key, L>(impl_->paper_core(), impl_->view_size_counter());
+      return SetView<Key, L>(impl_->paper_core(), impl_->view_counters());
     }
   }
 

@@ -38,6 +38,23 @@ enum class Layout : uint8_t {
 
 std::string_view to_string(Layout layout);
 
+// How insertions of the default layout (kBuckets) claim a slot; fixed for the
+// life of a table (the two must never run on one table, see the README).
+enum class Insertion : uint8_t {
+  // Default: no lock. An insertion claims the first empty slot along the key's
+  // probe sequence by compare-and-swap; erased slots are never reused while
+  // operations run, only dropped by a rebuild at the same size, which host
+  // calls start themselves when erased slots crowd the table (views and device
+  // calls report kFull instead: see reclaim_erased()).
+  kLockFree,
+  // Every insertion of a key holds the lock of the key's home bucket, and
+  // reuses erased slots: for tables that keys keep entering and leaving through
+  // views and that cannot be rebuilt now and then.
+  kLocked,
+};
+
+std::string_view to_string(Insertion insertion);
+
 enum class ExtractOrder : uint8_t {
   kArbitrary,  // resumes where the previous extraction stopped
   kRandom,     // starts at a random bucket: a random sample of the keys
@@ -51,6 +68,8 @@ struct TableOptions {
   size_t capacity = 1024;
   Backend backend = Backend::kCpu;
   Layout layout = Layout::kBuckets;
+  // kBuckets only (the paper layout always locks).
+  Insertion insertion = Insertion::kLockFree;
   // When an insert finds no room: rehash into a larger table (true) or report kFull.
   bool grow = true;
   // Growth never goes beyond this many slots; inserts that would need more get kFull.

@@ -11,10 +11,12 @@
 //   }
 //
 // Every operation is safe against any other running at the same time. A view
-// never grows its table: an insertion that finds no room returns kFull and
-// changes nothing; the host then grows the table (rehash / reserve) and takes a
-// new view. A view is invalidated by every host call that may rehash: insert
-// with host spans, reserve, rehash, clear.
+// never grows or rebuilds its table: an insertion that finds no room returns
+// kFull and changes nothing; the host then calls reclaim_erased() (a lock-free
+// table whose erased slots crowd the probe sequence: insertion never reuses
+// them) or grows the table (rehash / reserve), and takes a new view. A view is
+// invalidated by every host call that may rehash: insert with host spans,
+// reserve, rehash, reclaim_erased, clear.
 
 #include <cstdint>
 #include <cstring>
@@ -74,20 +76,43 @@ SLAMCAST_HD SLAMCAST_FORCEINLINE To word_cast(const From& from) {
 template <Layout L, class V>
 using CoreFor = std::conditional_t<L == Layout::kBuckets, BucketCore<V>, PaperCore<V>>;
 
-// Adds `delta` to the element counter; in kernels one atomic per group of
-// converged threads.
-SLAMCAST_HD SLAMCAST_FORCEINLINE void add_to_size(uint64_t* counter, int delta) {
+// A table's counters, kept by every operation: [0] the keys stored, [1] the
+// erased slots waiting for the next rebuild (lock-free bucket tables only).
+inline constexpr int kSizeCounter = 0;
+inline constexpr int kErasedCounter = 1;
+inline constexpr int kCounters = 2;
+
+// Whether removals leave slots that only a rebuild frees (and are counted).
+template <class Core>
+SLAMCAST_HD constexpr bool counts_erased(const Core& core) {
+  if constexpr (Core::kLayout == Layout::kBuckets) {
+    return core.lock_free();
+  } else {
+    return false;
+  }
+}
+
+// Counts the result of one operation; in kernels one atomic per counter and
+// group of converged threads.
+SLAMCAST_HD SLAMCAST_FORCEINLINE void count_result(uint64_t* counters, Status s, bool erased_counted) {
+  const int size = size_delta(s);
+  const int erased = erased_counted && s == Status::kErased ? 1 : 0;
 #if SLAMCAST_DEVICE_PASS
-  // The threads that arrive together sum their deltas; the lowest adds.
+  // The threads that arrive together sum their changes; the lowest adds.
   const unsigned mask = __activemask();
-  const int sum = __reduce_add_sync(mask, delta);
+  const int size_sum = __reduce_add_sync(mask, size);
+  const int erased_sum = __reduce_add_sync(mask, erased);
   unsigned lane;
   asm("mov.u32 %0, %%laneid;" : "=r"(lane));
-  if (lane == static_cast<unsigned>(__ffs(static_cast<int>(mask)) - 1) && sum != 0) {
-    atomics::fetch_add(counter, static_cast<uint64_t>(static_cast<int64_t>(sum)));
+  if (lane == static_cast<unsigned>(__ffs(static_cast<int>(mask)) - 1)) {
+    if (size_sum != 0) {
+      atomics::fetch_add(counters + kSizeCounter, static_cast<uint64_t>(static_cast<int64_t>(size_sum)));
+    }
+    if (erased_sum != 0) atomics::fetch_add(counters + kErasedCounter, static_cast<uint64_t>(erased_sum));
   }
 #else
-  if (delta != 0) atomics::fetch_add(counter, static_cast<uint64_t>(static_cast<int64_t>(delta)));
+  if (size != 0) atomics::fetch_add(counters + kSizeCounter, static_cast<uint64_t>(static_cast<int64_t>(size)));
+  if (erased != 0) atomics::fetch_add(counters + kErasedCounter, uint64_t{1});
 #endif
 }
 
@@ -98,7 +123,7 @@ class SetView {
  public:
   using Core = detail::CoreFor<L, detail::NoValue>;
   SetView() = default;
-  SetView(const Core& core, uint64_t* size_counter) : core_(core), size_(size_counter) {}
+  SetView(const Core& core, uint64_t* counters) : core_(core), counters_(counters) {}
 
   // kInserted, kPresent, kFull or kInvalidKey.
   SLAMCAST_HD Status insert(Key key) {
@@ -107,7 +132,7 @@ class SetView {
     const Status s =
         core_.template upsert<detail::UpsertMode::kInsert>(w, detail::hash_key(w), [] { return detail::NoValue{}; })
             .status;
-    detail::add_to_size(size_, detail::size_delta(s));
+    detail::count_result(counters_, s, detail::counts_erased(core_));
     return s;
   }
   // kErased, kNotFound or kInvalidKey.
@@ -115,7 +140,7 @@ class SetView {
     const uint64_t w = KeyTraits<Key>::to_word(key);
     if (!detail::is_valid_key(w)) return Status::kInvalidKey;
     const Status s = core_.erase(w, detail::hash_key(w)).status;
-    detail::add_to_size(size_, detail::size_delta(s));
+    detail::count_result(counters_, s, detail::counts_erased(core_));
     return s;
   }
   SLAMCAST_HD bool contains(Key key) const {
@@ -127,7 +152,7 @@ class SetView {
 
  private:
   Core core_{};
-  uint64_t* size_ = nullptr;
+  uint64_t* counters_ = nullptr;  // detail::kCounters words
 };
 
 template <class Key, class Value, Layout L = Layout::kBuckets>
@@ -138,7 +163,7 @@ class MapView {
   using Word = detail::ValueWord<Value>;
   using Core = detail::CoreFor<L, Word>;
   MapView() = default;
-  MapView(const Core& core, uint64_t* size_counter) : core_(core), size_(size_counter) {}
+  MapView(const Core& core, uint64_t* counters) : core_(core), counters_(counters) {}
 
   // kInserted, kPresent (value unchanged), kFull or kInvalidKey.
   SLAMCAST_HD Status insert(Key key, Value value) { return upsert<detail::UpsertMode::kInsert>(key, value); }
@@ -168,7 +193,7 @@ class MapView {
                                return detail::word_cast<Word>(made);
                              }).status;
       if (s == Status::kInserted) {
-        detail::add_to_size(size_, 1);
+        detail::count_result(counters_, s, false);
         *value = made;
         return s;
       }
@@ -182,7 +207,7 @@ class MapView {
     const uint64_t w = KeyTraits<Key>::to_word(key);
     if (!detail::is_valid_key(w)) return Status::kInvalidKey;
     const Status s = core_.erase(w, detail::hash_key(w)).status;
-    detail::add_to_size(size_, detail::size_delta(s));
+    detail::count_result(counters_, s, detail::counts_erased(core_));
     return s;
   }
   // True and *value when stored.
@@ -208,12 +233,12 @@ class MapView {
     if (!detail::is_valid_key(w)) return Status::kInvalidKey;
     const Word v = detail::word_cast<Word>(value);
     const Status s = core_.template upsert<M>(w, detail::hash_key(w), [v] { return v; }).status;
-    detail::add_to_size(size_, detail::size_delta(s));
+    detail::count_result(counters_, s, detail::counts_erased(core_));
     return s;
   }
 
   Core core_{};
-  uint64_t* size_ = nullptr;
+  uint64_t* counters_ = nullptr;  // detail::kCounters words
 };
 
 }  // namespace slamcast::hashing

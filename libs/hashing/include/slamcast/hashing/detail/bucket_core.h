@@ -5,17 +5,24 @@
 //
 // Storage: buckets of four 64-bit key slots (32 bytes, one GPU sector; half a
 // CPU cache line) and one 64-bit control word per bucket. A key's home bucket is
-// the low bits of its hash; when the home bucket has no free slot the key goes to
-// the first free slot along the quadratic probe sequence home + i(i+1)/2.
-// Slots go kEmpty -> key -> kErased -> key -> ...; they never become kEmpty again
-// until clear() or a rehash, and a stored key never moves.
+// the low bits of its hash; when the home bucket has no room the key goes to the
+// first slot with room along the quadratic probe sequence home + i(i+1)/2.
+// A slot never becomes kEmpty again until clear() or a rebuild, and a stored
+// key never moves. Two insertion modes (Insertion in types.h), fixed per table:
+//  * kLockFree: slots go kEmpty -> key -> kErased, and stay kErased until the
+//    next rebuild. An insertion claims the *first empty* slot along the key's
+//    probe sequence by compare-and-swap; no lock.
+//  * kLocked: slots go kEmpty -> key -> kErased -> key -> ...; insertions of the
+//    keys of one home bucket hold its lock and reuse erased slots.
 //
 // Control word of bucket h (about keys whose home is h):
 //   bits  0-31  filter: bit (hash >> 59) of every key of h stored outside h
 //   bits 32-43  count of keys of h stored outside h (displaced)
 //   bits 44-50  probe bound: the largest probe index of a displaced key of h
-//   bits 51-62  version: bumped by every removal of a map key of h
-//   bit  63     lock: serializes insertions of keys of h (and, in maps, removals)
+//   bits 51-62  version (kLocked maps): bumped by every removal of a key of h
+//   bit  63     lock: kLocked: serializes insertions of keys of h and, in maps,
+//               removals; kLockFree maps: serializes value updates with
+//               extraction (sets never take it)
 // Filter and probe bound are cleared when the count drops to zero.
 
 #include "slamcast/hashing/detail/common.h"
@@ -63,11 +70,13 @@ struct BucketCore {
   V* values = nullptr;       // kSlots per bucket (maps only)
   uint64_t mask = 0;         // bucket count - 1 (a power of two minus one)
   uint32_t max_probe = 0;    // min(kMaxProbe, bucket count - 1)
+  Insertion insertion = Insertion::kLockFree;
 
   struct Bucket {
     uint64_t k[kSlots];
   };
 
+  SLAMCAST_HD bool lock_free() const { return insertion == Insertion::kLockFree; }
   SLAMCAST_HD uint64_t bucket_count() const { return mask + 1; }
   SLAMCAST_HD uint64_t slot_count() const { return (mask + 1) * kSlots; }
   SLAMCAST_HD uint64_t home(uint64_t hv) const { return hv & mask; }
@@ -83,18 +92,24 @@ struct BucketCore {
     atomics::load_pair(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
     return bk;
   }
-  SLAMCAST_HD SLAMCAST_FORCEINLINE static int match(const Bucket& bk, uint64_t key) {
+  // Bit s set where slot s holds `v`.
+  SLAMCAST_HD SLAMCAST_FORCEINLINE static uint32_t slot_mask(const Bucket& bk, uint64_t v) {
     uint32_t m = 0;
 SLAMCAST_UNROLL
-    for (uint32_t s = 0; s < kSlots; ++s) m |= static_cast<uint32_t>(bk.k[s] == key) << s;
+    for (uint32_t s = 0; s < kSlots; ++s) m |= static_cast<uint32_t>(bk.k[s] == v) << s;
+    return m;
+  }
+  SLAMCAST_HD SLAMCAST_FORCEINLINE static int match(const Bucket& bk, uint64_t key) {
+    const uint32_t m = slot_mask(bk, key);
     return m ? lowest_bit(m) : -1;
   }
-  SLAMCAST_HD SLAMCAST_FORCEINLINE static bool has_empty(const Bucket& bk) {
-    bool e = false;
-SLAMCAST_UNROLL
-    for (uint32_t s = 0; s < kSlots; ++s) e |= bk.k[s] == kEmptyKey;
-    return e;
+  // Whether any slot holds `v` (short-circuit compares: cheaper than the mask
+  // where the answer is mostly no).
+  SLAMCAST_HD SLAMCAST_FORCEINLINE static bool holds(const Bucket& bk, uint64_t v) {
+    static_assert(kSlots == 4);
+    return bk.k[0] == v || bk.k[1] == v || bk.k[2] == v || bk.k[3] == v;
   }
+  SLAMCAST_HD SLAMCAST_FORCEINLINE static bool has_empty(const Bucket& bk) { return holds(bk, kEmptyKey); }
 
   // Where `key` is stored (kFound, slot) or kNotFound. Lock-free. A key stored
   // outside its home bucket is only looked for when the home bucket is full,
@@ -107,7 +122,9 @@ SLAMCAST_UNROLL
     const int s = match(bk, key);
     if (s >= 0) return {Status::kFound, static_cast<int64_t>(h * kSlots + s)};
     if (has_empty(bk)) return {Status::kNotFound};
-    return locate_displaced(key, hv, h, atomics::load<atomics::Order::kAcquire>(ctrl + h));
+    // Relaxed: a key whose insertion happened before this lookup was
+    // registered before it was stored, so this read sees the registration.
+    return locate_displaced(key, hv, h, atomics::load(ctrl + h));
   }
 
   SLAMCAST_HD Outcome locate_displaced(uint64_t key, uint64_t hv, uint64_t h, uint64_t c) const {
@@ -123,13 +140,24 @@ SLAMCAST_UNROLL
     return {Status::kNotFound};
   }
 
-  // kFound with the value, or kNotFound. For maps the value is re-read until no
-  // removal of a key of this home bucket overlapped the read, so it belongs to
-  // `key` even when the slot was recycled meanwhile.
+  // kFound with the value, or kNotFound.
   SLAMCAST_HD Status find(uint64_t key, uint64_t hv, V* value) const {
     if constexpr (!kMap) {
       return locate(key, hv).status;
     } else {
+      if (lock_free()) {
+        // A slot never holds another key after `key`, so its value is key's.
+        // The acquire re-read pairs with the release that published the key
+        // after its value.
+        const Outcome o = locate(key, hv);
+        if (o.status != Status::kFound) return o.status;
+        if (atomics::load<atomics::Order::kAcquire>(keys + o.slot) != key) return Status::kNotFound;  // just removed
+        *value = load_value(values + o.slot);
+        return Status::kFound;
+      }
+      // kLocked: the value is re-read until no removal of a key of this home
+      // bucket overlapped the read, so it belongs to `key` even when the slot
+      // was recycled meanwhile.
       const uint64_t h = home(hv);
       for (;;) {
         const uint64_t before = atomics::load<atomics::Order::kAcquire>(ctrl + h);
@@ -151,61 +179,30 @@ SLAMCAST_UNROLL
   // when the value is to be written.
   template <UpsertMode M, class MakeValue>
   SLAMCAST_HD Outcome upsert(uint64_t key, uint64_t hv, MakeValue&& make_value) {
-    // Lock-free pre-check: a key that is already there needs no lock.
-    if constexpr (M != UpsertMode::kInsertOrAssign) {
-      const Outcome o = locate(key, hv);
-      if (M == UpsertMode::kInsert && o.status == Status::kFound) return {Status::kPresent, o.slot};
-      if (M == UpsertMode::kAssign && o.status == Status::kNotFound) return {Status::kNotFound};
-    }
-    const uint64_t h = home(hv);
-    lock(h);
-    // Under the lock no other thread inserts a key of h: whatever we find now
-    // stays true until we unlock, except that removals may take keys away.
-    const Outcome o = locate(key, hv);
-    if (o.status == Status::kFound) {
-      if constexpr (M == UpsertMode::kInsert) {
-        unlock(h);
-        return {Status::kPresent, o.slot};
-      } else {
-        store_value<atomics::Order::kRelease>(values + o.slot, make_value());
-        unlock(h);
-        return {Status::kAssigned, o.slot};
-      }
-    }
-    if constexpr (M == UpsertMode::kAssign) {
-      unlock(h);
-      return {Status::kNotFound};
-    } else {
-      const Outcome placed = place(key, hv, h, make_value);
-      unlock(h);
-      return placed;
-    }
+    if (lock_free()) return upsert_lock_free<M>(key, hv, make_value);
+    return upsert_locked<M>(key, hv, make_value);
   }
 
-  // Removes `key`. Sets: lock-free, the compare-and-swap decides which of
-  // several removers wins. Maps: under the home lock, so that value updates
-  // (also under it) never write into a recycled slot.
+  // Removes `key`. kLockFree, and sets in both modes: one compare-and-swap
+  // decides which of several removers wins. kLocked maps: under the home lock,
+  // so that value updates (also under it) never write into a recycled slot.
   SLAMCAST_HD Outcome erase(uint64_t key, uint64_t hv) {
-    if constexpr (!kMap) {
+    const uint64_t h = home(hv);
+    if (!kMap || lock_free()) {
       const Outcome o = locate(key, hv);
       if (o.status != Status::kFound) return {Status::kNotFound};
-      uint64_t expected = key;
-      if (!atomics::cas(keys + o.slot, expected, kErasedKey)) return {Status::kNotFound};
-      const uint64_t h = home(hv);
-      if (static_cast<uint64_t>(o.slot) / kSlots != h) release_displaced(h);
-      return {Status::kErased, o.slot};
-    } else {
-      if (locate(key, hv).status != Status::kFound) return {Status::kNotFound};
-      const uint64_t h = home(hv);
-      lock(h);
-      const Outcome o = locate(key, hv);
-      if (o.status != Status::kFound) {
-        unlock(h);
-        return {Status::kNotFound};
-      }
-      remove_locked(h, static_cast<uint64_t>(o.slot));
+      if (!remove(h, static_cast<uint64_t>(o.slot), key)) return {Status::kNotFound};
       return {Status::kErased, o.slot};
     }
+    if (locate(key, hv).status != Status::kFound) return {Status::kNotFound};
+    lock(h);
+    const Outcome o = locate(key, hv);
+    if (o.status != Status::kFound) {
+      unlock(h);
+      return {Status::kNotFound};
+    }
+    remove_locked(h, static_cast<uint64_t>(o.slot));
+    return {Status::kErased, o.slot};
   }
 
   // Removes whatever key `slot` holds; false when it holds none or another
@@ -215,19 +212,25 @@ SLAMCAST_UNROLL
     if (!is_valid_key(k)) return false;
     const uint64_t h = home(hash_key(k));
     if constexpr (!kMap) {
-      uint64_t expected = k;
-      if (!atomics::cas(keys + slot, expected, kErasedKey)) return false;
-      if (slot / kSlots != h) release_displaced(h);
+      if (!remove(h, slot, k)) return false;
       key = k;
       return true;
     } else {
+      // Under the home lock, which value updates also hold: the value taken out
+      // is the key's last one.
       lock(h);
-      if (atomics::load(keys + slot) != k) {
+      if (atomics::load<atomics::Order::kAcquire>(keys + slot) != k) {
         unlock(h);
         return false;
       }
       value = load_value(values + slot);
-      remove_locked(h, slot);
+      if (!lock_free()) {
+        remove_locked(h, slot);
+      } else {
+        const bool won = remove(h, slot, k);  // a lock-free erase may win instead
+        unlock(h);
+        if (!won) return false;
+      }
       key = k;
       return true;
     }
@@ -261,6 +264,156 @@ SLAMCAST_UNROLL
 
   // --- internals -----------------------------------------------------------
 
+  // kLockFree insertion. Walks the probe sequence bucket by bucket: `key` seen
+  // -> present; otherwise claims the first empty slot by compare-and-swap, and
+  // on a lost race looks at what the winner stored. Every slot passed over held
+  // a key, kErased or (maps) a published key when read, so it never becomes
+  // empty again: two inserters of one key agree on the first empty slot, the
+  // loser sees the key there, and lookups never stop in front of it.
+  template <UpsertMode M, class MakeValue>
+  SLAMCAST_HD Outcome upsert_lock_free(uint64_t key, uint64_t hv, MakeValue& make_value) {
+    if constexpr (M == UpsertMode::kAssign) {
+      return assign_locked_value(key, hv, make_value);
+    } else {
+      for (;;) {
+        const Outcome o = claim_first_empty(key, hv, make_value);
+        if (M == UpsertMode::kInsert || o.status != Status::kPresent) return o;
+        const Outcome assigned = assign_locked_value(key, hv, make_value);
+        if (assigned.status == Status::kAssigned) return assigned;
+        // Removed before its value could be replaced: insert again.
+      }
+    }
+  }
+
+  // kInserted, kPresent (where) or kFull.
+  template <class MakeValue>
+  SLAMCAST_HD Outcome claim_first_empty(uint64_t key, uint64_t hv, MakeValue& make_value) {
+    const uint64_t h = home(hv);
+    uint32_t registered = 0;  // probe index the control word covers (0: none)
+    int64_t present = -1;
+    for (uint32_t i = 0; i <= max_probe && present < 0; ++i) {
+      const uint64_t b = probe(h, i);
+      uint64_t* const slots = keys + b * kSlots;
+      Bucket bk = load_bucket(b);
+      if constexpr (kMap) {
+        // An insertion between claim and publication may be of `key`: wait for
+        // it (a slot is reserved at most once between rebuilds).
+        for (uint32_t round = 0; slot_mask(bk, kReservedKey) != 0; ++round) {
+          atomics::backoff(round);
+          bk = load_bucket(b);
+        }
+      }
+      // A full bucket without the key (most of a long probe) costs one compare per slot and value.
+      if (holds(bk, key)) {
+        present = static_cast<int64_t>(b * kSlots + match(bk, key));
+        break;
+      }
+      if (!holds(bk, kEmptyKey)) continue;
+      // Empty slots in slot order; the others hold a key or kErased for good.
+      for (uint32_t empty = slot_mask(bk, kEmptyKey); empty != 0; empty &= empty - 1) {
+        const int s = lowest_bit(empty);
+        if (i > registered) {
+          // Announced before the key can be seen (count, filter, bound).
+          register_displaced(h, i, filter_bit(hv), registered == 0);
+          registered = i;
+        }
+        uint64_t seen = kEmptyKey;
+        if (claim(slots + s, seen, key, i > 0, make_value)) return {Status::kInserted, static_cast<int64_t>(b * kSlots + s)};
+        // Lost the slot: `seen` holds what the winner stored.
+        if constexpr (kMap) {
+          for (uint32_t round = 0; seen == kReservedKey; ++round) {
+            atomics::backoff(round);
+            seen = atomics::load(slots + s);
+          }
+        }
+        if (seen == key) {
+          present = static_cast<int64_t>(b * kSlots + s);
+          break;
+        }
+      }
+    }
+    if (registered) release_displaced(h);  // registered but not stored here
+    return present >= 0 ? Outcome{Status::kPresent, present} : Outcome{Status::kFull};
+  }
+
+  // Claims the empty slot p (expected == kEmptyKey) for `key`; on failure
+  // `expected` receives the slot's content. A displaced key is published with
+  // release so that its control-word registration is seen first.
+  template <class MakeValue>
+  SLAMCAST_HD SLAMCAST_FORCEINLINE bool claim(uint64_t* p, uint64_t& expected, uint64_t key, bool displaced,
+                                              MakeValue& make_value) {
+    if constexpr (kMap) {
+      // Reserve, write the value, then publish the key.
+      if (!atomics::cas<atomics::Order::kRelaxed>(p, expected, kReservedKey)) return false;
+      store_value(values + (p - keys), make_value());
+      atomics::store<atomics::Order::kRelease>(p, key);
+      return true;
+    } else {
+      if (displaced) return atomics::cas<atomics::Order::kRelease>(p, expected, key);
+      return atomics::cas<atomics::Order::kRelaxed>(p, expected, key);
+    }
+  }
+
+  // kLockFree maps: replaces the value of a stored key under the home lock
+  // (which extraction holds while it takes a value out). kAssigned or kNotFound.
+  template <class MakeValue>
+  SLAMCAST_HD Outcome assign_locked_value(uint64_t key, uint64_t hv, MakeValue& make_value) {
+    const Outcome found = locate(key, hv);
+    if (found.status != Status::kFound) return {Status::kNotFound};
+    if constexpr (!kMap) return {Status::kAssigned, found.slot};  // no value to replace
+    const uint64_t h = home(hv);
+    lock(h);
+    const Outcome o = locate(key, hv);
+    if (o.status == Status::kFound) store_value<atomics::Order::kRelease>(values + o.slot, make_value());
+    unlock(h);
+    return o.status == Status::kFound ? Outcome{Status::kAssigned, o.slot} : Outcome{Status::kNotFound};
+  }
+
+  // Lock-free removal of `key` from `slot`: one compare-and-swap to kErased;
+  // false when another remover won. A displaced key's count drops only after
+  // the key is gone (release), so a lookup that trusts the count is right.
+  SLAMCAST_HD bool remove(uint64_t h, uint64_t slot, uint64_t key) {
+    uint64_t expected = key;
+    if (!atomics::cas<atomics::Order::kRelaxed>(keys + slot, expected, kErasedKey)) return false;
+    if (slot / kSlots != h) release_displaced(h);
+    return true;
+  }
+
+  // kLocked insertion: a lock-free pre-check, then under the home lock a
+  // lookup and place().
+  template <UpsertMode M, class MakeValue>
+  SLAMCAST_HD Outcome upsert_locked(uint64_t key, uint64_t hv, MakeValue& make_value) {
+    // Lock-free pre-check: a key that is already there needs no lock.
+    if constexpr (M != UpsertMode::kInsertOrAssign) {
+      const Outcome o = locate(key, hv);
+      if (M == UpsertMode::kInsert && o.status == Status::kFound) return {Status::kPresent, o.slot};
+      if (M == UpsertMode::kAssign && o.status == Status::kNotFound) return {Status::kNotFound};
+    }
+    const uint64_t h = home(hv);
+    lock(h);
+    // Under the lock no other thread inserts a key of h: whatever we find now
+    // stays true until we unlock, except that removals may take keys away.
+    const Outcome o = locate(key, hv);
+    if (o.status == Status::kFound) {
+      if constexpr (M == UpsertMode::kInsert) {
+        unlock(h);
+        return {Status::kPresent, o.slot};
+      } else {
+        store_value<atomics::Order::kRelease>(values + o.slot, make_value());
+        unlock(h);
+        return {Status::kAssigned, o.slot};
+      }
+    }
+    if constexpr (M == UpsertMode::kAssign) {
+      unlock(h);
+      return {Status::kNotFound};
+    } else {
+      const Outcome placed = place(key, hv, h, make_value);
+      unlock(h);
+      return placed;
+    }
+  }
+
   SLAMCAST_HD void lock(uint64_t h) {
     for (uint32_t round = 0;; ++round) {
       const uint64_t old = atomics::fetch_or<atomics::Order::kAcquire>(ctrl + h, ctrl::kLock);
@@ -274,27 +427,30 @@ SLAMCAST_UNROLL
 
   // Announces (before the key becomes visible) a key of h about to be stored at
   // probe index `dist`: count + 1 (only the first time), filter bit, probe bound.
+  // Relaxed: the key is published afterwards with release.
   SLAMCAST_HD void register_displaced(uint64_t h, uint32_t dist, uint64_t bit, bool first) {
     uint64_t c = atomics::load(ctrl + h);
     for (;;) {
       uint64_t n = c | bit;
       if (first) n += ctrl::kCountOne;
       if (ctrl::probe_bound(n) < dist) n = ctrl::with_probe_bound(n, dist);
-      if (atomics::cas(ctrl + h, c, n)) return;
+      if (atomics::cas<atomics::Order::kRelaxed>(ctrl + h, c, n)) return;
     }
   }
 
-  // A displaced key of h is gone: count - 1; the last one clears filter and bound.
+  // A displaced key of h is gone (or was never stored): count - 1, ordered
+  // after the removal; the last one clears filter and bound.
   SLAMCAST_HD void release_displaced(uint64_t h) {
-    const uint64_t c = atomics::fetch_add<atomics::Order::kAcqRel>(ctrl + h, ~ctrl::kCountOne + 1) - ctrl::kCountOne;
+    const uint64_t c =
+        atomics::fetch_add<atomics::Order::kRelease>(ctrl + h, ~ctrl::kCountOne + 1) - ctrl::kCountOne;
     if (ctrl::count(c) == 0 && (c & (ctrl::kFilterMask | ctrl::kProbeMask)) != 0) {
       uint64_t expected = c;
-      atomics::cas(ctrl + h, expected, c & ~(ctrl::kFilterMask | ctrl::kProbeMask));
+      atomics::cas<atomics::Order::kRelaxed>(ctrl + h, expected, c & ~(ctrl::kFilterMask | ctrl::kProbeMask));
     }
   }
 
-  // Maps, home lock held: bump the version first (so a reader that saw the old
-  // version re-reads), then free the slot, then drop the count and the lock.
+  // kLocked maps, home lock held: bump the version first (so a reader that saw
+  // the old version re-reads), then free the slot, then drop the count and the lock.
   SLAMCAST_HD void remove_locked(uint64_t h, uint64_t slot) {
     uint64_t c = atomics::load(ctrl + h);
     while (!atomics::cas(ctrl + h, c, ctrl::with_next_version(c))) {
@@ -312,9 +468,10 @@ SLAMCAST_UNROLL
     }
   }
 
-  // Home lock held and `key` absent: claims the first free slot along the probe
-  // sequence. Every slot passed over was seen holding a key, so it can never be
-  // empty again and lookups walk past it to the new key.
+  // kLocked, home lock held and `key` absent: claims the first free (empty or
+  // erased) slot along the probe sequence. Every slot passed over was seen
+  // holding a key, so it can never be empty again and lookups walk past it to
+  // the new key.
   template <class MakeValue>
   SLAMCAST_HD Outcome place(uint64_t key, uint64_t hv, uint64_t h, MakeValue& make_value) {
     uint32_t registered = 0;

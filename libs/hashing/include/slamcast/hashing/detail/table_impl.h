@@ -40,6 +40,8 @@ class TableImpl {
   virtual void clear() = 0;
   // Rebuilds with at least `capacity` slots (and enough for every key).
   virtual void rehash(size_t capacity) = 0;
+  // Rebuilds at the same size when erased slots wait for it; whether it did.
+  virtual bool reclaim_erased() = 0;
   virtual ValidationReport validate() const = 0;
 
   // One key, from any number of threads at once.
@@ -47,11 +49,11 @@ class TableImpl {
   virtual Status erase_one(uint64_t key) = 0;
   virtual Status find_one(uint64_t key, V* value) const = 0;
 
-  // Storage views (memory of the backend: host or device) and the size counter
-  // that view operations update.
+  // Storage views (memory of the backend: host or device) and the counters
+  // (kCounters words, view.h) that view operations update.
   virtual BucketCore<V> bucket_core() const = 0;
   virtual PaperCore<V> paper_core() const = 0;
-  virtual uint64_t* view_size_counter() const = 0;
+  virtual uint64_t* view_counters() const = 0;
 
   // CUDA backend: device arrays, asynchronous on `stream`, no growth.
   virtual void upsert_device(UpsertMode mode, const uint64_t* keys, const V* values, size_t n, Status* status,
