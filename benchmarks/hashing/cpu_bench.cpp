@@ -7,7 +7,9 @@
 //   SLAMCAST_BENCH_LOG2=24 hashing_cpu_bench ...   (2^24 keys instead of 2^20)
 //
 // slamcast tables are driven through their single-key calls (insert_one, ...)
-// like the others; the "slamcast-bulk" rows use the bulk calls.
+// like the others; the "slamcast-bulk" rows use the bulk calls, the
+// "slamcast-locked" rows the default layout with locked insertion (the
+// previous default), "slamcast-paper" the paper's layout.
 
 #include <benchmark/benchmark.h>
 
@@ -37,6 +39,7 @@ namespace {
 
 using slamcast::hashing::ExtractOrder;
 using slamcast::hashing::HashSet;
+using slamcast::hashing::Insertion;
 using slamcast::hashing::Layout;
 using slamcast::hashing::Status;
 using slamcast::hashing::TableOptions;
@@ -130,9 +133,10 @@ struct Table {
 
 class Slamcast : public Table {
  public:
-  Slamcast(Layout layout, size_t capacity, bool bulk) : bulk_(bulk) {
+  Slamcast(Layout layout, Insertion insertion, size_t capacity, bool bulk) : bulk_(bulk) {
     TableOptions o;
     o.layout = layout;
+    o.insertion = insertion;
     o.capacity = capacity;
     set_ = std::make_unique<HashSet<uint64_t>>(o);
   }
@@ -207,9 +211,11 @@ using Factory = std::function<std::unique_ptr<Table>(size_t capacity)>;
 
 std::vector<std::pair<std::string, Factory>> tables() {
   std::vector<std::pair<std::string, Factory>> t = {
-      {"slamcast", [](size_t c) { return std::make_unique<Slamcast>(Layout::kBuckets, c, false); }},
-      {"slamcast-bulk", [](size_t c) { return std::make_unique<Slamcast>(Layout::kBuckets, c, true); }},
-      {"slamcast-paper", [](size_t c) { return std::make_unique<Slamcast>(Layout::kPaper, c, false); }},
+      {"slamcast", [](size_t c) { return std::make_unique<Slamcast>(Layout::kBuckets, Insertion::kLockFree, c, false); }},
+      {"slamcast-bulk", [](size_t c) { return std::make_unique<Slamcast>(Layout::kBuckets, Insertion::kLockFree, c, true); }},
+      {"slamcast-locked",
+       [](size_t c) { return std::make_unique<Slamcast>(Layout::kBuckets, Insertion::kLocked, c, false); }},
+      {"slamcast-paper", [](size_t c) { return std::make_unique<Slamcast>(Layout::kPaper, Insertion::kLocked, c, false); }},
   };
 #if SLAMCAST_HAVE_TBB
   t.emplace_back("tbb", [](size_t c) { return std::make_unique<Tbb>(c); });

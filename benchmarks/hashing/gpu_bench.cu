@@ -1,15 +1,18 @@
 // GPU benchmark of the hash set: insert, find hit, find miss, erase and
 // extract of device-resident 64-bit random keys, for 2^20 / 2^24 / 2^26 slots,
-// load factors 0.5 / 0.8 / 0.9 and both layouts. Each figure is the median of
-// several runs timed with CUDA events after a warm-up run; allocation, copies
-// and the refill between runs are outside the timed region. Prints a markdown
-// table and writes it to $SLAMCAST_LOG_DIR/hashing_gpu_bench.md when set.
+// load factors 0.5 / 0.8 / 0.9, the bucket layout with lock-free insertion
+// (the default) and with locked insertion (the previous default), and the
+// paper's layout, all in one run. Each figure is the median of several runs
+// timed with CUDA events after a warm-up run; allocation, copies and the
+// refill between runs are outside the timed region. Prints a markdown table
+// and writes it to $SLAMCAST_LOG_DIR/hashing_gpu_bench.md when set.
 //
 //   hashing_gpu_bench [--runs N] [--max-log2 26]
 
 #include <cuda_runtime.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -75,20 +78,32 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-struct Row {
+// What a row measures: a layout and, for kBuckets, an insertion mode.
+struct Variant {
+  const char* name;
   Layout layout;
+  Insertion insertion;
+};
+constexpr Variant kVariants[] = {
+    {"buckets", Layout::kBuckets, Insertion::kLockFree},
+    {"buckets-locked", Layout::kBuckets, Insertion::kLocked},
+    {"paper", Layout::kPaper, Insertion::kLocked},
+};
+
+struct Row {
   int log2_slots;
   double load;
   size_t keys;
-  double insert, find_hit, find_miss, erase, extract;  // G keys / s
+  double insert, find_hit, find_miss, erase, extract, rebuild;  // G keys / s
   size_t not_inserted, not_found, false_hits;
 };
 
-Row measure(Layout layout, int log2_slots, double load, int runs) {
+Row measure(const Variant& variant, int log2_slots, double load, int runs) {
   const size_t slots = size_t{1} << log2_slots;
   TableOptions o;
   o.backend = Backend::kCuda;
-  o.layout = layout;
+  o.layout = variant.layout;
+  o.insertion = variant.insertion;
   o.capacity = slots;
   o.grow = false;
   HashSet<uint64_t> set(o);
@@ -100,9 +115,9 @@ Row measure(Layout layout, int log2_slots, double load, int runs) {
   SLAMCAST_CUDA_CHECK_LAUNCH();
   SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
   Timer timer;
-  Row row{layout, log2_slots, load, n, 0, 0, 0, 0, 0, 0, 0, 0};
+  Row row{log2_slots, load, n, 0, 0, 0, 0, 0, 0, 0, 0, 0};
   auto rate = [&](const std::vector<double>& ms) { return static_cast<double>(n) / (median(ms) * 1e-3) / 1e9; };
-  std::vector<double> t_insert, t_hit, t_miss, t_erase, t_extract;
+  std::vector<double> t_insert, t_hit, t_miss, t_erase, t_extract, t_rebuild;
   for (int run = 0; run <= runs; ++run) {  // run 0 warms up
     set.clear();
     timer.start();
@@ -120,6 +135,9 @@ Row measure(Layout layout, int log2_slots, double load, int runs) {
     timer.start();
     set.erase_device(keys.data(), n, status.data());
     const double era = timer.stop_ms();
+    // Lock-free insertion would find the erased slots taken (device calls do
+    // not rebuild): extraction starts from a fresh table in every variant.
+    set.clear();
     set.insert_device(keys.data(), n, status.data());
     SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
     timer.start();
@@ -129,7 +147,18 @@ Row measure(Layout layout, int log2_slots, double load, int runs) {
       std::fprintf(stderr, "extract returned %zu of %zu keys\n", got, n - row.not_inserted);
       std::exit(1);
     }
+    // A rebuild at the same size after the last eighth of the keys was erased
+    // (what a lock-free table does once erased slots crowd it): host call,
+    // allocation of the new storage included.
+    set.clear();
+    set.insert_device(keys.data(), n, status.data());
+    set.erase_device(keys.data() + (n - n / 8), n / 8, status.data());
+    SLAMCAST_CUDA_CHECK(cudaDeviceSynchronize());
+    const auto t0 = std::chrono::steady_clock::now();
+    set.rehash(set.capacity());
+    const double reb = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     if (run == 0) continue;
+    t_rebuild.push_back(reb);
     t_insert.push_back(ins);
     t_hit.push_back(hit);
     t_miss.push_back(miss);
@@ -141,6 +170,7 @@ Row measure(Layout layout, int log2_slots, double load, int runs) {
   row.find_miss = rate(t_miss);
   row.erase = rate(t_erase);
   row.extract = rate(t_extract);
+  row.rebuild = static_cast<double>(n - n / 8) / (median(t_rebuild) * 1e-3) / 1e9;
   return row;
 }
 
@@ -159,20 +189,21 @@ int main(int argc, char** argv) {
   }
   std::ostringstream md;
   md << "GPU: " << cuda_device_name(0) << ", 64-bit random keys, median of " << runs
-     << " runs (CUDA events), G keys/s\n\n"
-     << "| layout | slots | load | keys | insert | find hit | find miss | erase | extract | kFull | lost | false hits |\n"
-     << "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+     << " runs (CUDA events), G keys/s; rebuild: same-size rehash after erasing 1/8 of the keys (host clock,"
+     << " allocation included), keys moved per s\n\n"
+     << "| layout | slots | load | keys | insert | find hit | find miss | erase | extract | rebuild | kFull | lost | false hits |\n"
+     << "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
   std::printf("%s", md.str().c_str());
   for (int log2 : {20, 24, 26}) {
     if (log2 > max_log2) continue;
     for (double load : {0.5, 0.8, 0.9}) {
-      for (Layout layout : {Layout::kBuckets, Layout::kPaper}) {
-        const Row r = measure(layout, log2, load, runs);
+      for (const Variant& variant : kVariants) {
+        const Row r = measure(variant, log2, load, runs);
         char line[512];
         std::snprintf(line, sizeof line,
-                      "| %s | 2^%d | %.1f | %zu | %.2f | %.2f | %.2f | %.2f | %.2f | %zu | %zu | %zu |\n",
-                      std::string(to_string(layout)).c_str(), log2, load, r.keys, r.insert, r.find_hit, r.find_miss,
-                      r.erase, r.extract, r.not_inserted, r.not_found - r.not_inserted, r.false_hits);
+                      "| %s | 2^%d | %.1f | %zu | %.2f | %.2f | %.2f | %.2f | %.2f | %.2f | %zu | %zu | %zu |\n",
+                      variant.name, log2, load, r.keys, r.insert, r.find_hit, r.find_miss,
+                      r.erase, r.extract, r.rebuild, r.not_inserted, r.not_found - r.not_inserted, r.false_hits);
         std::printf("%s", line);
         std::fflush(stdout);
         md << line;

@@ -96,8 +96,9 @@ ValidationReport validate_core(const BucketCore<V>& c, size_t expected_size, siz
     r.longest_probe = std::max<size_t>(r.longest_probe, i + 1);
   }
   for (uint64_t h = 0; h < buckets; ++h) {
-    if (ctrl::count(c.ctrl[h]) != displaced[h]) {
-      return fail("bucket " + std::to_string(h) + " counts " + std::to_string(ctrl::count(c.ctrl[h])) +
+    const uint32_t counted = ctrl::count(c.ctrl[h], c.lock_free());
+    if (counted != displaced[h]) {
+      return fail("bucket " + std::to_string(h) + " counts " + std::to_string(counted) +
                   " displaced keys but " + std::to_string(displaced[h]) + " are stored");
     }
   }

@@ -190,6 +190,30 @@ TEST_P(SetTest, ErasedSlotsAreReclaimed) {
   EXPECT_EQ(set.capacity(), capacity);
 }
 
+// A million inserters of one key whose home bucket is full (on the GPU, about
+// every thread in flight at once announces the displaced key in the home's
+// control word before one of them places it), then a million erasers: one
+// kInserted, one kErased, control words exact.
+TEST_P(SetTest, ManyInsertersOfOneDisplacedKey) {
+  const TableOptions options = options_for(GetParam(), 1 << 16, /*grow=*/false);
+  HashSet<uint64_t> set(options);
+  const std::vector<uint64_t> keys = colliding_keys(options, 6, 61);
+  set.insert(std::span<const uint64_t>(keys.data(), 5));
+  const std::vector<uint64_t> copies(scaled(1 << 20, 1 << 14), keys[5]);
+  const std::vector<Status> inserted = set.insert(copies);
+  EXPECT_EQ(std::count(inserted.begin(), inserted.end(), Status::kInserted), 1);
+  EXPECT_EQ(std::count(inserted.begin(), inserted.end(), Status::kPresent), static_cast<long>(copies.size()) - 1);
+  EXPECT_EQ(set.size(), keys.size());
+  for (Status st : set.find(keys)) EXPECT_EQ(st, Status::kFound);
+  EXPECT_VALID(set);
+  const std::vector<Status> erased = set.erase(copies);
+  EXPECT_EQ(std::count(erased.begin(), erased.end(), Status::kErased), 1);
+  EXPECT_EQ(std::count(erased.begin(), erased.end(), Status::kNotFound), static_cast<long>(copies.size()) - 1);
+  EXPECT_EQ(set.size(), keys.size() - 1);
+  for (Status st : set.find(std::span<const uint64_t>(keys.data(), 5))) EXPECT_EQ(st, Status::kFound);
+  EXPECT_VALID(set);
+}
+
 TEST_P(SetTest, ExtractRemovesEachKeyOnce) {
   HashSet<uint64_t> set(options_for(GetParam(), 4096));
   const size_t n = scaled(50000, 5000);

@@ -4,6 +4,8 @@
 
 #include "cpu/cpu_table.h"
 
+#include <sys/mman.h>
+
 #include <cstdlib>
 #include <cstring>
 #include <mutex>
@@ -30,16 +32,39 @@ struct FreeDeleter {
 };
 using HostBuffer = std::unique_ptr<void, FreeDeleter>;
 
+// A table buffer of `bytes` (all of it usable). Buffers of 2 MiB and more are
+// backed by transparent huge pages where the kernel offers them: every
+// operation touches a random bucket, and with 4 KiB pages most of those
+// accesses also miss the TLB.
+void* allocate_buffer(size_t bytes) {
+  constexpr size_t kHugePage = size_t{2} << 20;
+  if (bytes < kHugePage) return std::aligned_alloc(64, (std::max<size_t>(bytes, 64) + 63) / 64 * 64);
+  const size_t rounded = (bytes + kHugePage - 1) / kHugePage * kHugePage;
+  void* p = std::aligned_alloc(kHugePage, rounded);
+  if (p) madvise(p, rounded, MADV_HUGEPAGE);  // advice only: failure leaves 4 KiB pages
+  return p;
+}
+
 template <class V, class Core>
-Status run_upsert(Core& core, UpsertMode mode, uint64_t key, uint64_t hv, V value) {
+Outcome run_upsert_at(Core& core, UpsertMode mode, uint64_t key, uint64_t hv, V value) {
   auto make = [value] { return value; };
   switch (mode) {
-    case UpsertMode::kInsert: return core.template upsert<UpsertMode::kInsert>(key, hv, make).status;
-    case UpsertMode::kInsertOrAssign: return core.template upsert<UpsertMode::kInsertOrAssign>(key, hv, make).status;
-    case UpsertMode::kAssign: return core.template upsert<UpsertMode::kAssign>(key, hv, make).status;
+    case UpsertMode::kInsert: return core.template upsert<UpsertMode::kInsert>(key, hv, make);
+    case UpsertMode::kInsertOrAssign: return core.template upsert<UpsertMode::kInsertOrAssign>(key, hv, make);
+    case UpsertMode::kAssign: return core.template upsert<UpsertMode::kAssign>(key, hv, make);
   }
-  return Status::kInvalidKey;
+  return {Status::kInvalidKey};
 }
+
+template <class V, class Core>
+Status run_upsert(Core& core, UpsertMode mode, uint64_t key, uint64_t hv, V value) {
+  return run_upsert_at<V>(core, mode, key, hv, value).status;
+}
+
+// Single-key insertions look at the rebuild policy once every this many
+// insertions outside the home bucket (per thread): in a table crowded by
+// erased slots nearly every insertion is, in a healthy one few are.
+constexpr uint32_t kDisplacedPerCheck = 64;
 
 template <class V, class Core>
 class CpuTable final : public TableImpl<V> {
@@ -241,13 +266,23 @@ class CpuTable final : public TableImpl<V> {
     for (;;) {
       uint64_t gen;
       Status s;
+      bool displaced = false;
       {
         SharedGuard guard(gate_);
         // The lock word's miss overlaps the bucket's instead of following it.
         prefetch(storage_.core, key, true);
         gen = generation_.load(std::memory_order_relaxed);
-        s = run_upsert<V>(storage_.core, mode, key, hv, value);
+        const Outcome o = run_upsert_at<V>(storage_.core, mode, key, hv, value);
+        s = o.status;
         guard.add_size(size_delta(s));
+        if constexpr (std::is_same_v<Core, BucketCore<V>>) {
+          displaced = s == Status::kInserted && storage_.core.lock_free() &&
+                      static_cast<uint64_t>(o.slot) / Core::kSlots != storage_.core.home(hv);
+        }
+      }
+      if (displaced) {
+        thread_local uint32_t displaced_inserts = 0;
+        if (++displaced_inserts % kDisplacedPerCheck == 0) reclaim_if_crowded();
       }
       if (s != Status::kFull || !grow(gen, 1)) return s;
     }
@@ -342,8 +377,7 @@ class CpuTable final : public TableImpl<V> {
     const auto specs = Geo::buffers(buckets);
     BufferPointers ptrs{};
     for (int i = 0; i < kBuffers; ++i) {
-      const size_t bytes = (std::max<size_t>(specs[i].bytes, 64) + 63) / 64 * 64;
-      void* p = std::aligned_alloc(64, bytes);
+      void* p = allocate_buffer(specs[i].bytes);
       if (!p) throw Error(ErrorCode::kResourceExhausted, "hash table: out of host memory");
       s.buffers[i].reset(p);
       ptrs[i] = p;

@@ -17,9 +17,13 @@
 //
 // Control word of bucket h (about keys whose home is h):
 //   bits  0-31  filter: bit (hash >> 59) of every key of h stored outside h
-//   bits 32-43  count of keys of h stored outside h (displaced)
-//   bits 44-50  probe bound: the largest probe index of a displaced key of h
-//   bits 51-62  version (kLocked maps): bumped by every removal of a key of h
+//   bits 32-38  probe bound: the largest probe index of a displaced key of h
+//   bits 39-62  count of keys of h stored outside h (displaced), plus the
+//               insertions that announced one and have not placed it yet.
+//               kLockFree: all 24 bits (every GPU thread in flight may be
+//               inserting the same displaced key). kLocked: bits 39-50 (the
+//               lock admits one announcing insertion) and bits 51-62 a
+//               version, bumped by every removal of a map key of h
 //   bit  63     lock: kLocked: serializes insertions of keys of h and, in maps,
 //               removals; kLockFree maps: serializes value updates with
 //               extraction (sets never take it)
@@ -31,16 +35,20 @@ namespace slamcast::hashing::detail {
 
 namespace ctrl {
 inline constexpr uint64_t kFilterMask = 0xFFFFFFFFull;
-inline constexpr int kCountShift = 32;
-inline constexpr uint64_t kCountOne = uint64_t{1} << kCountShift;
-inline constexpr uint64_t kCountMask = uint64_t{0xFFF} << kCountShift;
-inline constexpr int kProbeShift = 44;
+inline constexpr int kProbeShift = 32;
 inline constexpr uint64_t kProbeMask = uint64_t{0x7F} << kProbeShift;
+inline constexpr int kCountShift = 39;
+inline constexpr uint64_t kCountOne = uint64_t{1} << kCountShift;
+inline constexpr uint64_t kWideCountMask = uint64_t{0xFFFFFF} << kCountShift;  // kLockFree
+inline constexpr uint64_t kCountMask = uint64_t{0xFFF} << kCountShift;         // kLocked
 inline constexpr int kVersionShift = 51;
 inline constexpr uint64_t kVersionMask = uint64_t{0xFFF} << kVersionShift;
 inline constexpr uint64_t kLock = uint64_t{1} << 63;
 
-SLAMCAST_HD constexpr uint32_t count(uint64_t c) { return static_cast<uint32_t>((c & kCountMask) >> kCountShift); }
+// The count of a kLockFree (wide) or kLocked control word.
+SLAMCAST_HD constexpr uint32_t count(uint64_t c, bool wide) {
+  return static_cast<uint32_t>((c & (wide ? kWideCountMask : kCountMask)) >> kCountShift);
+}
 SLAMCAST_HD constexpr uint32_t probe_bound(uint64_t c) { return static_cast<uint32_t>((c & kProbeMask) >> kProbeShift); }
 SLAMCAST_HD constexpr uint32_t version(uint64_t c) { return static_cast<uint32_t>((c & kVersionMask) >> kVersionShift); }
 SLAMCAST_HD constexpr uint64_t with_probe_bound(uint64_t c, uint32_t bound) {
@@ -128,7 +136,7 @@ SLAMCAST_UNROLL
   }
 
   SLAMCAST_HD Outcome locate_displaced(uint64_t key, uint64_t hv, uint64_t h, uint64_t c) const {
-    if (ctrl::count(c) == 0 || (c & filter_bit(hv)) == 0) return {Status::kNotFound};
+    if (ctrl::count(c, lock_free()) == 0 || (c & filter_bit(hv)) == 0) return {Status::kNotFound};
     const uint32_t bound = ctrl::probe_bound(c);
     for (uint32_t i = 1; i <= bound; ++i) {
       const uint64_t b = probe(h, i);
@@ -370,12 +378,15 @@ SLAMCAST_UNROLL
   }
 
   // Lock-free removal of `key` from `slot`: one compare-and-swap to kErased;
-  // false when another remover won. A displaced key's count drops only after
-  // the key is gone (release), so a lookup that trusts the count is right.
+  // false when another remover won. A displaced key's count drops after the
+  // key is gone (release), so a lookup that trusts the count is right, and
+  // after the inserter's announcement (acquire, pairing with the release that
+  // published the key), so the count never drops below the keys it covers.
   SLAMCAST_HD bool remove(uint64_t h, uint64_t slot, uint64_t key) {
     uint64_t expected = key;
-    if (!atomics::cas<atomics::Order::kRelaxed>(keys + slot, expected, kErasedKey)) return false;
-    if (slot / kSlots != h) release_displaced(h);
+    if (slot / kSlots == h) return atomics::cas<atomics::Order::kRelaxed>(keys + slot, expected, kErasedKey);
+    if (!atomics::cas<atomics::Order::kAcquire>(keys + slot, expected, kErasedKey)) return false;
+    release_displaced(h);
     return true;
   }
 
@@ -427,14 +438,15 @@ SLAMCAST_UNROLL
 
   // Announces (before the key becomes visible) a key of h about to be stored at
   // probe index `dist`: count + 1 (only the first time), filter bit, probe bound.
-  // Relaxed: the key is published afterwards with release.
+  // Relaxed: the key is published afterwards with release. No retry loop over
+  // the whole word: thousands of GPU threads may announce the same key at once,
+  // and only the bound needs a compare-and-swap, which stops as soon as any
+  // thread has raised it far enough.
   SLAMCAST_HD void register_displaced(uint64_t h, uint32_t dist, uint64_t bit, bool first) {
-    uint64_t c = atomics::load(ctrl + h);
-    for (;;) {
-      uint64_t n = c | bit;
-      if (first) n += ctrl::kCountOne;
-      if (ctrl::probe_bound(n) < dist) n = ctrl::with_probe_bound(n, dist);
-      if (atomics::cas<atomics::Order::kRelaxed>(ctrl + h, c, n)) return;
+    uint64_t c = first ? atomics::fetch_add(ctrl + h, ctrl::kCountOne) + ctrl::kCountOne : atomics::load(ctrl + h);
+    if ((c & bit) == 0) c = atomics::fetch_or(ctrl + h, bit) | bit;
+    while (ctrl::probe_bound(c) < dist) {
+      if (atomics::cas<atomics::Order::kRelaxed>(ctrl + h, c, ctrl::with_probe_bound(c, dist))) return;
     }
   }
 
@@ -443,7 +455,7 @@ SLAMCAST_UNROLL
   SLAMCAST_HD void release_displaced(uint64_t h) {
     const uint64_t c =
         atomics::fetch_add<atomics::Order::kRelease>(ctrl + h, ~ctrl::kCountOne + 1) - ctrl::kCountOne;
-    if (ctrl::count(c) == 0 && (c & (ctrl::kFilterMask | ctrl::kProbeMask)) != 0) {
+    if (ctrl::count(c, lock_free()) == 0 && (c & (ctrl::kFilterMask | ctrl::kProbeMask)) != 0) {
       uint64_t expected = c;
       atomics::cas<atomics::Order::kRelaxed>(ctrl + h, expected, c & ~(ctrl::kFilterMask | ctrl::kProbeMask));
     }
@@ -462,7 +474,7 @@ SLAMCAST_UNROLL
       uint64_t n = c & ~ctrl::kLock;
       if (displaced) {
         n -= ctrl::kCountOne;
-        if (ctrl::count(n) == 0) n &= ~(ctrl::kFilterMask | ctrl::kProbeMask);
+        if (ctrl::count(n, false) == 0) n &= ~(ctrl::kFilterMask | ctrl::kProbeMask);
       }
       if (atomics::cas<atomics::Order::kRelease>(ctrl + h, c, n)) return;
     }
