@@ -326,6 +326,11 @@ class CpuTable final : public TableImpl<V> {
   // Callers hold the gate.
   size_t slots_now() const { return Geo::slots(storage_.buckets); }
 
+  // Lock-free bucket tables: removals leave erased slots that rebuilds reclaim.
+  bool reclaims_erased() const {
+    return options_.layout == Layout::kBuckets && options_.insertion == Insertion::kLockFree;
+  }
+
   std::atomic_ref<uint64_t> view_counter(int i) const { return std::atomic_ref<uint64_t>(view_counters_[i]); }
   // Erased slots waiting for a rebuild (lock-free bucket tables; 0 otherwise).
   size_t erased_now() const {
@@ -450,7 +455,9 @@ class CpuTable final : public TableImpl<V> {
   // table with erased slots is rebuilt, at its size. False when nothing can
   // make room.
   bool grow(uint64_t observed, size_t pending) {
-    if (!options_.grow && erased_now() == 0) return false;  // without the exclusive gate
+    // Counts are exact only under the exclusive gate (concurrent calls add
+    // theirs when they finish a chunk); tables that never reclaim skip it.
+    if (!options_.grow && !reclaims_erased()) return false;
     ExclusiveGuard guard(gate_);
     if (generation_.load() != observed) return true;
     if (!options_.grow) return erased_now() > 0 && rebuild(slots_now(), false);

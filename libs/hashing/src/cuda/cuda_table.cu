@@ -234,6 +234,11 @@ class CudaTable final : public TableImpl<V> {
   // Callers hold the gate.
   size_t slots_now() const { return Geo::slots(storage_.buckets); }
 
+  // Lock-free bucket tables: removals leave erased slots that rebuilds reclaim.
+  bool reclaims_erased() const {
+    return options_.layout == Layout::kBuckets && options_.insertion == Insertion::kLockFree;
+  }
+
   // The counters (view.h) as the device has them now, negative sizes as 0.
   std::array<size_t, kCounters> read_counters(cudaStream_t stream = cudaStreamPerThread) const {
     uint64_t c[kCounters] = {};
@@ -460,7 +465,9 @@ class CudaTable final : public TableImpl<V> {
   // another thread did since generation `observed`; with growth off only a
   // table with erased slots is rebuilt, at its size. False when nothing can make room.
   bool grow(uint64_t observed, size_t pending) {
-    if (!options_.grow && erased_now() == 0) return false;
+    // Counts are exact only under the exclusive gate (concurrent calls add
+    // theirs when they finish a chunk); tables that never reclaim skip it.
+    if (!options_.grow && !reclaims_erased()) return false;
     ExclusiveGuard guard(gate_);
     if (generation_ != observed) return true;
     const std::array<size_t, kCounters> c = read_counters();
