@@ -2,8 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cstring>
 #include <random>
+#include <thread>
 
 #include "codec_test_blocks.h"
 #include "slamcast/codec/block_batch.h"
@@ -29,6 +31,18 @@ TEST(McCompact, EmptyBlockIsTheEmptyPayload) {
   out.voxels[3].mc_case = 7;
   decode_mc_compact(payload, out);
   EXPECT_EQ(out, McBlock{});
+}
+
+TEST(McCompact, AStreamOfZerosIsNotTheEmptyPayload) {
+  // Found by fuzzing: the most likely decisions can code to all-zero bytes, which must not be
+  // trimmed to the empty payload (that means "no surface").
+  const uint8_t zeros[2] = {0, 0};
+  McBlock decoded;
+  decode_mc_compact(zeros, decoded);
+  ASSERT_FALSE(decoded.empty());
+  size_t bytes = 0;
+  EXPECT_EQ(round_trip(decoded, &bytes), decoded);
+  EXPECT_GE(bytes, 1u);
 }
 
 TEST(McCompact, SceneBlocksRoundTripBitExactAndSmall) {
@@ -114,6 +128,28 @@ TEST(McCompact, DecoderRejectsTrailingBytesAndSurvivesCorruption) {
       }
     }
   }
+}
+
+TEST(McCompact, ThreadsEncodeAndDecodeConcurrently) {
+  // The coder keeps per-thread scratch state; concurrent use must not mix it up.
+  const test::McBlocks mc = test::real_mc_blocks();
+  std::vector<std::vector<uint8_t>> payloads(mc.blocks.size());
+  for (size_t i = 0; i < mc.blocks.size(); ++i) encode_mc_compact(mc.blocks[i], payloads[i]);
+  std::atomic<int> mismatches{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t) {
+    threads.emplace_back([&, t] {
+      for (size_t i = t; i < mc.blocks.size(); i += 2) {
+        std::vector<uint8_t> again;
+        encode_mc_compact(mc.blocks[i], again);
+        McBlock back;
+        decode_mc_compact(payloads[i], back);
+        if (again != payloads[i] || !(back == mc.blocks[i])) ++mismatches;
+      }
+    });
+  }
+  for (std::thread& th : threads) th.join();
+  EXPECT_EQ(mismatches.load(), 0);
 }
 
 TEST(McCompact, ShippedPriorsMatchTheModel) {
