@@ -1,0 +1,18 @@
+# fusion_bench: ms per frame per stage (CPU; 7-Scenes through the OpenCV readers).
+# fusion_gpu_bench: the same with the CUDA backend on packed frames (no OpenCV).
+# fusion_pack_frames: writes the packed frames. fusion_open3d_bench: Open3D 0.16's
+# ScalableTSDFVolume on the same frames, poses and voxel sizes, and the Chamfer
+# distance between the two surfaces.
+set(fusion_bench_deps slamcast::fusion slamcast::dataset_core zstd::libzstd_shared)
+slamcast_benchmark(fusion_bench SOURCES fusion_bench.cpp DEPS ${fusion_bench_deps})
+if(SLAMCAST_HAVE_OPENCV)
+  target_link_libraries(fusion_bench PRIVATE slamcast::dataset)
+  target_compile_definitions(fusion_bench PRIVATE SLAMCAST_BENCH_READERS=1)
+endif()
+
+find_package(Open3D CONFIG QUIET)
+if(SLAMCAST_HAVE_OPENCV AND Open3D_FOUND)
+  slamcast_benchmark(fusion_open3d_bench SOURCES fusion_open3d_bench.cpp
+    DEPS slamcast::fusion slamcast::dataset zstd::libzstd_shared Open3D::Open3D)
+  target_compile_definitions(fusion_open3d_bench PRIVATE SLAMCAST_BENCH_READERS=1)
+endif()

@@ -1,0 +1,188 @@
+// Milliseconds per frame of the fusion pipeline, per stage and in total.
+//
+//   fusion_bench [--source 7scenes|synthetic|FILE] [--frames N] [--voxel 0.005,0.01]
+//                [--mode given|track] [--backend cpu|cuda] [--repeat R] [--threads T]
+//
+// --mode given integrates with the dataset's poses (allocation + integration +
+// swap-out: the comparison with Open3D); --mode track tracks every frame after
+// the first by ICP (raycast + ICP + allocation + integration + swap-out).
+// Frames are decoded before timing. fusion_gpu_bench is this program with the
+// CUDA backend and, by default, the packed frames beside the bundle
+// (<bin>/../data/7scenes-100.scfp), else the synthetic room.
+
+#include <time.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "bench_frames.h"
+#include "slamcast/core/device.h"
+#include "slamcast/core/thread_pool.h"
+#include "slamcast/dataset/trajectory.h"
+#include "slamcast/fusion/pipeline.h"
+
+#ifndef FUSION_BENCH_CUDA
+#define FUSION_BENCH_CUDA 0
+#endif
+
+namespace {
+
+using namespace slamcast;
+using namespace slamcast::fusion;
+
+struct Args {
+  std::string source = "7scenes";
+  size_t frames = 100;
+  std::vector<float> voxels{0.01f, 0.005f};
+  bool track = false;
+  Backend backend = FUSION_BENCH_CUDA ? Backend::kCuda : Backend::kCpu;
+  int repeat = 3;
+  size_t threads = 0;
+};
+
+std::vector<float> parse_list(const std::string& s) {
+  std::vector<float> out;
+  std::stringstream in(s);
+  std::string item;
+  while (std::getline(in, item, ',')) out.push_back(std::stof(item));
+  return out;
+}
+
+Args parse(int argc, char** argv) {
+  Args a;
+#if FUSION_BENCH_CUDA
+  const std::filesystem::path packed =
+      std::filesystem::canonical("/proc/self/exe").parent_path() / ".." / "data" / "7scenes-100.scfp";
+  a.source = std::filesystem::exists(packed) ? packed.string() : "synthetic";
+#endif
+  for (int i = 1; i < argc; ++i) {
+    const std::string k = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "%s needs a value\n", k.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (k == "--source") a.source = value();
+    else if (k == "--frames") a.frames = std::stoul(value());
+    else if (k == "--voxel") a.voxels = parse_list(value());
+    else if (k == "--mode") a.track = value() == "track";
+    else if (k == "--backend") a.backend = parse_backend(value());
+    else if (k == "--repeat") a.repeat = std::stoi(value());
+    else if (k == "--threads") a.threads = std::stoul(value());
+    else {
+      std::fprintf(stderr, "unknown option %s\n", k.c_str());
+      std::exit(2);
+    }
+  }
+  return a;
+}
+
+// CPU time of the whole process (all threads): robust where other jobs share the cores.
+double process_cpu_ms() {
+  timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+struct Totals {
+  StageTimings sum;
+  double cpu_ms = 0;
+  std::vector<double> alloc_integrate;
+  size_t frames = 0, lost = 0;
+  double visible = 0;
+  void add(const FrameResult& r) {
+    const StageTimings& t = r.timings;
+    sum.upload_ms += t.upload_ms;
+    sum.raycast_ms += t.raycast_ms;
+    sum.icp_ms += t.icp_ms;
+    sum.allocation_ms += t.allocation_ms;
+    sum.integration_ms += t.integration_ms;
+    sum.swap_out_ms += t.swap_out_ms;
+    sum.total_ms += t.total_ms;
+    alloc_integrate.push_back(t.allocation_ms + t.integration_ms);
+    visible += r.visible_blocks;
+    ++frames;
+    lost += r.tracking == TrackingState::kLost;
+  }
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const Args args = parse(argc, argv);
+  ThreadPool pool(args.threads);
+  std::printf("fusion_bench: source %s, %zu frames, backend %s, mode %s, %zu threads%s%s\n", args.source.c_str(),
+              args.frames, std::string(to_string(args.backend)).c_str(), args.track ? "track" : "given",
+              pool.concurrency(), args.backend == Backend::kCuda ? ", device " : "",
+              args.backend == Backend::kCuda ? cuda_device_name(0).c_str() : "");
+  const std::vector<dataset::Frame> frames = bench::load_frames(args.source, args.frames);
+  const Intrinsics k = frames.at(0).intrinsics;
+  std::printf("%zu frames of %dx%d\n\n", frames.size(), k.width, k.height);
+  std::printf("%-6s %8s %8s %8s %8s %8s %8s %8s %8s | %9s %9s %8s %8s %6s\n", "voxel", "upload", "raycast", "icp",
+              "alloc", "integr", "swap", "total", "a+i med", "a+i fps", "total fps", "cpu ms", "blocks", "lost");
+  std::string report;
+  for (float voxel : args.voxels) {
+    Totals best;
+    double best_total = 1e300;
+    size_t blocks = 0;
+    double ate = 0;
+    for (int r = 0; r < args.repeat; ++r) {
+      FusionOptions o;
+      o.voxel_size = voxel;
+      o.backend = args.backend;
+      o.thread_pool = &pool;
+      FusionPipeline pipeline(o);
+      Totals t;
+      std::vector<Pose> estimate, reference;
+      for (size_t i = 0; i < frames.size(); ++i) {
+        const bool given = !args.track || i == 0;
+        const double cpu0 = process_cpu_ms();
+        const FrameResult res = pipeline.process(frames[i], given ? frames[i].ground_truth : std::nullopt);
+        t.cpu_ms += process_cpu_ms() - cpu0;
+        t.add(res);
+        estimate.push_back(res.pose);
+        reference.push_back(*frames[i].ground_truth);
+      }
+      if (t.sum.total_ms < best_total) {
+        best_total = t.sum.total_ms;
+        best = t;
+        blocks = pipeline.block_count();
+        ate = dataset::absolute_trajectory_error(estimate, reference, dataset::TrajectoryAlignment::kNone).rmse;
+      }
+    }
+    const double n = static_cast<double>(best.frames);
+    std::vector<double> ai = best.alloc_integrate;
+    std::sort(ai.begin(), ai.end());
+    const double ai_mean = (best.sum.allocation_ms + best.sum.integration_ms) / n;
+    char line[512];
+    std::snprintf(line, sizeof(line),
+                  "%-6.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f | %9.1f %9.1f %8.2f %8zu %6zu",
+                  voxel, best.sum.upload_ms / n, best.sum.raycast_ms / n, best.sum.icp_ms / n,
+                  best.sum.allocation_ms / n, best.sum.integration_ms / n, best.sum.swap_out_ms / n,
+                  best.sum.total_ms / n, ai[ai.size() / 2], 1000.0 / ai_mean, 1000.0 * n / best.sum.total_ms,
+                  best.cpu_ms / n, blocks,
+                  best.lost);
+    std::printf("%s\n", line);
+    if (args.track) std::printf("       ATE against the dataset poses: %.4f m\n", ate);
+    report += line;
+    report += "\n";
+  }
+  std::printf("\n(ms per frame, mean over frames, best of %d runs; a+i = allocation + integration; cpu ms = CPU "
+              "time of all threads per frame)\n",
+              args.repeat);
+  if (const char* dir = std::getenv("SLAMCAST_LOG_DIR"); dir && *dir) {
+    std::ofstream(std::filesystem::path(dir) / (std::string(FUSION_BENCH_CUDA ? "fusion_gpu_bench" : "fusion_bench") +
+                                                (args.track ? "-track" : "-given") + ".txt"))
+        << report;
+  }
+  return 0;
+}

@@ -1,0 +1,110 @@
+#pragma once
+// The compute backend behind FusionPipeline. The pipeline (pipeline.cpp) owns the
+// decisions — which slots, when to swap, what to queue — and the tables; a
+// backend owns the active pool, its per-slot metadata and the per-frame images
+// and runs the per-element functions of src/common over them: CPU loops on a
+// ThreadPool or CUDA kernels.
+
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "common/icp.h"
+#include "common/visibility.h"
+#include "common/volume.h"
+#include "slamcast/fusion/options.h"
+#include "slamcast/fusion/pipeline.h"
+#include "slamcast/hashing/hash_map.h"
+
+namespace slamcast::fusion::detail {
+
+using BlockMap = hashing::HashMap<BlockKey, uint32_t>;
+
+// The blocks in the truncation band of the current frame, by where they are.
+struct VisibleSummary {
+  uint32_t visible = 0;
+  uint32_t resident = 0;  // in the pool
+  uint32_t fresh = 0;     // not in the map: new blocks
+  uint32_t on_host = 0;   // in host storage: to be swapped in
+};
+
+struct SlotBlock {
+  BlockKey key;
+  uint32_t slot = 0;
+  bool dirty = false;  // changed since it was last extracted
+};
+
+struct HostBlockRef {
+  BlockKey key;
+  uint32_t host_index = 0;
+};
+
+struct IcpStep {
+  Pose estimate;
+  float max_distance = 0.1f;
+  float min_normal_dot = 0.25f;
+};
+
+class Backend {
+ public:
+  virtual ~Backend() = default;
+
+  virtual size_t pool_bytes() const = 0;
+  // Slots ever used (all slots at or above it are free).
+  virtual uint32_t slot_high_water() const = 0;
+
+  // Depth (metres, range-filtered, 0 = invalid) and colour (or nullptr) of the
+  // frame; builds the depth pyramid.
+  virtual void upload_frame(const float* depth, const Rgb8* color, const Intrinsics& intrinsics) = 0;
+
+  // Tracking: raycasts the model at `pose` into the reference maps, bounded by
+  // the blocks visible in the last integrated frame; returns the number of
+  // pixels with a point and a normal.
+  virtual uint32_t raycast_reference(const Pose& pose, const Intrinsics& intrinsics) = 0;
+  // Gauss-Newton sums of pyramid level `level` of the uploaded frame.
+  virtual void icp_sums(int level, const IcpStep& step, double sums[kIcpSums]) = 0;
+
+  // Allocation, integration and swapping run with the pipeline's storage lock.
+  // The blocks in the band of the uploaded frame at `pose`; marks the resident
+  // ones seen in `frame`.
+  virtual VisibleSummary collect_visible(const Pose& pose, uint32_t frame) = 0;
+  // Visible blocks in host storage (of the last collect_visible).
+  virtual std::vector<HostBlockRef> swap_in_list() = 0;
+  // Gives the fresh visible blocks (in the order of the visible list) and the
+  // swap-in blocks (in swap_in_list() order) their slots: inserts or re-points
+  // their map entries, initialises or fills the slots. The map has room.
+  virtual void place_blocks(std::span<const uint32_t> fresh_slots, std::span<const uint32_t> swap_slots,
+                            std::span<const TsdfBlock> swap_data, std::span<const uint8_t> swap_dirty,
+                            uint32_t frame) = 0;
+  // Forgets the visible list of a frame that will not be integrated.
+  virtual void discard_visible() = 0;
+  virtual void integrate(const Pose& pose) = 0;
+
+  // Resident blocks outside `frustum` for at least `frames` frames; marks the
+  // others seen in `frame`.
+  virtual std::vector<SlotBlock> swap_out_candidates(const ViewFrustum& frustum, uint32_t frame, uint32_t frames) = 0;
+  // Up to `count` resident blocks not visible in `frame`, least recently seen first.
+  virtual std::vector<SlotBlock> eviction_candidates(uint32_t count, uint32_t frame) = 0;
+  // The visible blocks of the last integrated frame.
+  virtual std::vector<SlotBlock> visible_blocks() = 0;
+  virtual std::vector<SlotBlock> dirty_resident() = 0;
+
+  // Any thread (with the storage lock): copies slots' voxels to `out`.
+  virtual void read_blocks(std::span<const uint32_t> slots, TsdfBlock* out) = 0;
+  virtual void clear_dirty(std::span<const uint32_t> slots) = 0;
+  // The slots hold no block any more (swapped out or deleted).
+  virtual void release_slots(std::span<const uint32_t> slots) = 0;
+  // The visible blocks were deleted (scene reset).
+  virtual void forget_visible() = 0;
+
+  // Preview: the resident blocks in view bound the rays.
+  virtual void raycast_image(const Pose& pose, const Intrinsics& intrinsics, RaycastImage& out) = 0;
+};
+
+std::unique_ptr<Backend> make_cpu_backend(const FusionOptions& options, BlockMap& map);
+#if SLAMCAST_WITH_CUDA
+std::unique_ptr<Backend> make_cuda_backend(const FusionOptions& options, BlockMap& map);
+#endif
+
+}  // namespace slamcast::fusion::detail

@@ -1,0 +1,183 @@
+#pragma once
+// Raycasting the resident model: march each pixel ray through the block map,
+// skipping absent blocks in one step to where the ray leaves them, striding by
+// the stored distance inside the band, and placing the surface at the
+// positive-to-negative crossing by trilinear interpolation of the TSDF.
+
+#include "common/volume.h"
+#include "slamcast/hashing/view.h"
+
+namespace slamcast::fusion::detail {
+
+using BlockMapView = hashing::MapView<BlockKey, uint32_t>;
+
+// The resident model as kernels and host loops read it.
+struct ModelView {
+  BlockMapView map;
+  const TsdfBlock* pool = nullptr;
+  VolumeParams volume;
+};
+
+// The last block looked up by one ray (consecutive samples mostly share it).
+struct BlockCache {
+  uint64_t key = ~uint64_t{0};
+  const TsdfBlock* block = nullptr;
+};
+
+SLAMCAST_HD SLAMCAST_FORCEINLINE const TsdfBlock* resident_block(const ModelView& m, BlockKey key) {
+  uint32_t value;
+  if (!m.map.find(key, &value) || on_host(value)) return nullptr;
+  return m.pool + value;
+}
+
+SLAMCAST_HD SLAMCAST_FORCEINLINE const TsdfBlock* cached_block(const ModelView& m, const Vec3i& b, BlockCache& cache) {
+  if (!block_in_range(b)) return nullptr;
+  const BlockKey key(b.x, b.y, b.z);
+  if (key.packed() != cache.key) {
+    cache.key = key.packed();
+    cache.block = resident_block(m, key);
+  }
+  return cache.block;
+}
+
+SLAMCAST_HD SLAMCAST_FORCEINLINE const TsdfVoxel* voxel_at(const ModelView& m, const Vec3i& g, BlockCache& cache) {
+  const TsdfBlock* b = cached_block(m, block_of_voxel(g), cache);
+  return b ? &b->voxels[local_index(g)] : nullptr;
+}
+
+// Trilinear TSDF at world point p; false unless all eight voxels are observed.
+SLAMCAST_HD inline bool trilinear_tsdf(const ModelView& m, const Vec3f& p, BlockCache& cache, float* out) {
+  const float gx = p.x * m.volume.inv_voxel_size;
+  const float gy = p.y * m.volume.inv_voxel_size;
+  const float gz = p.z * m.volume.inv_voxel_size;
+  const int ix = floor_to_int(gx), iy = floor_to_int(gy), iz = floor_to_int(gz);
+  const float fx = gx - static_cast<float>(ix), fy = gy - static_cast<float>(iy), fz = gz - static_cast<float>(iz);
+  float sum = 0.0f;
+  for (int i = 0; i < 8; ++i) {
+    const TsdfVoxel* v = voxel_at(m, Vec3i{ix + (i & 1), iy + ((i >> 1) & 1), iz + ((i >> 2) & 1)}, cache);
+    if (!v || !(v->weight > 0.0f)) return false;
+    const float w = ((i & 1) ? fx : 1.0f - fx) * ((i & 2) ? fy : 1.0f - fy) * ((i & 4) ? fz : 1.0f - fz);
+    sum += w * v->tsdf;
+  }
+  *out = sum;
+  return true;
+}
+
+// Ray parameter z at which origin + z * dir leaves block b.
+SLAMCAST_HD SLAMCAST_FORCEINLINE float block_exit(const Vec3f& origin, const Vec3f& dir, const Vec3i& b,
+                                                  const VolumeParams& vp) {
+  const float half = 0.5f * vp.voxel_size;
+  const float lo[3] = {static_cast<float>(b.x * kBlockSide) * vp.voxel_size - half,
+                       static_cast<float>(b.y * kBlockSide) * vp.voxel_size - half,
+                       static_cast<float>(b.z * kBlockSide) * vp.voxel_size - half};
+  const float o[3] = {origin.x, origin.y, origin.z};
+  const float d[3] = {dir.x, dir.y, dir.z};
+  float t = INFINITY;
+  for (int i = 0; i < 3; ++i) {
+    if (d[i] > 0.0f) t = min_f(t, (lo[i] + vp.block_size - o[i]) / d[i]);
+    if (d[i] < 0.0f) t = min_f(t, (lo[i] - o[i]) / d[i]);
+  }
+  return t;
+}
+
+struct RayHit {
+  bool hit = false;
+  float z = 0.0f;  // camera depth
+  Vec3f point;     // world
+  Rgb8 color;
+};
+
+inline constexpr int kMaxRaySteps = 4096;
+
+// Casts origin + z * dir for z in [z_begin, z_end]; dir is the world-space ray of
+// a pixel scaled so that z is the camera depth, ray_length = |dir|.
+SLAMCAST_HD inline RayHit cast_ray(const ModelView& m, const Vec3f& origin, const Vec3f& dir, float ray_length,
+                                   float z_begin, float z_end) {
+  const VolumeParams& vp = m.volume;
+  const float voxel_step = vp.voxel_size / ray_length;
+  const float nudge = 0.01f * voxel_step;
+  BlockCache cache;
+  RayHit hit;
+  float z = z_begin;
+  float prev_z = 0.0f, prev_f = 0.0f;
+  bool have_prev = false;
+  for (int i = 0; i < kMaxRaySteps && z <= z_end; ++i) {
+    const Vec3f p = origin + dir * z;
+    const Vec3i g = voxel_of_point(p, vp.inv_voxel_size);
+    const Vec3i b = block_of_voxel(g);
+    const TsdfBlock* block = cached_block(m, b, cache);
+    if (!block) {
+      have_prev = false;
+      z = max_f(block_exit(origin, dir, b, vp), z) + nudge;
+      continue;
+    }
+    const TsdfVoxel& v = block->voxels[local_index(g)];
+    if (!(v.weight > 0.0f)) {
+      have_prev = false;
+      z += voxel_step;
+      continue;
+    }
+    if (v.tsdf < 0.0f) {
+      if (!have_prev) {  // entered a surface from behind or from the unknown
+        z += voxel_step;
+        continue;
+      }
+      // Crossing between prev_z and z: interpolate the trilinear TSDF where it
+      // is defined, else the nearest-voxel values.
+      float za = prev_z, zb = z, fa = prev_f, fb = v.tsdf;
+      float ta, tb;
+      if (trilinear_tsdf(m, origin + dir * za, cache, &ta) && trilinear_tsdf(m, origin + dir * zb, cache, &tb) &&
+          ta > 0.0f && tb < 0.0f) {
+        fa = ta;
+        fb = tb;
+      }
+      float zh = za + (zb - za) * fa / (fa - fb);
+      float fm;
+      if (trilinear_tsdf(m, origin + dir * zh, cache, &fm)) {
+        if (fm > 0.0f && fm < fa) {
+          za = zh;
+          fa = fm;
+        } else if (fm < 0.0f && fm > fb) {
+          zb = zh;
+          fb = fm;
+        }
+        zh = za + (zb - za) * fa / (fa - fb);
+      }
+      hit.hit = true;
+      hit.z = zh;
+      hit.point = origin + dir * zh;
+      const TsdfVoxel* c = voxel_at(m, voxel_of_point(hit.point, vp.inv_voxel_size), cache);
+      const TsdfVoxel& cv = (c && c->weight > 0.0f) ? *c : v;
+      hit.color = Rgb8{cv.r, cv.g, cv.b};
+      return hit;
+    }
+    have_prev = true;
+    prev_z = z;
+    prev_f = v.tsdf;
+    z += max_f(v.tsdf * vp.truncation, vp.voxel_size) / ray_length;
+  }
+  return hit;
+}
+
+// Unit normal of the surface at pixel (x, y) of a raycast point map from its
+// four neighbours, facing the camera at `eye`; false at borders, holes and
+// depth discontinuities wider than max_gap.
+SLAMCAST_HD inline bool point_map_normal(const Vec3f* points, const float* depth, int width, int height, int x, int y,
+                                         const Vec3f& eye, float max_gap, Vec3f* normal) {
+  if (x <= 0 || y <= 0 || x >= width - 1 || y >= height - 1) return false;
+  const int i = y * width + x;
+  if (!(depth[i] > 0.0f && depth[i - 1] > 0.0f && depth[i + 1] > 0.0f && depth[i - width] > 0.0f &&
+        depth[i + width] > 0.0f)) {
+    return false;
+  }
+  const Vec3f dx = points[i + 1] - points[i - 1];
+  const Vec3f dy = points[i + width] - points[i - width];
+  if (norm(dx) > max_gap || norm(dy) > max_gap) return false;
+  Vec3f n = normalized(cross(dx, dy));
+  if (!(dot(n, n) > 0.5f)) return false;
+  if (dot(n, points[i] - eye) > 0.0f) n = -n;
+  *normal = n;
+  return true;
+}
+
+}  // namespace slamcast::fusion::detail

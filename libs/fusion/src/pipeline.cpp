@@ -1,0 +1,550 @@
+// FusionPipeline: the per-frame sequence of paper section 4.1 and the rules for
+// slots, swapping and queueing; the backends do the per-element work.
+//
+// Locking: storage_mutex_ guards everything that moves or changes blocks (block
+// map updates, pool slots, host storage, integration) and every read of block
+// voxels by other threads (extraction, block listing). Tracking (reference
+// raycast and ICP) only reads, and only the owner thread writes, so it runs
+// without the lock. The stream set is a concurrent set and needs no lock.
+
+#include "slamcast/fusion/pipeline.h"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <mutex>
+#include <string>
+
+#include "backend.h"
+#include "host_storage.h"
+#include "slamcast/core/error.h"
+#include "slamcast/core/timer.h"
+#include "slamcast/fusion/stream_ema.h"
+#include "slamcast/hashing/hash_set.h"
+
+namespace slamcast::fusion {
+
+std::string_view to_string(TrackingState state) {
+  switch (state) {
+    case TrackingState::kGiven: return "given";
+    case TrackingState::kInitial: return "initial";
+    case TrackingState::kTracked: return "tracked";
+    case TrackingState::kLost: return "lost";
+  }
+  return "unknown";
+}
+
+namespace {
+
+using detail::BlockMap;
+using detail::HostBlockRef;
+using detail::SlotBlock;
+using StreamSet = hashing::HashSet<BlockKey>;
+using Vector6d = Eigen::Matrix<double, 6, 1>;
+
+// Fewer reference pixels than this (a fraction of the image) means the model is
+// not in view: tracking cannot work.
+constexpr double kMinReferenceFraction = 0.02;
+
+std::unique_ptr<detail::Backend> make_backend(const FusionOptions& options, BlockMap& map) {
+  if (options.backend == Backend::kCpu) return detail::make_cpu_backend(options, map);
+#if SLAMCAST_WITH_CUDA
+  if (!cuda_available()) throw_error(ErrorCode::kUnavailable, "fusion: no CUDA device is available");
+  return detail::make_cuda_backend(options, map);
+#else
+  throw_error(ErrorCode::kUnavailable, "fusion: this build has no CUDA backend");
+#endif
+}
+
+hashing::TableOptions table_options(const FusionOptions& options, size_t capacity) {
+  hashing::TableOptions t;
+  t.capacity = capacity;
+  t.backend = options.backend;
+  return t;
+}
+
+bool finite_pose(const Pose& p) {
+  for (float v : p.rotation.m) {
+    if (!std::isfinite(v)) return false;
+  }
+  return std::isfinite(p.translation.x) && std::isfinite(p.translation.y) && std::isfinite(p.translation.z);
+}
+
+Eigen::Matrix3d to_eigen(const Mat3f& m) {
+  Eigen::Matrix3d r;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) r(i, j) = m(i, j);
+  }
+  return r;
+}
+
+Mat3f to_mat3f(const Eigen::Matrix3d& r) {
+  Mat3f m;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) m(i, j) = static_cast<float>(r(i, j));
+  }
+  return m;
+}
+
+// Solves the 6x6 Gauss-Newton system of the sums; false when it is singular.
+bool solve_icp(const double sums[detail::kIcpSums], Vector6d& step) {
+  Eigen::Matrix<double, 6, 6> a;
+  int k = 0;
+  for (int i = 0; i < 6; ++i) {
+    for (int j = i; j < 6; ++j) a(i, j) = a(j, i) = sums[k++];
+  }
+  Vector6d b;
+  for (int i = 0; i < 6; ++i) b(i) = sums[21 + i];
+  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(a);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return false;
+  step = ldlt.solve(-b);
+  return step.allFinite();
+}
+
+// Rotation about the camera centre, then translation (see common/icp.h).
+Pose apply_icp_step(const Pose& pose, const Vector6d& step) {
+  const Eigen::Vector3d w = step.head<3>();
+  const double angle = w.norm();
+  Eigen::Matrix3d delta = Eigen::Matrix3d::Identity();
+  if (angle > 0.0) delta = Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+  const Eigen::Quaterniond q(delta * to_eigen(pose.rotation));
+  Pose out;
+  out.rotation = to_mat3f(q.normalized().toRotationMatrix());
+  out.translation = pose.translation + Vec3f{static_cast<float>(step(3)), static_cast<float>(step(4)),
+                                             static_cast<float>(step(5))};
+  return out;
+}
+
+double rotation_angle_between(const Mat3f& a, const Mat3f& b) {
+  const Eigen::Matrix3d r = to_eigen(a) * to_eigen(b).transpose();
+  return Eigen::AngleAxisd(r).angle();
+}
+
+}  // namespace
+
+class FusionPipeline::Impl {
+ public:
+  explicit Impl(const FusionOptions& options)
+      : options_((options.validate(), options)),
+        map_(table_options(options, 4096)),
+        stream_set_(table_options(options, 1024)),
+        backend_(make_backend(options, map_)),
+        prefetch_(options.prefetch_threshold, options.prefetch_interval, options.ema_tau),
+        last_pose_(options.initial_pose) {
+    // Lowest slots first (they are popped from the back), so the used slots
+    // stay below a compact high-water mark.
+    free_slots_.resize(options.pool_blocks);
+    for (uint32_t i = 0; i < options.pool_blocks; ++i) free_slots_[i] = options.pool_blocks - 1 - i;
+  }
+
+  const FusionOptions& options() const { return options_; }
+
+  FrameResult process(const dataset::Frame& frame, std::optional<Pose> given_pose) {
+    const Stopwatch total;
+    validate_frame(frame, given_pose);
+    FrameResult result;
+    result.frame_number = frame_number_++;
+
+    Stopwatch stage;
+    const uint32_t valid_pixels = upload(frame);
+    result.timings.upload_ms = stage.elapsed_ms();
+
+    Pose pose;
+    if (given_pose) {
+      pose = *given_pose;
+      result.tracking = TrackingState::kGiven;
+    } else if (!have_model_ || reference_reset_) {
+      pose = last_pose_;
+      result.tracking = TrackingState::kInitial;
+    } else {
+      result.tracking = track(frame.intrinsics, valid_pixels, pose, result);
+    }
+    ++stats_frames_;
+    if (result.tracking == TrackingState::kLost) {
+      ++stats_lost_;
+      result.pose = last_pose_;
+      finish_frame(frame.timestamp, result, total);
+      return result;
+    }
+    result.pose = pose;
+
+    {
+      std::lock_guard lock(storage_mutex_);
+      stage.reset();
+      const bool allocated = allocate(pose, result);
+      result.timings.allocation_ms = stage.elapsed_ms();
+      if (allocated) {
+        stage.reset();
+        backend_->integrate(pose);
+        result.timings.integration_ms = stage.elapsed_ms();
+        stage.reset();
+        const detail::ViewFrustum frustum = detail::ViewFrustum::make(
+            pose, frame.intrinsics, options_.min_depth, options_.max_depth + options_.truncation);
+        result.swapped_out = swap_out(backend_->swap_out_candidates(frustum, frame_counter_, options_.swap_out_frames));
+        result.timings.swap_out_ms = stage.elapsed_ms();
+      }
+      ++frame_counter_;
+    }
+    if (result.integrated) {
+      last_pose_ = pose;
+      have_model_ = true;
+      reference_reset_ = false;
+      ++stats_integrated_;
+    }
+    finish_frame(frame.timestamp, result, total);
+    return result;
+  }
+
+  size_t stream_set_size() const { return stream_set_.size(); }
+
+  size_t extract_package(size_t max_blocks, Package& out) {
+    out.keys.clear();
+    out.blocks.clear();
+    if (max_blocks == 0) return 0;
+    const std::vector<BlockKey> keys = stream_set_.extract(max_blocks);
+    if (keys.empty()) return 0;
+    std::lock_guard lock(storage_mutex_);
+    const hashing::FindResult<uint32_t> found = map_.find(keys);
+    std::vector<uint32_t> slots;
+    std::vector<size_t> host;
+    for (size_t i = 0; i < keys.size(); ++i) {
+      if (found.status[i] != hashing::Status::kFound) continue;  // deleted by a reset meanwhile
+      if (detail::on_host(found.values[i])) {
+        host.push_back(i);
+      } else {
+        out.keys.push_back(keys[i]);
+        slots.push_back(found.values[i]);
+      }
+    }
+    out.blocks.resize(slots.size() + host.size());
+    backend_->read_blocks(slots, out.blocks.data());
+    backend_->clear_dirty(slots);
+    for (size_t j = 0; j < host.size(); ++j) {
+      out.keys.push_back(keys[host[j]]);
+      out.blocks[slots.size() + j] = host_.at(detail::host_index(found.values[host[j]]));
+    }
+    stats_extracted_ += out.keys.size();
+    return out.keys.size();
+  }
+
+  size_t finish() {
+    std::lock_guard lock(storage_mutex_);
+    queue(backend_->dirty_resident());
+    return stream_set_.size();
+  }
+
+  std::vector<BlockKey> reset_visible() {
+    std::lock_guard lock(storage_mutex_);
+    const std::vector<SlotBlock> visible = backend_->visible_blocks();
+    std::vector<BlockKey> keys;
+    std::vector<uint32_t> slots;
+    for (const SlotBlock& b : visible) {
+      keys.push_back(b.key);
+      slots.push_back(b.slot);
+    }
+    map_.erase(keys);
+    stream_set_.erase(keys);
+    backend_->release_slots(slots);
+    backend_->forget_visible();
+    free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
+    // The next frame has no model in view to track against.
+    reference_reset_ = true;
+    std::sort(keys.begin(), keys.end());
+    return keys;
+  }
+
+  std::vector<BlockKey> visible_blocks() const {
+    std::lock_guard lock(storage_mutex_);
+    std::vector<BlockKey> keys;
+    for (const SlotBlock& b : backend_->visible_blocks()) keys.push_back(b.key);
+    std::sort(keys.begin(), keys.end());
+    return keys;
+  }
+
+  size_t block_count() const { return map_.size(); }
+
+  void for_each_block(const std::function<void(BlockKey, const TsdfBlock&)>& fn) const {
+    std::lock_guard lock(storage_mutex_);
+    std::vector<std::pair<BlockKey, uint32_t>> items = map_.items();
+    std::sort(items.begin(), items.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    constexpr size_t kBatch = 256;
+    std::vector<TsdfBlock> batch(kBatch);
+    for (size_t i = 0; i < items.size(); i += kBatch) {
+      const size_t n = std::min(kBatch, items.size() - i);
+      std::vector<uint32_t> slots;
+      for (size_t j = 0; j < n; ++j) {
+        if (!detail::on_host(items[i + j].second)) slots.push_back(items[i + j].second);
+      }
+      backend_->read_blocks(slots, batch.data());
+      size_t next_device = 0;
+      for (size_t j = 0; j < n; ++j) {
+        const auto& [key, value] = items[i + j];
+        fn(key, detail::on_host(value) ? host_.at(detail::host_index(value)) : batch[next_device++]);
+      }
+    }
+  }
+
+  RaycastImage raycast(const Pose& pose, const Intrinsics& intrinsics) const {
+    require(intrinsics.valid(), ErrorCode::kInvalidArgument, "raycast: invalid intrinsics");
+    require(finite_pose(pose), ErrorCode::kInvalidArgument, "raycast: the pose is not finite");
+    std::lock_guard lock(storage_mutex_);
+    RaycastImage out;
+    backend_->raycast_image(pose, intrinsics, out);
+    return out;
+  }
+
+  Pose last_pose() const { return last_pose_; }
+
+  PipelineStats stats() const {
+    std::lock_guard lock(storage_mutex_);
+    PipelineStats s;
+    s.frames = stats_frames_;
+    s.integrated_frames = stats_integrated_;
+    s.lost_frames = stats_lost_;
+    s.exhausted_frames = stats_exhausted_;
+    s.blocks = map_.size();
+    s.resident_blocks = options_.pool_blocks - free_slots_.size();
+    s.host_blocks = host_.size();
+    s.swapped_out = stats_swapped_out_;
+    s.swapped_in = stats_swapped_in_;
+    s.extracted = stats_extracted_;
+    s.pool_bytes = backend_->pool_bytes();
+    s.host_storage_bytes = host_.bytes();
+    s.index_bytes = map_.memory_bytes() + stream_set_.memory_bytes();
+    return s;
+  }
+
+ private:
+  void validate_frame(const dataset::Frame& frame, const std::optional<Pose>& given_pose) const {
+    const Intrinsics& k = frame.intrinsics;
+    require(k.valid(), ErrorCode::kInvalidArgument, "fusion: the frame has invalid intrinsics");
+    require(!frame.depth.empty(), ErrorCode::kInvalidArgument, "fusion: the frame has no depth image");
+    if (frame.depth.width() != k.width || frame.depth.height() != k.height) {
+      throw_error(ErrorCode::kInvalidArgument,
+                  "fusion: depth image " + std::to_string(frame.depth.width()) + "x" +
+                      std::to_string(frame.depth.height()) + " does not match the intrinsics " +
+                      std::to_string(k.width) + "x" + std::to_string(k.height));
+    }
+    if (frame.has_color() && (frame.color.width() != k.width || frame.color.height() != k.height)) {
+      throw_error(ErrorCode::kInvalidArgument, "fusion: the colour image is not the size of the depth image");
+    }
+    require(!given_pose || finite_pose(*given_pose), ErrorCode::kInvalidArgument, "fusion: the given pose is not finite");
+  }
+
+  // Range filter and upload; returns the number of valid depth pixels.
+  uint32_t upload(const dataset::Frame& frame) {
+    const std::span<const float> in = frame.depth.pixels();
+    depth_.resize(in.size());
+    uint32_t valid = 0;
+    for (size_t i = 0; i < in.size(); ++i) {
+      const float d = in[i];
+      const bool ok = d >= options_.min_depth && d <= options_.max_depth;  // false for NaN
+      depth_[i] = ok ? d : 0.0f;
+      valid += ok ? 1u : 0u;
+    }
+    backend_->upload_frame(depth_.data(), frame.has_color() ? frame.color.data() : nullptr, frame.intrinsics);
+    return valid;
+  }
+
+  TrackingState track(const Intrinsics& k, uint32_t valid_pixels, Pose& pose, FrameResult& result) {
+    Stopwatch stage;
+    const uint32_t reference = backend_->raycast_reference(last_pose_, k);
+    result.timings.raycast_ms = stage.elapsed_ms();
+    stage.reset();
+    const TrackingOptions& t = options_.tracking;
+    const double image = static_cast<double>(k.width) * k.height;
+    if (reference < kMinReferenceFraction * image || valid_pixels == 0) {
+      result.timings.icp_ms = stage.elapsed_ms();
+      return TrackingState::kLost;
+    }
+    const float min_normal_dot = std::cos(t.max_normal_angle_deg * static_cast<float>(M_PI) / 180.0f);
+    Pose estimate = last_pose_;
+    double sums[detail::kIcpSums];
+    bool solved = true;
+    for (int level = detail::kPyramidLevels - 1; level >= 0 && solved; --level) {
+      const detail::IcpStep step_options{estimate, t.max_pair_distance[level], min_normal_dot};
+      for (int it = 0; it < t.iterations[level]; ++it) {
+        detail::IcpStep s = step_options;
+        s.estimate = estimate;
+        backend_->icp_sums(level, s, sums);
+        ++result.icp.iterations;
+        Vector6d step;
+        if (sums[28] < 6.0 || !solve_icp(sums, step)) {
+          solved = false;
+          break;
+        }
+        estimate = apply_icp_step(estimate, step);
+        if (step.head<3>().norm() < t.min_rotation_step && step.tail<3>().norm() < t.min_translation_step) break;
+      }
+    }
+    // Quality at the finest level, at the final estimate.
+    backend_->icp_sums(0, detail::IcpStep{estimate, t.max_pair_distance[0], min_normal_dot}, sums);
+    result.icp.inliers = static_cast<uint32_t>(sums[28]);
+    result.icp.inlier_ratio = static_cast<float>(sums[28] / valid_pixels);
+    result.icp.residual = sums[28] > 0 ? static_cast<float>(std::sqrt(sums[27] / sums[28])) : 0.0f;
+    result.timings.icp_ms = stage.elapsed_ms();
+    const bool jumped = norm(estimate.translation - last_pose_.translation) > t.max_translation_jump ||
+                        rotation_angle_between(estimate.rotation, last_pose_.rotation) >
+                            t.max_rotation_jump_deg * M_PI / 180.0;
+    if (!solved || !finite_pose(estimate) || result.icp.inlier_ratio < t.min_inlier_ratio ||
+        result.icp.residual > t.max_residual || jumped) {
+      return TrackingState::kLost;
+    }
+    pose = estimate;
+    return TrackingState::kTracked;
+  }
+
+  // Gives every visible block a slot (new blocks, swap-ins); false when the pool
+  // cannot hold the frame's blocks (nothing changed then).
+  bool allocate(const Pose& pose, FrameResult& result) {
+    const detail::VisibleSummary v = backend_->collect_visible(pose, frame_counter_);
+    result.visible_blocks = v.visible;
+    const uint32_t needed = v.fresh + v.on_host;
+    if (needed > free_slots_.size()) {
+      const size_t resident = options_.pool_blocks - free_slots_.size();
+      const size_t evictable = resident - v.resident;
+      if (needed > free_slots_.size() + evictable) {
+        backend_->discard_visible();
+        result.pool_exhausted = true;
+        ++stats_exhausted_;
+        return false;
+      }
+      swap_out(backend_->eviction_candidates(needed - static_cast<uint32_t>(free_slots_.size()), frame_counter_));
+    }
+    map_.reserve(map_.size() + v.fresh);
+    std::vector<uint32_t> fresh_slots(v.fresh), swap_slots(v.on_host);
+    for (uint32_t& s : fresh_slots) s = pop_slot();
+    for (uint32_t& s : swap_slots) s = pop_slot();
+    std::vector<TsdfBlock> swap_data;
+    std::vector<uint8_t> swap_dirty;
+    if (v.on_host > 0) {
+      const std::vector<HostBlockRef> refs = backend_->swap_in_list();
+      std::vector<BlockKey> keys;
+      swap_data.resize(refs.size());
+      for (size_t i = 0; i < refs.size(); ++i) {
+        keys.push_back(refs[i].key);
+        swap_data[i] = host_.at(refs[i].host_index);
+      }
+      // A block in host storage is dirty exactly while it waits in the stream
+      // set (it was queued when it was swapped out, if it had changed).
+      const std::vector<bool> queued = stream_set_.contains(keys);
+      swap_dirty.assign(queued.begin(), queued.end());
+      for (const HostBlockRef& r : refs) host_.release(r.host_index);
+    }
+    backend_->place_blocks(fresh_slots, swap_slots, swap_data, swap_dirty, frame_counter_);
+    result.new_blocks = v.fresh;
+    result.swapped_in = v.on_host;
+    stats_swapped_in_ += v.on_host;
+    result.integrated = true;
+    return true;
+  }
+
+  uint32_t pop_slot() {
+    const uint32_t s = free_slots_.back();
+    free_slots_.pop_back();
+    return s;
+  }
+
+  // Moves the blocks to host storage, re-points their map entries and queues
+  // the changed ones. Returns how many moved.
+  uint32_t swap_out(const std::vector<SlotBlock>& blocks) {
+    if (blocks.empty()) return 0;
+    std::vector<uint32_t> slots(blocks.size());
+    std::vector<BlockKey> keys(blocks.size());
+    for (size_t i = 0; i < blocks.size(); ++i) {
+      slots[i] = blocks[i].slot;
+      keys[i] = blocks[i].key;
+    }
+    std::vector<TsdfBlock> data(blocks.size());
+    backend_->read_blocks(slots, data.data());
+    std::vector<uint32_t> values(blocks.size());
+    for (size_t i = 0; i < blocks.size(); ++i) values[i] = detail::host_value(host_.store(data[i]));
+    const std::vector<hashing::Status> status = map_.assign(keys, values);
+    for (hashing::Status s : status) {
+      if (s != hashing::Status::kAssigned) throw_error(ErrorCode::kInternal, "fusion: a swapped-out block left the map");
+    }
+    backend_->release_slots(slots);
+    free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
+    queue(blocks);
+    stats_swapped_out_ += blocks.size();
+    return static_cast<uint32_t>(blocks.size());
+  }
+
+  // Inserts the dirty ones into the stream set (a key already waiting there stays once).
+  void queue(const std::vector<SlotBlock>& blocks) {
+    std::vector<BlockKey> keys;
+    for (const SlotBlock& b : blocks) {
+      if (b.dirty) keys.push_back(b.key);
+    }
+    if (!keys.empty()) stream_set_.insert(keys);
+  }
+
+  void finish_frame(double timestamp, FrameResult& result, const Stopwatch& total) {
+    Stopwatch stage;
+    if (prefetch_.update(timestamp, static_cast<double>(stream_set_.size()))) {
+      std::lock_guard lock(storage_mutex_);
+      queue(backend_->visible_blocks());
+      result.prefetched = true;
+    }
+    result.stream_set_ema = prefetch_.ema();
+    result.timings.swap_out_ms += stage.elapsed_ms();
+    result.timings.total_ms = total.elapsed_ms();
+  }
+
+  const FusionOptions options_;
+  BlockMap map_;
+  StreamSet stream_set_;
+  std::unique_ptr<detail::Backend> backend_;
+  detail::HostStorage host_;
+  std::vector<uint32_t> free_slots_;  // stack, top at the back
+  mutable std::mutex storage_mutex_;
+  PrefetchRule prefetch_;
+
+  std::vector<float> depth_;
+  Pose last_pose_;
+  bool have_model_ = false;
+  bool reference_reset_ = false;
+  int64_t frame_number_ = 0;
+  uint32_t frame_counter_ = 0;  // frames that reached allocation (slot ages count these)
+
+  // Read by stats() from any thread.
+  std::atomic<uint64_t> stats_frames_{0}, stats_integrated_{0}, stats_lost_{0}, stats_exhausted_{0};
+  std::atomic<uint64_t> stats_swapped_out_{0}, stats_swapped_in_{0}, stats_extracted_{0};
+};
+
+FusionPipeline::FusionPipeline(const FusionOptions& options) : impl_(std::make_unique<Impl>(options)) {}
+FusionPipeline::~FusionPipeline() = default;
+
+const FusionOptions& FusionPipeline::options() const { return impl_->options(); }
+FrameResult FusionPipeline::process(const dataset::Frame& frame, std::optional<Pose> given_pose) {
+  return impl_->process(frame, given_pose);
+}
+size_t FusionPipeline::stream_set_size() const { return impl_->stream_set_size(); }
+Package FusionPipeline::extract_package(size_t max_blocks) {
+  Package p;
+  impl_->extract_package(max_blocks, p);
+  return p;
+}
+size_t FusionPipeline::extract_package(size_t max_blocks, Package& out) { return impl_->extract_package(max_blocks, out); }
+size_t FusionPipeline::finish() { return impl_->finish(); }
+std::vector<BlockKey> FusionPipeline::reset_visible() { return impl_->reset_visible(); }
+std::vector<BlockKey> FusionPipeline::visible_blocks() const { return impl_->visible_blocks(); }
+size_t FusionPipeline::block_count() const { return impl_->block_count(); }
+std::vector<BlockRecord> FusionPipeline::blocks() const {
+  std::vector<BlockRecord> out;
+  impl_->for_each_block([&](BlockKey key, const TsdfBlock& block) { out.push_back({key, block}); });
+  return out;
+}
+void FusionPipeline::for_each_block(const std::function<void(BlockKey, const TsdfBlock&)>& fn) const {
+  impl_->for_each_block(fn);
+}
+RaycastImage FusionPipeline::raycast(const Pose& pose, const Intrinsics& intrinsics) const {
+  return impl_->raycast(pose, intrinsics);
+}
+Pose FusionPipeline::last_pose() const { return impl_->last_pose(); }
+PipelineStats FusionPipeline::stats() const { return impl_->stats(); }
+
+}  // namespace slamcast::fusion

@@ -1,0 +1,85 @@
+#pragma once
+// Helpers of the fusion tests: scale, data folder, synthetic sequences, surface
+// error against the analytic ground truth.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "slamcast/core/error.h"
+#include "slamcast/dataset/synthetic_sequence.h"
+#include "slamcast/fusion/pipeline.h"
+#include "slamcast/fusion/surface.h"
+
+namespace slamcast::fusion::test {
+
+// SLAMCAST_TEST_SCALE=small (sanitizers) asks for fewer and smaller frames.
+inline bool small_scale() {
+  const char* s = std::getenv("SLAMCAST_TEST_SCALE");
+  return s && std::string(s) == "small";
+}
+
+// Test data (CI has it): $SLAMCAST_DATA_DIR, else ../shared/data beside the checkout.
+inline std::filesystem::path data_dir() {
+  if (const char* env = std::getenv("SLAMCAST_DATA_DIR"); env && *env) return env;
+  return std::filesystem::path(SLAMCAST_SOURCE_DIR) / ".." / "shared" / "data";
+}
+
+inline Intrinsics vga() { return Intrinsics{640, 480, 525.0f, 525.0f, 319.5f, 239.5f}; }
+inline Intrinsics qvga() { return vga().downsampled(1); }
+
+inline dataset::SyntheticOptions synthetic_options(size_t frames, Intrinsics k = vga(), bool noise = false) {
+  dataset::SyntheticOptions o;
+  o.frames = frames;
+  o.render.intrinsics = k;
+  o.render.min_depth = 0.2f;
+  o.render.max_depth = 5.0f;
+  if (noise) o.render.noise = dataset::DepthNoise::kinect(7);
+  return o;
+}
+
+inline FusionOptions cpu_options(float voxel_size) {
+  FusionOptions o;
+  o.voxel_size = voxel_size;
+  o.pool_blocks = 1u << 17;
+  o.max_depth = 5.0f;
+  return o;
+}
+
+struct SurfaceError {
+  double mean = 0;  // metres
+  double max = 0;
+  size_t points = 0;
+};
+
+// Distance of the model's surface points to the ground-truth surface.
+inline SurfaceError surface_error(const std::vector<BlockRecord>& blocks, float voxel_size,
+                                  const dataset::SyntheticScene& scene) {
+  const std::vector<SurfacePoint> points = surface_points(blocks, voxel_size);
+  SurfaceError e;
+  for (const SurfacePoint& p : points) {
+    const double d = std::abs(scene.signed_distance(p.position));
+    e.mean += d;
+    e.max = std::max(e.max, d);
+  }
+  e.points = points.size();
+  if (!points.empty()) e.mean /= static_cast<double>(points.size());
+  return e;
+}
+
+template <class Fn>
+void expect_error(Fn&& fn, ErrorCode code, const std::string& fragment) {
+  try {
+    fn();
+    ADD_FAILURE() << "no error thrown; expected " << to_string(code) << " mentioning '" << fragment << "'";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace slamcast::fusion::test
