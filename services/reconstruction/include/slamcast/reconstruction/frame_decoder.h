@@ -1,0 +1,36 @@
+#pragma once
+// From Capture messages to what fusion consumes: the camera of a capture hello, and RgbdFrames
+// decoded into dataset::Frame (depth in metres, colour RGB8 on the depth image's grid).
+// Everything a client sends is checked; a problem is Error(kInvalidArgument) naming the field.
+
+#include <optional>
+
+#include "slamcast/core/camera.h"
+#include "slamcast/core/math.h"
+#include "slamcast/dataset/frame.h"
+#include "slamcast/v1/capture.pb.h"
+
+namespace slamcast::reconstruction {
+
+struct CaptureCamera {
+  Intrinsics depth;
+  Intrinsics color;  // the depth intrinsics when the hello gave none
+  float depth_scale = 1000.0f;  // raw units per metre
+  float depth_min = 0.1f;       // metres
+  float depth_max = 4.0f;
+};
+
+// The camera of a hello; depth range 0 takes the defaults given.
+CaptureCamera camera_from_hello(const v1::CaptureHello& hello, float default_min, float default_max);
+
+Pose to_pose(const v1::Pose& pose, const char* field);
+void to_proto(const Pose& pose, v1::Pose& out);
+Intrinsics to_intrinsics(const v1::Intrinsics& intrinsics, const char* field);
+void to_proto(const Intrinsics& intrinsics, v1::Intrinsics& out);
+
+// Decodes depth (png16 or zstd16) and colour (jpeg or raw; resampled onto the depth grid when
+// the colour camera differs) into `out` (buffers reused). out.ground_truth is the frame's pose
+// when it has one. Throws Error(kInvalidArgument).
+void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, dataset::Frame& out);
+
+}  // namespace slamcast::reconstruction

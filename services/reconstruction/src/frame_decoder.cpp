@@ -1,0 +1,194 @@
+#include "slamcast/reconstruction/frame_decoder.h"
+
+#include <cmath>
+#include <cstring>
+#include <span>
+#include <string>
+
+#include "slamcast/codec/frame_codec.h"
+#include "slamcast/core/error.h"
+
+namespace slamcast::reconstruction {
+namespace {
+
+constexpr uint32_t kMaxImageSide = 4096;
+
+[[noreturn]] void bad(const std::string& field, const std::string& why) {
+  throw Error(ErrorCode::kInvalidArgument, field + ": " + why);
+}
+
+std::span<const uint8_t> bytes_of(const std::string& data) {
+  return {reinterpret_cast<const uint8_t*>(data.data()), data.size()};
+}
+
+// Colour pixel seen by depth pixel (u, v): both cameras share viewpoint and orientation, so
+// the mapping goes through the normalised image plane.
+void resample_color(const codec::ColourImage& image, const Intrinsics& from, const Intrinsics& to,
+                    dataset::ColorImage& out) {
+  out.resize(to.width, to.height);
+  const float sx = from.fx / to.fx;
+  const float sy = from.fy / to.fy;
+  for (int v = 0; v < to.height; ++v) {
+    const int cv = static_cast<int>(std::lround((static_cast<float>(v) - to.cy) * sy + from.cy));
+    Rgb8* row = out.row(v);
+    if (cv < 0 || cv >= from.height) continue;
+    const uint8_t* src = image.rgb.data() + static_cast<size_t>(cv) * static_cast<size_t>(from.width) * 3;
+    for (int u = 0; u < to.width; ++u) {
+      const int cu = static_cast<int>(std::lround((static_cast<float>(u) - to.cx) * sx + from.cx));
+      if (cu < 0 || cu >= from.width) continue;
+      const uint8_t* p = src + static_cast<size_t>(cu) * 3;
+      row[u] = Rgb8{p[0], p[1], p[2]};
+    }
+  }
+}
+
+}  // namespace
+
+Pose to_pose(const v1::Pose& pose, const char* field) {
+  if (pose.rotation_size() != 9) bad(field, "rotation needs exactly 9 values");
+  Pose out;
+  for (int i = 0; i < 9; ++i) {
+    if (!std::isfinite(pose.rotation(i))) bad(field, "rotation is not finite");
+    out.rotation.m[i] = pose.rotation(i);
+  }
+  const Mat3f product = out.rotation * out.rotation.transposed();
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) {
+      if (std::fabs(product(r, c) - (r == c ? 1.0f : 0.0f)) > 1e-3f) bad(field, "rotation is not orthonormal");
+    }
+  }
+  const Mat3f& m = out.rotation;
+  const float det = m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0)) +
+                    m(0, 2) * (m(1, 0) * m(2, 1) - m(1, 1) * m(2, 0));
+  if (det < 0) bad(field, "rotation is a reflection");
+  const auto& t = pose.translation();
+  if (!std::isfinite(t.x()) || !std::isfinite(t.y()) || !std::isfinite(t.z())) bad(field, "translation is not finite");
+  out.translation = {t.x(), t.y(), t.z()};
+  return out;
+}
+
+void to_proto(const Pose& pose, v1::Pose& out) {
+  out.clear_rotation();
+  for (float value : pose.rotation.m) out.add_rotation(value);
+  out.mutable_translation()->set_x(pose.translation.x);
+  out.mutable_translation()->set_y(pose.translation.y);
+  out.mutable_translation()->set_z(pose.translation.z);
+}
+
+Intrinsics to_intrinsics(const v1::Intrinsics& intrinsics, const char* field) {
+  if (intrinsics.width() == 0 || intrinsics.height() == 0 || intrinsics.width() > kMaxImageSide ||
+      intrinsics.height() > kMaxImageSide) {
+    bad(field, "width and height must be 1.." + std::to_string(kMaxImageSide));
+  }
+  Intrinsics out{static_cast<int32_t>(intrinsics.width()), static_cast<int32_t>(intrinsics.height()), intrinsics.fx(),
+                 intrinsics.fy(), intrinsics.cx(), intrinsics.cy()};
+  if (!std::isfinite(out.fx) || !std::isfinite(out.fy) || !std::isfinite(out.cx) || !std::isfinite(out.cy) ||
+      out.fx == 0 || out.fy == 0) {
+    bad(field, "focal lengths must be finite and non-zero, the principal point finite");
+  }
+  return out;
+}
+
+void to_proto(const Intrinsics& intrinsics, v1::Intrinsics& out) {
+  out.set_width(static_cast<uint32_t>(intrinsics.width));
+  out.set_height(static_cast<uint32_t>(intrinsics.height));
+  out.set_fx(intrinsics.fx);
+  out.set_fy(intrinsics.fy);
+  out.set_cx(intrinsics.cx);
+  out.set_cy(intrinsics.cy);
+}
+
+CaptureCamera camera_from_hello(const v1::CaptureHello& hello, float default_min, float default_max) {
+  if (!hello.has_depth_intrinsics()) bad("hello.depth_intrinsics", "required");
+  CaptureCamera camera;
+  camera.depth = to_intrinsics(hello.depth_intrinsics(), "hello.depth_intrinsics");
+  camera.color = hello.has_color_intrinsics() ? to_intrinsics(hello.color_intrinsics(), "hello.color_intrinsics")
+                                              : camera.depth;
+  if (!std::isfinite(hello.depth_scale()) || hello.depth_scale() <= 0) bad("hello.depth_scale", "must be > 0");
+  camera.depth_scale = hello.depth_scale();
+  camera.depth_min = hello.depth_min() != 0 ? hello.depth_min() : default_min;
+  camera.depth_max = hello.depth_max() != 0 ? hello.depth_max() : default_max;
+  if (!std::isfinite(camera.depth_min) || !std::isfinite(camera.depth_max) || camera.depth_min < 0 ||
+      camera.depth_max <= camera.depth_min) {
+    bad("hello.depth_min/depth_max", "need 0 <= depth_min < depth_max (metres)");
+  }
+  return camera;
+}
+
+void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, dataset::Frame& out) {
+  if (!frame.has_depth()) bad("frame.depth", "required");
+  const v1::DepthImage& depth = frame.depth();
+  if (depth.width() != static_cast<uint32_t>(camera.depth.width) ||
+      depth.height() != static_cast<uint32_t>(camera.depth.height)) {
+    bad("frame.depth", "size " + std::to_string(depth.width()) + "x" + std::to_string(depth.height()) +
+                           " differs from the depth intrinsics");
+  }
+  codec::DepthCodec depth_codec;
+  switch (depth.codec()) {
+    case v1::DEPTH_CODEC_PNG16: depth_codec = codec::DepthCodec::kPng16; break;
+    case v1::DEPTH_CODEC_ZSTD16: depth_codec = codec::DepthCodec::kZstd; break;
+    default: bad("frame.depth.codec", "unknown depth codec " + std::to_string(depth.codec()));
+  }
+  const codec::FrameLimits limits{camera.depth.width, camera.depth.height};
+  codec::DepthImage raw;
+  try {
+    raw = codec::decode_depth(bytes_of(depth.data()), depth_codec, limits);
+  } catch (const Error& e) {
+    bad("frame.depth", e.what());
+  }
+  if (raw.width != camera.depth.width || raw.height != camera.depth.height) {
+    bad("frame.depth", "the encoded image is " + std::to_string(raw.width) + "x" + std::to_string(raw.height));
+  }
+
+  std::optional<Pose> pose;
+  if (frame.has_pose()) pose = to_pose(frame.pose(), "frame.pose");
+
+  codec::ColourImage colour;
+  if (frame.has_color()) {
+    const v1::ColorImage& image = frame.color();
+    if (image.width() != static_cast<uint32_t>(camera.color.width) ||
+        image.height() != static_cast<uint32_t>(camera.color.height)) {
+      bad("frame.color", "size " + std::to_string(image.width()) + "x" + std::to_string(image.height()) +
+                             " differs from the colour intrinsics");
+    }
+    codec::ColourCodec colour_codec;
+    switch (image.codec()) {
+      case v1::COLOR_CODEC_JPEG: colour_codec = codec::ColourCodec::kJpeg; break;
+      case v1::COLOR_CODEC_RAW_RGB8: colour_codec = codec::ColourCodec::kRaw; break;
+      default: bad("frame.color.codec", "unknown colour codec " + std::to_string(image.codec()));
+    }
+    try {
+      colour = codec::decode_colour(bytes_of(image.data()), colour_codec,
+                                    codec::FrameLimits{camera.color.width, camera.color.height});
+    } catch (const Error& e) {
+      bad("frame.color", e.what());
+    }
+    if (colour.width != camera.color.width || colour.height != camera.color.height) {
+      bad("frame.color", "the encoded image is " + std::to_string(colour.width) + "x" + std::to_string(colour.height));
+    }
+  }
+
+  // Nothing throws from here on: `out` changes only for a valid frame.
+  out.index = static_cast<int64_t>(frame.sequence());
+  out.timestamp = frame.timestamp();
+  out.intrinsics = camera.depth;
+  out.ground_truth = pose;
+  out.depth.resize(camera.depth.width, camera.depth.height);
+  const float inverse_scale = 1.0f / camera.depth_scale;
+  float* metres = out.depth.data();
+  for (size_t i = 0; i < raw.pixels.size(); ++i) {
+    const float z = static_cast<float>(raw.pixels[i]) * inverse_scale;
+    metres[i] = (raw.pixels[i] != 0 && z >= camera.depth_min && z <= camera.depth_max) ? z : 0.0f;
+  }
+  if (!frame.has_color()) {
+    out.color.resize(0, 0);
+  } else if (camera.color == camera.depth) {
+    out.color.resize(camera.depth.width, camera.depth.height);
+    static_assert(sizeof(Rgb8) == 3);
+    std::memcpy(out.color.data(), colour.rgb.data(), colour.rgb.size());
+  } else {
+    resample_color(colour, camera.color, camera.depth, out.color);
+  }
+}
+
+}  // namespace slamcast::reconstruction

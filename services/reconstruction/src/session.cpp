@@ -1,0 +1,640 @@
+#include "session.h"
+
+#include <algorithm>
+#include <span>
+
+#include <spdlog/spdlog.h>
+
+#include "capture_stream.h"
+#include "slamcast/codec/block_batch.h"
+#include "slamcast/core/timer.h"
+#include "slamcast/rpc/status.h"
+
+namespace slamcast::reconstruction {
+namespace {
+
+constexpr auto kRoomPoll = std::chrono::milliseconds(20);
+constexpr auto kDurablePoll = std::chrono::milliseconds(200);
+constexpr size_t kMaxLatencySamples = 1 << 20;
+
+double seconds_between(Clock::time_point from, Clock::time_point to) {
+  return std::chrono::duration<double>(to - from).count();
+}
+
+v1::BlockCodec proto_codec(codec::CodecId codec) {
+  return codec == codec::CodecId::kTsdfZstd ? v1::BLOCK_CODEC_TSDF_ZSTD : v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD;
+}
+
+v1::TrackingState tracking_of(fusion::TrackingState state, bool provided) {
+  switch (state) {
+    case fusion::TrackingState::kGiven: return provided ? v1::TRACKING_STATE_PROVIDED : v1::TRACKING_STATE_TRACKING;
+    case fusion::TrackingState::kInitial:
+    case fusion::TrackingState::kTracked: return v1::TRACKING_STATE_TRACKING;
+    case fusion::TrackingState::kLost: return v1::TRACKING_STATE_LOST;
+  }
+  return v1::TRACKING_STATE_UNSPECIFIED;
+}
+
+void set_error(v1::Error* error, grpc::StatusCode code, const std::string& message, uint64_t id) {
+  error->set_code(static_cast<int32_t>(code));
+  error->set_message(message);
+  error->set_request_id(id);
+}
+
+}  // namespace
+
+CaptureSession::CaptureSession(SessionParams params, const ReconstructionConfig& config, ServiceMetrics& metrics)
+    : params_(std::move(params)), config_(config), metrics_(metrics), backend_(backend_label(params_.cuda_device)) {}
+
+CaptureSession::~CaptureSession() {
+  stop();
+  if (fusion_thread_.joinable()) fusion_thread_.join();
+  if (stream_thread_.joinable()) stream_thread_.join();
+}
+
+void CaptureSession::start(std::shared_ptr<CaptureStream> call, std::function<void(const grpc::Status&)> ready) {
+  {
+    std::lock_guard lock(mutex_);
+    call_ = std::move(call);
+    ready_ = std::move(ready);
+  }
+  IngestUplink::Options options;
+  auto& hello = options.hello;
+  hello.set_scene_id(params_.hello.scene_id());
+  hello.set_source_id(params_.id);
+  hello.set_voxel_size(params_.fusion.voxel_size);
+  hello.set_truncation_distance(params_.fusion.truncation);
+  hello.set_device_name(params_.hello.device_name());
+  options.channel = params_.model_server;
+  options.max_unacked_bytes = config_.max_unacked_bytes;
+  options.backoff.initial = config_.reconnect_initial;
+  options.backoff.max = config_.reconnect_max;
+  IngestUplink::Handlers handlers;
+  std::weak_ptr<CaptureSession> weak = weak_from_this();
+  handlers.texture_request = [weak](const v1::TextureRequest& r) {
+    if (auto s = weak.lock()) s->on_texture_request(r);
+  };
+  handlers.reset_request = [weak](const v1::ResetRequest& r) {
+    if (auto s = weak.lock()) s->on_reset_request(r);
+  };
+  handlers.acknowledged = [weak](uint64_t durable) {
+    if (auto s = weak.lock()) s->on_acknowledged(durable);
+  };
+  handlers.failed = [weak](const grpc::Status& status) {
+    if (auto s = weak.lock()) s->on_uplink_failed(status);
+  };
+  ServiceMetrics* metrics = &metrics_;
+  handlers.sent_bytes = [metrics](uint64_t bytes) { metrics->sent_bytes.Increment(static_cast<double>(bytes)); };
+  handlers.reconnected = [weak, metrics] {
+    metrics->reconnects.Increment();
+    if (auto s = weak.lock()) s->reconnects_.fetch_add(1);
+  };
+  uplink_ = std::make_shared<IngestUplink>(std::move(options), std::move(handlers));
+  fusion_thread_ = std::thread([this] { fusion_loop(); });
+}
+
+bool CaptureSession::build_pipeline() {
+  try {
+    pipeline_ = std::make_unique<fusion::FusionPipeline>(params_.fusion);
+    return true;
+  } catch (const Error& e) {
+    if (params_.cuda_device && params_.cpu_fallback && e.code() == ErrorCode::kUnavailable) {
+      spdlog::warn("session {}: no CUDA pipeline on GPU {} ({}); using the CPU backend", params_.id,
+                   *params_.cuda_device, e.what());
+      fusion::FusionOptions cpu = params_.fusion;
+      cpu.backend = Backend::kCpu;
+      pipeline_ = std::make_unique<fusion::FusionPipeline>(cpu);
+      backend_ = "cpu";
+      return true;
+    }
+    throw;
+  }
+}
+
+void CaptureSession::fusion_loop() {
+  std::function<void(const grpc::Status&)> ready;
+  {
+    std::lock_guard lock(mutex_);
+    ready = std::move(ready_);
+  }
+  try {
+    build_pipeline();
+  } catch (...) {
+    const grpc::Status status = rpc::to_status(std::current_exception());
+    spdlog::error("session {}: cannot build the fusion pipeline: {}", params_.id, status.error_message());
+    ready(status);
+    finish_session(false, status.error_message());
+    return;
+  }
+  pipeline_ready_.store(true, std::memory_order_release);
+  uplink_->start();
+  if (uplink_->wait_welcome(config_.welcome_timeout) == IngestUplink::WelcomeWait::kFailed) {
+    const grpc::Status status = *uplink_->failure();
+    ready(status);
+    uplink_->stop();
+    finish_session(false, status.error_message());
+    return;
+  }
+  stream_thread_ = std::thread([this] { stream_loop(); });
+  ready(grpc::Status::OK);
+
+  std::unique_lock lock(mutex_);
+  while (true) {
+    wake_.wait(lock, [&] { return stopping_ || !frames_.empty() || !resets_.empty() || ending_; });
+    if (stopping_) break;
+    if (!resets_.empty()) {
+      v1::ResetRequest request = std::move(resets_.front());
+      resets_.pop_front();
+      lock.unlock();
+      run_reset(request);
+      lock.lock();
+      continue;
+    }
+    if (!frames_.empty()) {
+      QueuedFrame queued = std::move(frames_.front());
+      frames_.pop_front();
+      lock.unlock();
+      fuse(queued);
+      lock.lock();
+      continue;
+    }
+    if (ending_) break;
+  }
+  const bool stopped = stopping_;
+  lock.unlock();
+  if (!stopped) pipeline_->finish();
+  {
+    std::lock_guard stream_lock(stream_mutex_);
+    fusion_finished_ = true;
+  }
+  stream_wake_.notify_all();
+}
+
+void CaptureSession::fuse(QueuedFrame& queued) {
+  const uint64_t sequence = queued.frame.sequence();
+  dataset::Frame frame;
+  v1::CaptureResponse response;
+  try {
+    Stopwatch decode;
+    decode_frame(queued.frame, params_.camera, frame);
+    metrics_.stage_decode.Observe(decode.elapsed_seconds());
+  } catch (const Error& e) {
+    metrics_.frames_rejected.Increment();
+    std::vector<v1::CaptureResponse> out;
+    std::lock_guard lock(mutex_);
+    ++rejected_;
+    --in_flight_;
+    response = frame_ack(sequence, v1::FRAME_RESULT_REJECTED);
+    set_error(response.mutable_ack()->mutable_error(), rpc::to_grpc_code(e.code()), e.what(), sequence);
+    complete_slot_locked(queued.slot, std::move(response));
+    flush_acks_locked(out);
+    deliver(std::move(out));
+    return;
+  }
+
+  std::optional<Pose> given;
+  if (params_.hello.options().use_provided_poses() || first_frame_) given = frame.ground_truth;
+  fusion::FrameResult result;
+  try {
+    result = pipeline_->process(frame, given);
+  } catch (const Error& e) {
+    metrics_.frames_rejected.Increment();
+    std::vector<v1::CaptureResponse> out;
+    std::lock_guard lock(mutex_);
+    ++rejected_;
+    --in_flight_;
+    response = frame_ack(sequence, v1::FRAME_RESULT_REJECTED);
+    set_error(response.mutable_ack()->mutable_error(), rpc::to_grpc_code(e.code()), e.what(), sequence);
+    complete_slot_locked(queued.slot, std::move(response));
+    flush_acks_locked(out);
+    deliver(std::move(out));
+    return;
+  }
+  first_frame_ = false;
+  const auto fused_at = Clock::now();
+  const auto& t = result.timings;
+  metrics_.stage_upload.Observe(t.upload_ms / 1e3);
+  if (result.tracking == fusion::TrackingState::kTracked || result.tracking == fusion::TrackingState::kLost) {
+    metrics_.stage_raycast.Observe(t.raycast_ms / 1e3);
+    metrics_.stage_track.Observe(t.icp_ms / 1e3);
+  }
+  metrics_.stage_allocate.Observe(t.allocation_ms / 1e3);
+  metrics_.stage_integrate.Observe(t.integration_ms / 1e3);
+  metrics_.stage_swap.Observe(t.swap_out_ms / 1e3);
+  if (result.integrated) {
+    newest_fused_arrival_.store(queued.arrival.time_since_epoch().count());
+    stream_wake_.notify_all();
+  }
+
+  const bool provided = params_.hello.options().use_provided_poses();
+  const v1::TrackingState tracking = tracking_of(result.tracking, provided);
+  v1::FrameResult outcome = v1::FRAME_RESULT_FUSED;
+  std::string error;
+  if (result.tracking == fusion::TrackingState::kLost) {
+    outcome = v1::FRAME_RESULT_TRACKING_LOST;
+  } else if (result.pool_exhausted) {
+    outcome = v1::FRAME_RESULT_REJECTED;
+    error = "the session's block pool is full (the frame sees more blocks than --pool-blocks)";
+  }
+
+  // The camera goes to the viewers; its colour image answers texture requests.
+  v1::CameraUpdate camera;
+  to_proto(result.pose, *camera.mutable_pose());
+  to_proto(params_.camera.depth, *camera.mutable_intrinsics());
+  camera.set_tracking(tracking);
+  camera.set_timestamp(frame.timestamp);
+  uplink_->send_camera(camera);
+
+  std::vector<v1::CaptureResponse> out;
+  {
+    std::lock_guard lock(mutex_);
+    --in_flight_;
+    tracking_ = tracking;
+    last_pose_ = result.pose;
+    last_pose_valid_ = true;
+    if (outcome == v1::FRAME_RESULT_FUSED) {
+      ++fused_;
+      metrics_.frames_fused.Increment();
+      if (frame_latencies_.size() < kMaxLatencySamples) {
+        frame_latencies_.push_back(seconds_between(queued.arrival, fused_at));
+      }
+      if (queued.frame.has_color()) {
+        v1::TextureImage texture;
+        *texture.mutable_image() = std::move(*queued.frame.mutable_color());
+        to_proto(params_.camera.color, *texture.mutable_intrinsics());
+        to_proto(result.pose, *texture.mutable_pose());
+        texture.set_timestamp(frame.timestamp);
+        latest_texture_ = std::move(texture);
+      }
+    } else if (outcome == v1::FRAME_RESULT_TRACKING_LOST) {
+      ++lost_;
+      metrics_.tracking_lost.Increment();
+    } else {
+      ++rejected_;
+      metrics_.frames_rejected.Increment();
+    }
+    response = frame_ack(sequence, outcome);
+    auto* ack = response.mutable_ack();
+    if (!error.empty()) {
+      set_error(ack->mutable_error(), grpc::StatusCode::RESOURCE_EXHAUSTED, error, sequence);
+    }
+    if (outcome == v1::FRAME_RESULT_FUSED) ack->set_processing_seconds(seconds_between(queued.arrival, fused_at));
+    ack->set_model_blocks(pipeline_->block_count());
+    complete_slot_locked(queued.slot, std::move(response));
+    flush_acks_locked(out);
+  }
+  deliver(std::move(out));
+}
+
+v1::CaptureResponse CaptureSession::frame_ack(uint64_t sequence, v1::FrameResult result) const {
+  v1::CaptureResponse response;
+  auto* ack = response.mutable_ack();
+  ack->set_sequence(sequence);
+  ack->set_result(result);
+  ack->set_tracking(tracking_);
+  if (last_pose_valid_) to_proto(last_pose_, *ack->mutable_pose());
+  ack->set_frames_received(received_);
+  ack->set_frames_fused(fused_);
+  ack->set_frames_dropped(dropped_);
+  return response;
+}
+
+uint64_t CaptureSession::reserve_slot_locked() {
+  const uint64_t id = next_slot_++;
+  AckSlot slot;
+  slot.id = id;
+  acks_.push_back(std::move(slot));
+  return id;
+}
+
+void CaptureSession::complete_slot_locked(uint64_t slot, v1::CaptureResponse&& response) {
+  for (AckSlot& s : acks_) {
+    if (s.id == slot) {
+      s.ready = true;
+      s.response = std::move(response);
+      return;
+    }
+  }
+}
+
+void CaptureSession::flush_acks_locked(std::vector<v1::CaptureResponse>& out) {
+  while (!acks_.empty() && acks_.front().ready) {
+    out.push_back(std::move(acks_.front().response));
+    acks_.pop_front();
+  }
+}
+
+std::shared_ptr<CaptureStream> CaptureSession::call() const {
+  std::lock_guard lock(mutex_);
+  return call_;
+}
+
+void CaptureSession::deliver(std::vector<v1::CaptureResponse>&& responses) {
+  if (responses.empty()) return;
+  auto stream = call();
+  if (!stream) return;
+  for (auto& response : responses) stream->deliver(std::move(response));
+}
+
+void CaptureSession::submit(v1::RgbdFrame&& frame, Clock::time_point arrival) {
+  metrics_.frames_received.Increment();
+  std::vector<v1::CaptureResponse> out;
+  {
+    std::lock_guard lock(mutex_);
+    ++received_;
+    const uint64_t sequence = frame.sequence();
+    std::string problem;
+    if (ending_) {
+      problem = "frame after EndOfCapture";
+    } else if (any_sequence_ && sequence <= last_sequence_) {
+      problem = "sequence " + std::to_string(sequence) + " does not increase (last " + std::to_string(last_sequence_) + ")";
+    } else if (params_.hello.options().use_provided_poses() && !frame.has_pose()) {
+      problem = "frame without pose, but the session uses provided poses";
+    } else if (!frame.has_depth()) {
+      problem = "frame without depth image";
+    }
+    if (problem.empty()) {
+      any_sequence_ = true;
+      last_sequence_ = sequence;
+    }
+    if (!problem.empty()) {
+      ++rejected_;
+      metrics_.frames_rejected.Increment();
+      const uint64_t slot = reserve_slot_locked();
+      v1::CaptureResponse response = frame_ack(sequence, v1::FRAME_RESULT_REJECTED);
+      set_error(response.mutable_ack()->mutable_error(), grpc::StatusCode::INVALID_ARGUMENT, problem, sequence);
+      complete_slot_locked(slot, std::move(response));
+    } else if (in_flight_ >= config_.frame_queue + 1) {
+      // Fusion is busy and the queue is full: drop, never wait.
+      ++dropped_;
+      metrics_.frames_dropped.Increment();
+      const uint64_t slot = reserve_slot_locked();
+      complete_slot_locked(slot, frame_ack(sequence, v1::FRAME_RESULT_DROPPED));
+    } else {
+      ++in_flight_;
+      frames_.push_back(QueuedFrame{std::move(frame), arrival, reserve_slot_locked()});
+      wake_.notify_all();
+    }
+    flush_acks_locked(out);
+  }
+  deliver(std::move(out));
+}
+
+void CaptureSession::texture_answer(v1::TextureImage&& image) { uplink_->send_texture(image); }
+
+void CaptureSession::end_of_capture(uint64_t last_sequence) {
+  std::lock_guard lock(mutex_);
+  if (last_sequence != 0 && any_sequence_ && last_sequence != last_sequence_) {
+    spdlog::warn("session {}: EndOfCapture says the last frame was {}, the service saw {}", params_.id, last_sequence,
+                 last_sequence_);
+  }
+  ending_ = true;
+  completion_wanted_ = true;
+  wake_.notify_all();
+}
+
+void CaptureSession::detach() {
+  std::shared_ptr<CaptureStream> gone;
+  {
+    std::lock_guard lock(mutex_);
+    gone = std::move(call_);
+    ending_ = true;
+    wake_.notify_all();
+  }
+}
+
+void CaptureSession::on_texture_request(const v1::TextureRequest& request) {
+  if (params_.hello.options().answers_texture_requests()) {
+    if (auto stream = call()) {
+      v1::CaptureResponse response;
+      *response.mutable_texture_request() = request;
+      stream->deliver(std::move(response));
+    }
+    return;
+  }
+  std::optional<v1::TextureImage> image;
+  {
+    std::lock_guard lock(mutex_);
+    image = latest_texture_;
+  }
+  // Without a fused colour frame there is nothing to answer; the request expires at the server.
+  if (!image) return;
+  image->set_request_id(request.request_id());
+  uplink_->send_texture(*image);
+}
+
+void CaptureSession::on_reset_request(const v1::ResetRequest& request) {
+  std::lock_guard lock(mutex_);
+  resets_.push_back(request);
+  wake_.notify_all();
+}
+
+void CaptureSession::run_reset(const v1::ResetRequest& request) {
+  size_t removed = 0;
+  {
+    // Ordered with package extraction: a package taken before the reset goes out before the
+    // removal, one taken after it cannot hold the deleted blocks.
+    std::lock_guard order(order_mutex_);
+    const std::vector<BlockKey> keys = pipeline_->reset_visible();
+    removed = keys.size();
+    uplink_->send_removal(request.reset_id(), keys);
+  }
+  spdlog::info("session {}: reset {} by '{}' removed {} blocks", params_.id, request.reset_id(),
+               request.requested_by(), removed);
+  if (auto stream = call()) {
+    v1::CaptureResponse response;
+    auto* notice = response.mutable_reset();
+    notice->set_reset_id(request.reset_id());
+    *notice->mutable_region() = request.region();
+    notice->set_removed_blocks(static_cast<uint32_t>(removed));
+    notice->set_requested_by(request.requested_by());
+    stream->deliver(std::move(response));
+  }
+}
+
+std::optional<std::string> CaptureSession::stop_reason() const {
+  std::lock_guard lock(mutex_);
+  if (!failure_.empty()) return failure_;
+  if (stopping_) return std::string("the service stopped before the model server had every block");
+  return std::nullopt;
+}
+
+bool CaptureSession::send_package() {
+  fusion::Package package;
+  v1::BlockBatch batch;
+  {
+    std::lock_guard order(order_mutex_);
+    const auto newest = Clock::time_point(Clock::duration(newest_fused_arrival_.load()));
+    if (pipeline_->extract_package(config_.package_blocks, package) == 0) return false;
+    Stopwatch encode;
+    codec::EncodeOptions options;
+    options.zstd_level = config_.zstd_level;
+    options.layout = codec::BatchLayout::kWholeBatch;
+    std::vector<uint8_t> bytes = codec::encode_tsdf_batch(config_.codec, package.keys, package.blocks, options);
+    metrics_.stage_encode.Observe(encode.elapsed_seconds());
+    batch.set_codec(proto_codec(config_.codec));
+    batch.set_block_count(static_cast<uint32_t>(package.size()));
+    batch.set_payload(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+    const uint64_t payload = bytes.size();
+    const uint64_t sequence = uplink_->send_blocks(std::move(batch));
+    {
+      std::lock_guard timing(timing_mutex_);
+      timings_.push_back(PackageTiming{sequence, newest});
+      ++packages_;
+      blocks_sent_ += package.size();
+      payload_bytes_ += payload;
+    }
+  }
+  metrics_.sent_blocks.Increment(static_cast<double>(package.size()));
+  return true;
+}
+
+void CaptureSession::on_acknowledged(uint64_t durable) {
+  const auto now = Clock::now();
+  std::lock_guard lock(timing_mutex_);
+  while (!timings_.empty() && timings_.front().sequence <= durable) {
+    const double latency = seconds_between(timings_.front().newest_arrival, now);
+    if (timings_.front().newest_arrival.time_since_epoch().count() != 0) {
+      metrics_.ack_latency.Observe(latency);
+      if (ack_latencies_.size() < kMaxLatencySamples) ack_latencies_.push_back(latency);
+    }
+    timings_.pop_front();
+  }
+}
+
+void CaptureSession::stream_loop() {
+  const auto period = config_.package_rate > 0
+                          ? std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / config_.package_rate))
+                          : Clock::duration::zero();
+  auto next = Clock::now();
+  while (true) {
+    bool finished = false;
+    {
+      std::unique_lock lock(stream_mutex_);
+      if (!fusion_finished_) {
+        // Live: at the package rate, and only when there is something to send.
+        stream_wake_.wait_until(lock, next, [&] { return fusion_finished_; });
+      }
+      finished = fusion_finished_;
+    }
+    if (const auto reason = stop_reason()) {
+      finish_session(false, *reason);
+      return;
+    }
+    if (!uplink_->has_room()) {
+      uplink_->wait_for_room(kRoomPoll);
+      continue;
+    }
+    const bool sent = send_package();
+    if (finished && !sent) break;
+    if (!finished) {
+      next = std::max(next + period, Clock::now() - period);
+      if (!sent) next = Clock::now() + std::max<Clock::duration>(period, std::chrono::milliseconds(5));
+    }
+  }
+  // Everything fused is in the uplink: mark the end and wait until the model server has it all.
+  const uint64_t end = uplink_->send_end();
+  while (!uplink_->wait_durable(end, kDurablePoll)) {
+    if (const auto reason = stop_reason()) {
+      finish_session(false, *reason);
+      return;
+    }
+  }
+  std::shared_ptr<CaptureStream> stream;
+  bool wanted = false;
+  v1::CaptureResponse response;
+  {
+    std::lock_guard lock(mutex_);
+    wanted = completion_wanted_;
+    stream = call_;
+    auto* complete = response.mutable_complete();
+    complete->set_frames_received(received_);
+    complete->set_frames_fused(fused_);
+    complete->set_frames_dropped(dropped_);
+    std::lock_guard timing(timing_mutex_);
+    complete->set_blocks_sent(blocks_sent_);
+    complete->set_bytes_sent(payload_bytes_);
+  }
+  if (stream && wanted) {
+    stream->deliver(std::move(response));
+    stream->finish(grpc::Status::OK);
+  }
+  uplink_->stop();
+  finish_session(true, "");
+}
+
+void CaptureSession::on_uplink_failed(const grpc::Status& status) {
+  std::shared_ptr<CaptureStream> stream;
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+    failure_ = "model server: " + status.error_message();
+    stream = call_;
+    wake_.notify_all();
+  }
+  stream_wake_.notify_all();
+  // The streamer reports the end of the session (or the fusion thread, before it started).
+  if (stream) stream->finish(grpc::Status(status.error_code(), "model server: " + status.error_message()));
+}
+
+void CaptureSession::finish_session(bool complete, const std::string& error) {
+  if (reported_.exchange(true)) return;
+  if (config_.on_session_done) {
+    SessionReport report;
+    report.session_id = params_.id;
+    report.scene_id = params_.hello.scene_id();
+    report.backend = backend_;
+    report.complete = complete;
+    report.error = error;
+    {
+      std::lock_guard lock(mutex_);
+      report.frames_received = received_;
+      report.frames_fused = fused_;
+      report.frames_dropped = dropped_;
+      report.frames_rejected = rejected_;
+      report.tracking_lost = lost_;
+      report.frame_latencies = frame_latencies_;
+    }
+    {
+      std::lock_guard lock(timing_mutex_);
+      report.packages_sent = packages_;
+      report.blocks_sent = blocks_sent_;
+      report.payload_bytes_sent = payload_bytes_;
+      report.ack_latencies = ack_latencies_;
+    }
+    report.reconnects = reconnects_.load();
+    if (pipeline_) {
+      report.model_blocks = pipeline_->block_count();
+      if (config_.report_blocks) report.blocks = pipeline_->blocks();
+    }
+    config_.on_session_done(report);
+  }
+  {
+    std::lock_guard lock(done_mutex_);
+    done_.store(true);
+  }
+  done_cv_.notify_all();
+}
+
+void CaptureSession::stop() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+    wake_.notify_all();
+  }
+  stream_wake_.notify_all();
+  if (uplink_) uplink_->stop();
+}
+
+bool CaptureSession::wait_done(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(done_mutex_);
+  return done_cv_.wait_for(lock, timeout, [&] { return done_.load(); });
+}
+
+size_t CaptureSession::stream_set_size() const {
+  return pipeline_ready_.load(std::memory_order_acquire) && !done_.load() ? pipeline_->stream_set_size() : 0;
+}
+
+uint64_t CaptureSession::unacked_bytes() const { return uplink_ ? uplink_->unacked_bytes() : 0; }
+
+}  // namespace slamcast::reconstruction

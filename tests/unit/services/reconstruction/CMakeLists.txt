@@ -1,0 +1,33 @@
+# reconstruction_unit_tests: placement policy and frame decoding (pure, label unit).
+# reconstruction_tests: the service on loopback with real model servers, in-process and as a
+# child process that is killed and restarted; the capture CLI (label integration).
+# reconstruction_gpu_tests: the same on CUDA sessions (label gpu, run on the device).
+slamcast_test(reconstruction_unit_tests
+  SOURCES placement_test.cpp frame_decoder_test.cpp
+  DEPS slamcast::reconstruction slamcast::frame_codec
+  LABELS unit)
+
+add_library(reconstruction_test_support STATIC fixture.cpp)
+target_link_libraries(reconstruction_test_support PUBLIC
+  slamcast::reconstruction slamcast::capture_player model_server_test_support rpc_test_support GTest::gtest)
+target_include_directories(reconstruction_test_support PUBLIC
+  ${PROJECT_SOURCE_DIR}/tests/unit/rpc ${PROJECT_SOURCE_DIR}/tests/unit/services/model_server)
+target_compile_definitions(reconstruction_test_support PUBLIC
+  SLAMCAST_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  SLAMCAST_MODEL_SERVER_BINARY="$<TARGET_FILE:slamcast-model-server>"
+  SLAMCAST_CAPTURE_BINARY="$<TARGET_FILE:slamcast-capture>"
+  SLAMCAST_RECONSTRUCTION_BINARY="$<TARGET_FILE:slamcast-reconstruction>")
+target_compile_options(reconstruction_test_support PRIVATE ${SLAMCAST_WARNINGS})
+
+slamcast_test(reconstruction_tests
+  SOURCES service_test.cpp restart_test.cpp cli_test.cpp
+  DEPS reconstruction_test_support
+  LABELS integration
+  TIMEOUT 300)
+add_dependencies(reconstruction_tests slamcast-model-server slamcast-capture slamcast-reconstruction)
+
+slamcast_test(reconstruction_gpu_tests
+  SOURCES gpu_test.cpp
+  DEPS reconstruction_test_support
+  LABELS gpu
+  TIMEOUT 300)

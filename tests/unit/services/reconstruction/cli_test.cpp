@@ -1,0 +1,89 @@
+// The binaries: slamcast-capture plays the synthetic scene and a dataset folder, reports
+// failures with a non-zero exit; slamcast-reconstruction serves as a child process and drains
+// on SIGTERM.
+
+#include <gtest/gtest.h>
+
+#include <signal.h>
+
+#include "fixture.h"
+
+namespace slamcast::test {
+namespace {
+
+class CaptureCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    model_server_ = std::make_unique<model_server::ModelServer>(test_config());
+    model_server_->start();
+    reconstruction_ = std::make_unique<reconstruction::ReconstructionServer>(
+        reconstruction_config(model_server_->port(), reports_));
+    reconstruction_->start();
+    target_ = "127.0.0.1:" + std::to_string(reconstruction_->port());
+  }
+
+  Reports reports_;
+  std::unique_ptr<model_server::ModelServer> model_server_;
+  std::unique_ptr<reconstruction::ReconstructionServer> reconstruction_;
+  std::string target_;
+};
+
+TEST_F(CaptureCli, PlaysTheSyntheticScene) {
+  const CommandResult run = run_command({SLAMCAST_CAPTURE_BINARY, "--synthetic", "--frames", "15", "--target", target_,
+                                         "--scene", "synthetic", "--rate", "0", "--quiet"});
+  ASSERT_EQ(run.exit_code, 0) << run.out;
+  EXPECT_NE(run.out.find("15 frames sent, 15 fused, 0 dropped"), std::string::npos) << run.out;
+  EXPECT_GT(model_server_blocks(*model_server_, "synthetic").size(), 100u);
+}
+
+TEST_F(CaptureCli, PlaysADatasetSliceWithTracking) {
+  if (!std::filesystem::exists(seven_scenes())) GTEST_SKIP() << "no " << seven_scenes();
+  const CommandResult run =
+      run_command({SLAMCAST_CAPTURE_BINARY, seven_scenes().string(), "--count", "10", "--target", target_, "--scene",
+                   "tracked", "--rate", "0", "--no-poses", "--quiet"});
+  ASSERT_EQ(run.exit_code, 0) << run.out;
+  EXPECT_NE(run.out.find("10 frames sent"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("0 tracking lost"), std::string::npos) << run.out;
+}
+
+TEST_F(CaptureCli, FailuresExitNonZero) {
+  const auto unreachable = run_command({SLAMCAST_CAPTURE_BINARY, "--synthetic", "--frames", "2", "--target",
+                                        "127.0.0.1:" + std::to_string(free_port()), "--quiet"});
+  EXPECT_NE(unreachable.exit_code, 0);
+  const auto bad_scene = run_command(
+      {SLAMCAST_CAPTURE_BINARY, "--synthetic", "--frames", "2", "--target", target_, "--scene", "no spaces", "--quiet"});
+  EXPECT_NE(bad_scene.exit_code, 0);
+  const auto no_source = run_command({SLAMCAST_CAPTURE_BINARY, "--target", target_});
+  EXPECT_NE(no_source.exit_code, 0);
+  const auto missing = run_command({SLAMCAST_CAPTURE_BINARY, "/nonexistent/folder"});
+  EXPECT_NE(missing.exit_code, 0);
+  const auto help = run_command({SLAMCAST_CAPTURE_BINARY, "--help"});
+  EXPECT_EQ(help.exit_code, 0);
+  for (const char* flag : {"--synthetic", "--target", "--token-file", "--rate", "--no-poses", "--scene", "--stride"}) {
+    EXPECT_NE(help.out.find(flag), std::string::npos) << flag;
+  }
+}
+
+TEST_F(CaptureCli, ReconstructionBinaryServesAndDrains) {
+  Subprocess server({SLAMCAST_RECONSTRUCTION_BINARY, "--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0",
+                     "--model-server", "127.0.0.1:" + std::to_string(model_server_->port()), "--device", "cpu",
+                     "--voxel-size", "0.01", "--log-level", "warn", "--drain-timeout", "5s"});
+  const auto listening = server.wait_for_line("listening on ");
+  ASSERT_TRUE(listening);
+  const std::string address = listening->substr(listening->find_last_of(' ') + 1);
+  ASSERT_TRUE(server.wait_for_line("metrics on "));
+  const CommandResult run = run_command({SLAMCAST_CAPTURE_BINARY, "--synthetic", "--frames", "6", "--target", address,
+                                         "--scene", "child", "--rate", "0", "--quiet"});
+  EXPECT_EQ(run.exit_code, 0) << run.out;
+  server.signal(SIGTERM);
+  EXPECT_EQ(server.wait(std::chrono::seconds(20)), 0);
+  const auto help = run_command({SLAMCAST_RECONSTRUCTION_BINARY, "--help"});
+  ASSERT_EQ(help.exit_code, 0);
+  for (const char* text : {"--model-server", "SLAMCAST_MODEL_SERVER", "--device", "SLAMCAST_DEVICE", "--voxel-size",
+                           "--package-blocks", "--package-rate", "--max-sessions", "--frame-queue", "50053", "9103"}) {
+    EXPECT_NE(help.out.find(text), std::string::npos) << text;
+  }
+}
+
+}  // namespace
+}  // namespace slamcast::test

@@ -1,0 +1,276 @@
+// The reconstruction service on loopback with a real model server: 7-Scenes frames in, the
+// model server's blocks out, equal to the reconstruction's; bad frames, drops, limits, resets,
+// textures and metrics.
+
+#include <gtest/gtest.h>
+
+#include <thread>
+
+#include "fixture.h"
+#include "slamcast/rpc/client.h"
+#include "slamcast/v1/capture.grpc.pb.h"
+
+namespace slamcast::test {
+namespace {
+
+class ReconstructionTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!std::filesystem::exists(seven_scenes())) GTEST_SKIP() << "no " << seven_scenes();
+    model_server_ = std::make_unique<model_server::ModelServer>(test_config());
+    model_server_->start();
+  }
+
+  void start_reconstruction(reconstruction::ReconstructionConfig config) {
+    reconstruction_ = std::make_unique<reconstruction::ReconstructionServer>(std::move(config));
+    reconstruction_->start();
+    channel_ = channel_to(reconstruction_->port());
+  }
+  void start_reconstruction() { start_reconstruction(reconstruction_config(model_server_->port(), reports_)); }
+
+  // The session's final model equals the model server's scene, block for block and bit for bit.
+  void expect_same_model(const reconstruction::SessionReport& report) {
+    ASSERT_TRUE(report.complete) << report.error;
+    const TsdfMap ours = to_map(report.blocks);
+    const TsdfMap theirs = model_server_blocks(*model_server_, report.scene_id);
+    EXPECT_GT(ours.size(), 100u);
+    EXPECT_EQ(ours.size(), theirs.size());
+    EXPECT_EQ(difference(ours, theirs), "");
+  }
+
+  Reports reports_;
+  std::unique_ptr<model_server::ModelServer> model_server_;
+  std::unique_ptr<reconstruction::ReconstructionServer> reconstruction_;
+  std::shared_ptr<grpc::Channel> channel_;
+};
+
+TEST_F(ReconstructionTest, HundredFramesEndEqualAtTheModelServer) {
+  start_reconstruction();
+  const auto feed = seven_scenes_feed(100);
+  const capture::PlayResult result = capture::play(*feed, channel_, fast_play("office"));
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_TRUE(result.complete);
+  EXPECT_EQ(result.accepted.backend(), "cpu");
+  EXPECT_FLOAT_EQ(result.accepted.voxel_size(), 0.01f);
+  EXPECT_EQ(result.progress.sent, 100u);
+  EXPECT_EQ(result.complete->frames_received(), 100u);
+  EXPECT_EQ(result.complete->frames_fused(), 100u) << "rate 0 with the window must drop nothing";
+  EXPECT_EQ(result.complete->frames_dropped(), 0u);
+  EXPECT_EQ(result.progress.tracking, v1::TRACKING_STATE_PROVIDED);
+
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  expect_same_model(*report);
+  EXPECT_EQ(report->model_blocks, report->blocks.size());
+  EXPECT_GE(report->blocks_sent, report->blocks.size());
+  EXPECT_EQ(result.complete->blocks_sent(), report->blocks_sent);
+  EXPECT_GT(report->packages_sent, 0u);
+  EXPECT_EQ(report->ack_latencies.size(), report->packages_sent);
+  // Lossless shuffle + zstd: well under 40 % of the raw 6 KiB per block.
+  EXPECT_LT(static_cast<double>(report->payload_bytes_sent) / static_cast<double>(report->blocks_sent), 0.4 * 6144);
+}
+
+TEST_F(ReconstructionTest, CorruptFrameIsRejectedAndTheSessionGoesOn) {
+  start_reconstruction();
+  const auto feed = seven_scenes_feed(12, 4);
+  std::vector<v1::RgbdFrame> frames;
+  for (size_t i = 0; i < feed->size(); ++i) frames.push_back(feed->frame(i, true));
+  // Frame 5: a PNG cut in half; frame 8: a depth image of the wrong size.
+  frames[4].mutable_depth()->mutable_data()->resize(frames[4].depth().data().size() / 2);
+  frames[7].mutable_depth()->set_width(320);
+  const capture::PlayResult result = capture::play_frames(feed->hello(), frames, channel_, fast_play("corrupt"));
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_TRUE(result.complete);
+  ASSERT_EQ(result.rejections.size(), 2u);
+  EXPECT_EQ(result.rejections[0].sequence(), 5u);
+  EXPECT_EQ(result.rejections[0].error().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+  EXPECT_NE(result.rejections[0].error().message().find("frame.depth"), std::string::npos)
+      << result.rejections[0].error().message();
+  EXPECT_EQ(result.rejections[1].sequence(), 8u);
+  EXPECT_EQ(result.rejections[1].error().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+  EXPECT_EQ(result.complete->frames_fused(), 10u);
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  EXPECT_EQ(report->frames_rejected, 2u);
+  expect_same_model(*report);
+}
+
+TEST_F(ReconstructionTest, BadFramesOfOtherKinds) {
+  start_reconstruction();
+  const auto feed = seven_scenes_feed(3, 10);
+  std::vector<v1::RgbdFrame> frames;
+  for (size_t i = 0; i < feed->size(); ++i) frames.push_back(feed->frame(i, true));
+  v1::RgbdFrame repeat = frames[1];  // sequence does not increase
+  v1::RgbdFrame no_pose = frames[2];
+  no_pose.set_sequence(10);
+  no_pose.clear_pose();
+  v1::RgbdFrame bad_codec = frames[2];
+  bad_codec.set_sequence(11);
+  bad_codec.mutable_color()->set_codec(static_cast<v1::ColorCodec>(77));
+  v1::RgbdFrame bad_rotation = frames[2];
+  bad_rotation.set_sequence(12);
+  bad_rotation.mutable_pose()->set_rotation(0, 3.0f);
+  frames.insert(frames.begin() + 2, repeat);
+  frames.push_back(no_pose);
+  frames.push_back(bad_codec);
+  frames.push_back(bad_rotation);
+  const capture::PlayResult result = capture::play_frames(feed->hello(), frames, channel_, fast_play("bad-frames"));
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_EQ(result.rejections.size(), 4u);
+  for (const auto& ack : result.rejections) {
+    EXPECT_EQ(ack.error().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT)) << ack.error().message();
+  }
+  EXPECT_NE(result.rejections[0].error().message().find("does not increase"), std::string::npos);
+  EXPECT_NE(result.rejections[1].error().message().find("pose"), std::string::npos);
+  EXPECT_NE(result.rejections[2].error().message().find("colour codec"), std::string::npos);
+  EXPECT_NE(result.rejections[3].error().message().find("orthonormal"), std::string::npos);
+  EXPECT_EQ(result.complete->frames_fused(), 3u);
+}
+
+// A client that sends far faster than fusion loses frames, never time: every frame gets its
+// ack, in order, and the queue never holds more than its limit.
+TEST_F(ReconstructionTest, FramesFasterThanFusionAreDroppedAndCounted) {
+  start_reconstruction();
+  const auto feed = seven_scenes_feed(40);
+  auto options = fast_play("flood");
+  options.window = 1000;  // no flow control at all
+  const capture::PlayResult result = capture::play(*feed, channel_, options);
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_TRUE(result.complete);
+  EXPECT_EQ(result.progress.acknowledged, 40u);
+  EXPECT_GT(result.complete->frames_dropped(), 0u);
+  EXPECT_EQ(result.complete->frames_fused() + result.complete->frames_dropped(), 40u);
+  EXPECT_GE(result.complete->frames_fused(), 2u);
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  expect_same_model(*report);
+  const std::string text = http_get("127.0.0.1", reconstruction_->metrics_port(), "/metrics").body;
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"dropped\""),
+            static_cast<double>(result.complete->frames_dropped()));
+}
+
+TEST_F(ReconstructionTest, HelloProblemsEndTheCall) {
+  start_reconstruction();
+  const auto feed = seven_scenes_feed(1);
+  auto expect_code = [&](v1::CaptureHello hello, capture::PlayOptions options, grpc::StatusCode code) {
+    const capture::PlayResult result = capture::play_frames(hello, {}, channel_, options);
+    EXPECT_EQ(result.status.error_code(), code) << result.status.error_message();
+  };
+  expect_code(feed->hello(), fast_play("bad scene!"), grpc::StatusCode::INVALID_ARGUMENT);
+  expect_code(feed->hello(), fast_play("tiny", 0.0005f), grpc::StatusCode::INVALID_ARGUMENT);
+  v1::CaptureHello no_scale = feed->hello();
+  no_scale.set_depth_scale(0);
+  expect_code(no_scale, fast_play("no-scale"), grpc::StatusCode::INVALID_ARGUMENT);
+  v1::CaptureHello no_camera = feed->hello();
+  no_camera.clear_depth_intrinsics();
+  expect_code(no_camera, fast_play("no-camera"), grpc::StatusCode::INVALID_ARGUMENT);
+  // The model server holds "office-5mm" at 5 mm; a 1 cm capture of it is refused.
+  {
+    const capture::PlayResult first = capture::play_frames(feed->hello(), {feed->frame(0, true)}, channel_,
+                                                           fast_play("office-5mm", 0.005f));
+    ASSERT_TRUE(first.status.ok()) << first.status.error_message();
+  }
+  expect_code(feed->hello(), fast_play("office-5mm", 0.01f), grpc::StatusCode::FAILED_PRECONDITION);
+}
+
+TEST_F(ReconstructionTest, SessionLimitsAndOneCapturePerScene) {
+  auto config = reconstruction_config(model_server_->port(), reports_);
+  config.max_sessions = 2;
+  start_reconstruction(config);
+  const auto feed = seven_scenes_feed(30);
+  // Two slow captures hold both sessions.
+  auto slow = fast_play("scene-a");
+  slow.rate = 10;
+  capture::PlayResult a, b;
+  std::thread ta([&] { a = capture::play(*feed, channel_, slow); });
+  ASSERT_TRUE(eventually([&] { return reconstruction_->active_sessions() == 1; }));
+  {
+    const capture::PlayResult same = capture::play_frames(feed->hello(), {}, channel_, fast_play("scene-a"));
+    EXPECT_EQ(same.status.error_code(), grpc::StatusCode::ALREADY_EXISTS) << same.status.error_message();
+  }
+  auto slow_b = slow;
+  slow_b.scene_id = "scene-b";
+  std::thread tb([&] { b = capture::play(*feed, channel_, slow_b); });
+  ASSERT_TRUE(eventually([&] { return reconstruction_->active_sessions() == 2; }));
+  {
+    const capture::PlayResult third = capture::play_frames(feed->hello(), {}, channel_, fast_play("scene-c"));
+    EXPECT_EQ(third.status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << third.status.error_message();
+  }
+  ta.join();
+  tb.join();
+  EXPECT_TRUE(a.status.ok()) << a.status.error_message();
+  EXPECT_TRUE(b.status.ok()) << b.status.error_message();
+  EXPECT_TRUE(eventually([&] { return reconstruction_->active_sessions() == 0; }));
+  // Capacity is back.
+  const capture::PlayResult again = capture::play_frames(feed->hello(), {feed->frame(0, true)}, channel_,
+                                                         fast_play("scene-c"));
+  EXPECT_TRUE(again.status.ok()) << again.status.error_message();
+}
+
+// A viewer's reset deletes the blocks in view at the reconstruction and at the model server;
+// a viewer's texture request is answered with the latest colour frame.
+TEST_F(ReconstructionTest, ResetsAndTexturesReachTheCapture) {
+  start_reconstruction();
+  const auto feed = seven_scenes_feed(60);
+  auto options = fast_play("live");
+  options.rate = 15;
+  capture::PlayResult result;
+  std::thread player([&] { result = capture::play(*feed, channel_, options); });
+
+  auto viewer = std::make_shared<Viewer>();
+  ASSERT_TRUE(eventually([&] { return model_server_->scenes().find("live") != nullptr; }, 20s));
+  viewer->open(channel_to(model_server_->port()), "live");
+  ASSERT_TRUE(viewer->welcome());
+  std::this_thread::sleep_for(500ms);  // some frames fused
+
+  v1::ExploreRequest texture;
+  texture.mutable_texture_request()->set_request_id(41);
+  viewer->send(texture);
+  const auto image = viewer->wait_other([](const v1::ExploreResponse& m) { return m.has_texture(); }, 20s);
+  ASSERT_TRUE(image);
+  EXPECT_EQ(image->texture().request_id(), 41u);
+  EXPECT_EQ(image->texture().image().codec(), v1::COLOR_CODEC_JPEG);
+  EXPECT_EQ(image->texture().image().width(), 640u);
+  EXPECT_EQ(image->texture().pose().rotation_size(), 9);
+
+  v1::ExploreRequest reset;
+  reset.mutable_reset()->set_request_id(42);
+  auto* box = reset.mutable_reset()->mutable_region()->mutable_box();
+  box->mutable_min()->set_x(-10);
+  box->mutable_min()->set_y(-10);
+  box->mutable_min()->set_z(-10);
+  box->mutable_max()->set_x(10);
+  box->mutable_max()->set_y(10);
+  box->mutable_max()->set_z(10);
+  viewer->send(reset);
+  const auto done = viewer->wait_other([](const v1::ExploreResponse& m) { return m.has_reset_done(); }, 20s);
+  ASSERT_TRUE(done);
+  EXPECT_EQ(done->reset_done().request_id(), 42u);
+  EXPECT_GT(done->reset_done().removed_blocks(), 0u);
+
+  player.join();
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  viewer->cancel();
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  expect_same_model(*report);
+}
+
+TEST_F(ReconstructionTest, MetricsCountFramesBytesAndSessions) {
+  start_reconstruction();
+  const auto feed = seven_scenes_feed(20, 5);
+  const capture::PlayResult result = capture::play(*feed, channel_, fast_play("metrics"));
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_TRUE(eventually([&] { return reconstruction_->active_sessions() == 0; }));
+  const std::string text = http_get("127.0.0.1", reconstruction_->metrics_port(), "/metrics").body;
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"received\""), 20.0);
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"fused\""), 20.0);
+  EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_sent_bytes_total").value_or(0), 1000.0);
+  EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_sent_blocks_total").value_or(0), 100.0);
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_sessions", "device=\"cpu\""), 0.0);
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_stage_seconds_count", "stage=\"integrate\""), 20.0);
+  EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_ack_latency_seconds_count").value_or(0), 0.0);
+}
+
+}  // namespace
+}  // namespace slamcast::test
