@@ -4,6 +4,7 @@
 # contraction on either side, so the CPU results are an exact oracle for CUDA.
 slamcast_library(fusion
   SOURCES src/pipeline.cpp src/options.cpp src/stream_ema.cpp src/surface.cpp src/cpu/cpu_backend.cpp
+          src/cuda_pending.cpp
   DEPS slamcast::core slamcast::hashing slamcast::dataset_core
   PRIVATE_DEPS Eigen3::Eigen)
 target_compile_options(slamcast_fusion PRIVATE

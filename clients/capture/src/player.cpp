@@ -189,6 +189,7 @@ class CaptureCall final : public rpc::ClientBidiStream<v1::CaptureRequest, v1::C
   std::optional<v1::CaptureComplete> complete;
   Progress progress;
   std::vector<v1::FrameAck> rejections;
+  std::vector<v1::ResetNotice> resets;
   bool writable = true;
   bool over = false;
   // The colour of the frame sent last, for texture requests.
@@ -224,6 +225,7 @@ class CaptureCall final : public rpc::ClientBidiStream<v1::CaptureRequest, v1::C
           }
           break;
         case v1::CaptureResponse::kReset:
+          resets.push_back(response.reset());
           spdlog::info("reset {} by '{}': {} blocks removed", response.reset().reset_id(),
                        response.reset().requested_by(), response.reset().removed_blocks());
           break;
@@ -376,6 +378,7 @@ PlayResult play_impl(v1::CaptureHello hello, size_t count, const std::function<v
   result.progress = call->progress;
   result.progress.seconds = since(start);
   result.rejections = call->rejections;
+  result.resets = call->resets;
   result.complete = call->complete;
   lock.unlock();
   if (timed_out) {

@@ -104,6 +104,7 @@ struct ReconstructionServer::Impl final : SessionHost {
 
 std::shared_ptr<CaptureSession> ReconstructionServer::Impl::open_session(const v1::CaptureHello& hello) {
   rpc::require_valid_scene_id(hello.scene_id());
+  reap();  // a session of this scene that just finished must not count
   if (hello.device_name().size() > kMaxDeviceName) {
     throw Error(ErrorCode::kInvalidArgument, "hello.device_name is longer than 256 bytes");
   }

@@ -15,6 +15,7 @@ namespace {
 
 constexpr auto kRoomPoll = std::chrono::milliseconds(20);
 constexpr auto kDurablePoll = std::chrono::milliseconds(200);
+constexpr auto kCloseTimeout = std::chrono::seconds(5);
 constexpr size_t kMaxLatencySamples = 1 << 20;
 
 double seconds_between(Clock::time_point from, Clock::time_point to) {
@@ -179,16 +180,7 @@ void CaptureSession::fuse(QueuedFrame& queued) {
     decode_frame(queued.frame, params_.camera, frame);
     metrics_.stage_decode.Observe(decode.elapsed_seconds());
   } catch (const Error& e) {
-    metrics_.frames_rejected.Increment();
-    std::vector<v1::CaptureResponse> out;
-    std::lock_guard lock(mutex_);
-    ++rejected_;
-    --in_flight_;
-    response = frame_ack(sequence, v1::FRAME_RESULT_REJECTED);
-    set_error(response.mutable_ack()->mutable_error(), rpc::to_grpc_code(e.code()), e.what(), sequence);
-    complete_slot_locked(queued.slot, std::move(response));
-    flush_acks_locked(out);
-    deliver(std::move(out));
+    reject(queued, e);
     return;
   }
 
@@ -198,16 +190,10 @@ void CaptureSession::fuse(QueuedFrame& queued) {
   try {
     result = pipeline_->process(frame, given);
   } catch (const Error& e) {
-    metrics_.frames_rejected.Increment();
-    std::vector<v1::CaptureResponse> out;
-    std::lock_guard lock(mutex_);
-    ++rejected_;
-    --in_flight_;
-    response = frame_ack(sequence, v1::FRAME_RESULT_REJECTED);
-    set_error(response.mutable_ack()->mutable_error(), rpc::to_grpc_code(e.code()), e.what(), sequence);
-    complete_slot_locked(queued.slot, std::move(response));
-    flush_acks_locked(out);
-    deliver(std::move(out));
+    reject(queued, e);
+    return;
+  } catch (const std::exception& e) {
+    reject(queued, Error(ErrorCode::kInternal, std::string("fusion: ") + e.what()));
     return;
   }
   first_frame_ = false;
@@ -280,6 +266,22 @@ void CaptureSession::fuse(QueuedFrame& queued) {
     }
     if (outcome == v1::FRAME_RESULT_FUSED) ack->set_processing_seconds(seconds_between(queued.arrival, fused_at));
     ack->set_model_blocks(pipeline_->block_count());
+    complete_slot_locked(queued.slot, std::move(response));
+    flush_acks_locked(out);
+  }
+  deliver(std::move(out));
+}
+
+void CaptureSession::reject(const QueuedFrame& queued, const Error& error) {
+  metrics_.frames_rejected.Increment();
+  const uint64_t sequence = queued.frame.sequence();
+  std::vector<v1::CaptureResponse> out;
+  {
+    std::lock_guard lock(mutex_);
+    ++rejected_;
+    --in_flight_;
+    v1::CaptureResponse response = frame_ack(sequence, v1::FRAME_RESULT_REJECTED);
+    set_error(response.mutable_ack()->mutable_error(), rpc::to_grpc_code(error.code()), error.what(), sequence);
     complete_slot_locked(queued.slot, std::move(response));
     flush_acks_locked(out);
   }
@@ -555,12 +557,16 @@ void CaptureSession::stream_loop() {
     complete->set_blocks_sent(blocks_sent_);
     complete->set_bytes_sent(payload_bytes_);
   }
+  // The model server ends the Ingest call once it has everything; then the scene is free for
+  // the next capture.
+  uplink_->wait_closed(kCloseTimeout);
+  uplink_->stop();
+  // Done before the client hears of it: a capture of the same scene may follow at once.
+  finish_session(true, "");
   if (stream && wanted) {
     stream->deliver(std::move(response));
     stream->finish(grpc::Status::OK);
   }
-  uplink_->stop();
-  finish_session(true, "");
 }
 
 void CaptureSession::on_uplink_failed(const grpc::Status& status) {

@@ -103,6 +103,8 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   void stream_loop();
   bool build_pipeline();
   void fuse(QueuedFrame& queued);
+  // Answers a frame that could not be decoded or fused: REJECTED with the error.
+  void reject(const QueuedFrame& queued, const Error& error);
   void run_reset(const v1::ResetRequest& request);
   // Sends one package; false when the stream set was empty.
   bool send_package();

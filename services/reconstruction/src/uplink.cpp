@@ -31,6 +31,8 @@ class IngestCall final : public rpc::ClientBidiStream<v1::IngestRequest, v1::Ing
 
 namespace {
 
+constexpr auto kSourceSettleTime = std::chrono::seconds(3);
+
 // Errors that another attempt cannot fix.
 bool permanent(grpc::StatusCode code) {
   switch (code) {
@@ -56,6 +58,7 @@ IngestUplink::IngestUplink(Options options, Handlers handlers)
 IngestUplink::~IngestUplink() { stop(); }
 
 void IngestUplink::start() {
+  started_ = std::chrono::steady_clock::now();
   thread_ = std::thread([self = shared_from_this()] { self->connection_loop(); });
 }
 
@@ -248,7 +251,11 @@ void IngestUplink::on_call_done(uint64_t generation, const grpc::Status& status)
     if (generation != generation_) return;
     call_done_ = true;
     ready_ = false;
-    if (!stopping_ && permanent(status.error_code()) && !end_acknowledged_) fail_locked(status);
+    // The scene's previous source may still be closing its call: ALREADY_EXISTS is retried for
+    // a short while before it counts.
+    const bool settling = status.error_code() == grpc::StatusCode::ALREADY_EXISTS &&
+                          std::chrono::steady_clock::now() - started_ < kSourceSettleTime;
+    if (!stopping_ && permanent(status.error_code()) && !settling && !end_acknowledged_) fail_locked(status);
   }
   changed_.notify_all();
 }
@@ -305,7 +312,17 @@ void IngestUplink::connection_loop() {
     call->cancel();
     call->wait();
   }
+  {
+    std::lock_guard done(mutex_);
+    loop_over_ = true;
+  }
+  changed_.notify_all();
   if (failure && handlers_.failed) handlers_.failed(*failure);
+}
+
+bool IngestUplink::wait_closed(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(mutex_);
+  return changed_.wait_for(lock, timeout, [&] { return loop_over_; });
 }
 
 bool IngestUplink::has_room() const {

@@ -74,6 +74,9 @@ class IngestUplink : public std::enable_shared_from_this<IngestUplink> {
   // Waits until has_room(), the uplink failed or stopped, or the timeout passed.
   bool wait_for_room(std::chrono::milliseconds timeout);
   WelcomeWait wait_welcome(std::chrono::milliseconds timeout);
+  // After the end of scene is durable: waits until the call has ended cleanly (the model
+  // server released the scene's source), false on timeout.
+  bool wait_closed(std::chrono::milliseconds timeout);
   // Waits until `sequence` is durable; false on failure, stop or timeout.
   bool wait_durable(uint64_t sequence, std::chrono::milliseconds timeout);
 
@@ -122,6 +125,8 @@ class IngestUplink : public std::enable_shared_from_this<IngestUplink> {
   bool end_acknowledged_ = false;
   uint64_t end_sequence_ = 0;
   std::optional<grpc::Status> failure_;
+  bool loop_over_ = false;
+  std::chrono::steady_clock::time_point started_;
   std::thread thread_;
 };
 

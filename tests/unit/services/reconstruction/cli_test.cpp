@@ -71,7 +71,7 @@ TEST_F(CaptureCli, ReconstructionBinaryServesAndDrains) {
   const auto listening = server.wait_for_line("listening on ");
   ASSERT_TRUE(listening);
   const std::string address = listening->substr(listening->find_last_of(' ') + 1);
-  ASSERT_TRUE(server.wait_for_line("metrics on "));
+  EXPECT_NE(server.output().find("metrics on 127.0.0.1:"), std::string::npos) << server.output();
   const CommandResult run = run_command({SLAMCAST_CAPTURE_BINARY, "--synthetic", "--frames", "6", "--target", address,
                                          "--scene", "child", "--rate", "0", "--quiet"});
   EXPECT_EQ(run.exit_code, 0) << run.out;

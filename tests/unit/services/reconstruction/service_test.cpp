@@ -246,10 +246,15 @@ TEST_F(ReconstructionTest, ResetsAndTexturesReachTheCapture) {
   const auto done = viewer->wait_other([](const v1::ExploreResponse& m) { return m.has_reset_done(); }, 20s);
   ASSERT_TRUE(done);
   EXPECT_EQ(done->reset_done().request_id(), 42u);
-  EXPECT_GT(done->reset_done().removed_blocks(), 0u);
 
   player.join();
   ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  // The capture device hears of it: the blocks in view were deleted (the model server had
+  // only those of them that had been streamed, which its ResetDone counts).
+  ASSERT_EQ(result.resets.size(), 1u);
+  EXPECT_GT(result.resets[0].removed_blocks(), 0u);
+  EXPECT_GE(result.resets[0].removed_blocks(), done->reset_done().removed_blocks());
+  EXPECT_EQ(result.resets[0].region().box().max().x(), 10.0f);
   viewer->cancel();
   const auto report = reports_.wait(result.accepted.session_id());
   ASSERT_TRUE(report);

@@ -91,6 +91,8 @@ struct PlayResult {
   Progress progress;
   // The first rejections (sequence, error), for the user.
   std::vector<v1::FrameAck> rejections;
+  // Resets viewers made during the capture.
+  std::vector<v1::ResetNotice> resets;
   double seconds_to_end = 0;       // accepted -> EndOfCapture sent
   double seconds_to_complete = 0;  // accepted -> CaptureComplete
 };
