@@ -3,6 +3,7 @@
 # run its demo. Does nothing when they are all present already.
 #   scripts/install-deps.sh              everything (build, tests, benchmarks, checks)
 #   scripts/install-deps.sh --build-only what building the services needs (container images)
+#   scripts/install-deps.sh --demo       what scripts/demo.sh needs (build + python3-matplotlib)
 set -euo pipefail
 
 build_packages=(
@@ -19,11 +20,13 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev libcuckoo-dev
   libdraco-dev libopen3d-dev nlohmann-json3-dev
   clang libclang-rt-14-dev
-  docker-compose yamllint curl python3
+  docker-compose yamllint curl python3 python3-matplotlib
 )
 
 if [ "${1:-}" = "--build-only" ]; then
   packages=("${build_packages[@]}")
+elif [ "${1:-}" = "--demo" ]; then
+  packages=("${build_packages[@]}" python3 python3-matplotlib)
 fi
 
 missing=()

@@ -1,0 +1,142 @@
+// Client benchmark: can one core of a viewer keep up with the stream? Measures, per core (thread
+// CPU time, best of five rounds):
+//   apply      ModelStore::apply of decoded 512-block batches (the decoding thread's store work)
+//   mesh       ModelStore::mesh_pending on one thread (the meshing pool with one thread)
+//   pipeline   decode mc-compact batches + apply + mesh, all on one thread: the whole local
+//              cost of a received block when the client has a single core
+//   merge      ModelStore::mesh(): the whole model as one mesh (export, rendering)
+//
+//   client_bench [--source synthetic|7scenes[:DIR]|batches:FILE] [--cache DIR] [--batch N]
+
+#include <algorithm>
+#include <cstdio>
+#include <ctime>
+#include <string>
+#include <vector>
+
+#include "block_source.h"
+#include "slamcast/client/model_store.h"
+#include "slamcast/codec/block_batch.h"
+#include "slamcast/core/error.h"
+#include "slamcast/mc/convert.h"
+
+using namespace slamcast;
+
+namespace {
+
+double thread_seconds() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+// Best of five rounds of `fn` (thread CPU seconds per run); `setup` runs before each round,
+// untimed.
+template <class Setup, class F>
+double best_of_five(Setup&& setup, F&& fn) {
+  double best = 1e30;
+  for (int round = 0; round < 5; ++round) {
+    setup();
+    const double start = thread_seconds();
+    fn();
+    best = std::min(best, thread_seconds() - start);
+  }
+  return best;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    std::string source = bench::default_seven_scenes_dir().empty() ? "synthetic" : "7scenes";
+    bench::SourceOptions opt;
+    opt.cache_dir = std::filesystem::path(SLAMCAST_BINARY_DIR) / "bench-cache";
+    size_t batch_blocks = 512;
+    for (int i = 1; i < argc; ++i) {
+      const std::string a = argv[i];
+      auto next = [&]() -> std::string {
+        if (i + 1 >= argc) throw Error(ErrorCode::kInvalidArgument, a + " needs a value");
+        return argv[++i];
+      };
+      if (a == "--source") source = next();
+      else if (a == "--cache") opt.cache_dir = next();
+      else if (a == "--batch") batch_blocks = std::stoul(next());
+      else throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
+    }
+    const bench::BlockModel model = bench::load_block_model(source, opt);
+    const float vs = model.voxel_size;
+    // The MC blocks with surface a server would stream, in key order (generation order differs,
+    // but the per-block work does not).
+    std::vector<BlockKey> keys;
+    for (const auto& [k, b] : model.tsdf) keys.push_back(k);
+    std::sort(keys.begin(), keys.end());
+    auto lookup = [&](BlockKey k) -> const TsdfBlock* {
+      auto it = model.tsdf.find(k);
+      return it == model.tsdf.end() ? nullptr : &it->second;
+    };
+    std::vector<BlockKey> mc_keys;
+    std::vector<McBlock> mc_blocks;
+    for (BlockKey k : keys) {
+      McBlock b = mc::convert_block(k, lookup);
+      if (b.empty()) continue;
+      mc_keys.push_back(k);
+      mc_blocks.push_back(b);
+    }
+    const size_t n = mc_keys.size();
+    std::vector<std::vector<uint8_t>> batches;
+    size_t payload_bytes = 0;
+    for (size_t i = 0; i < n; i += batch_blocks) {
+      const size_t e = std::min(n, i + batch_blocks);
+      batches.push_back(codec::encode_mc_batch(codec::CodecId::kMcCompact,
+                                               std::span<const BlockKey>(mc_keys.data() + i, e - i),
+                                               std::span<const McBlock>(mc_blocks.data() + i, e - i)));
+      payload_bytes += batches.back().size();
+    }
+    std::printf("model: %s, %zu MC blocks with surface, %zu batches of <= %zu blocks, %.1f B/block (mc-compact)\n",
+                model.description.c_str(), n, batches.size(), batch_blocks, static_cast<double>(payload_bytes) / n);
+
+    auto apply_all = [&](client::ModelStore& store) {
+      for (size_t i = 0; i < n; i += batch_blocks) {
+        const size_t e = std::min(n, i + batch_blocks);
+        store.apply(std::span<const BlockKey>(mc_keys.data() + i, e - i),
+                    std::span<const McBlock>(mc_blocks.data() + i, e - i), {});
+      }
+    };
+    std::unique_ptr<client::ModelStore> store;
+    const auto fresh = [&] { store = std::make_unique<client::ModelStore>(vs); };
+
+    const double apply_s = best_of_five(fresh, [&] { apply_all(*store); });
+    const double mesh_s = best_of_five(
+        [&] {
+          fresh();
+          apply_all(*store);
+        },
+        [&] {
+          while (store->mesh_pending(64) > 0) {
+          }
+        });
+    const size_t triangles = store->mesh().triangle_count();
+    const double pipeline_s = best_of_five(fresh, [&] {
+      for (const auto& batch : batches) {
+        const codec::McBatch decoded = codec::decode_mc_batch(batch);
+        store->apply(decoded.keys, decoded.blocks, {});
+        while (store->mesh_pending(64) > 0) {
+        }
+      }
+    });
+    const double merge_s = best_of_five([] {}, [&] { (void)store->mesh(); });
+
+    std::printf("| step | blocks/s per core | us per block | other |\n|---|---:|---:|---|\n");
+    std::printf("| apply (decoded batches into the store) | %.0fk | %.2f | |\n", n / apply_s / 1e3, apply_s / n * 1e6);
+    std::printf("| mesh (one meshing thread) | %.0fk | %.2f | %zu triangles, %.1f M triangles/s |\n",
+                n / mesh_s / 1e3, mesh_s / n * 1e6, triangles, triangles / mesh_s / 1e6);
+    std::printf("| pipeline: decode mc-compact + apply + mesh, one thread | %.0fk | %.2f | |\n", n / pipeline_s / 1e3,
+                pipeline_s / n * 1e6);
+    std::printf("| merge the whole model into one mesh | %.0fk | %.2f | %.1f ms |\n", n / merge_s / 1e3,
+                merge_s / n * 1e6, merge_s * 1e3);
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "client_bench: %s\n", e.what());
+    return 1;
+  }
+}
