@@ -139,13 +139,18 @@ log "model server $MODEL_SERVER, reconstruction $RECONSTRUCTION (device $DEVICE)
 "$BIN/slamcast-token" --secret-file "$WORK/secret" --scene "$SCENE" --role explore --ttl 1h >"$WORK/explore.token"
 
 # ---- capture and viewers -----------------------------------------------------------------------
-CAPTURE_ARGS=(--target "$GATEWAY" --token-file "$WORK/capture.token" --scene "$SCENE")
+# Real time (30 fps) with a GPU; on the CPU as fast as fusion goes, so no frame is dropped.
+RATE="${SLAMCAST_DEMO_RATE:-}"
+[ -z "$RATE" ] && { [ "$has_gpu" = 1 ] && RATE=30 || RATE=0; }
+CAPTURE_ARGS=(--target "$GATEWAY" --token-file "$WORK/capture.token" --scene "$SCENE" --rate "$RATE"
+  --device-name "demo camera" --answer-textures)
 if [ -n "$DATASET" ]; then
-  CAPTURE_ARGS+=(--dataset "$DATASET"); SOURCE="dataset $DATASET"
+  CAPTURE_ARGS=("$DATASET" "${CAPTURE_ARGS[@]}"); SOURCE="dataset $DATASET"
+  [ -n "$FRAMES" ] && CAPTURE_ARGS+=(--count "$FRAMES")
 else
   CAPTURE_ARGS+=(--synthetic); SOURCE="the built-in synthetic scene"
+  [ -n "$FRAMES" ] && CAPTURE_ARGS+=(--frames "$FRAMES")
 fi
-[ -n "$FRAMES" ] && CAPTURE_ARGS+=(--frames "$FRAMES")
 
 VIEWER_ARGS=(--target "$GATEWAY" --token-file "$WORK/explore.token" --scene "$SCENE" --wait-for-scene 2m
   --timeout 8m --log-level warn)
@@ -153,35 +158,51 @@ start viewer-a "$BIN/slamcast-explore" "${VIEWER_ARGS[@]}" --name "viewer A" \
   --progress-csv "$WORK/viewer-a.csv" --summary-json "$WORK/viewer-a.json" --glb "$OUT/viewer-a.glb" \
   --png "$OUT/view.png" --view overview --size 1280x960
 VIEWER_A=${PIDS[-1]}
-CAPTURE_BEGIN=$(date +%s.%N)
-log "capturing $SOURCE into scene '$SCENE'"
-start capture "$BIN/slamcast-capture" "${CAPTURE_ARGS[@]}"
-CAPTURE=${PIDS[-1]}
-# Viewer B joins a moment later, leaves halfway through the capture for 4 s and resumes.
-sleep 1
-PAUSE_AT="${SLAMCAST_DEMO_PAUSE_AT:-8s}"
+# Viewer B circles the model (viewer A draws it as a frustum), leaves halfway through the
+# capture for 4 s (SIGUSR1) and resumes its session.
 start viewer-b "$BIN/slamcast-explore" "${VIEWER_ARGS[@]}" --name "viewer B" \
   --progress-csv "$WORK/viewer-b.csv" --summary-json "$WORK/viewer-b.json" --glb "$OUT/viewer-b.glb" \
-  --publish-pose orbit --linger 3s --pause-at "$PAUSE_AT" --pause-for 4s
+  --publish-pose orbit --linger 3s --pause-for 4s
 VIEWER_B=${PIDS[-1]}
-
+CAPTURE_BEGIN=$(date +%s.%N)
+log "capturing $SOURCE into scene '$SCENE' (rate ${RATE} fps, 0 = as fast as fusion goes)"
+start capture "$BIN/slamcast-capture" "${CAPTURE_ARGS[@]}"
+CAPTURE=${PIDS[-1]}
+halfway=0
+while kill -0 "$CAPTURE" 2>/dev/null; do
+  if [ "$halfway" = 0 ]; then
+    # The capture's progress lines (stderr, about once a second): "[===  ] N/TOTAL frames ...".
+    progress="$(grep -o '[0-9]*/[0-9]* frames' "$WORK/capture.log" 2>/dev/null | tail -1 || true)"
+    done_frames="${progress%%/*}"; total_frames="${progress#*/}"; total_frames="${total_frames%% *}"
+    if [ -n "$progress" ] && [ "$total_frames" -gt 0 ] && [ $((2 * done_frames)) -ge "$total_frames" ]; then
+      log "halfway ($done_frames of $total_frames frames): viewer B disconnects for 4 s"
+      kill -USR1 "$VIEWER_B"
+      halfway=1
+    fi
+  fi
+  sleep 0.2
+done
 if ! wait "$CAPTURE"; then
   echo "demo: the capture failed:" >&2; tail -5 "$WORK/capture.log" >&2; exit 1
 fi
 CAPTURE_END=$(date +%s.%N)
-log "capture done; waiting for the viewers to hold the full model"
+if [ "$halfway" = 0 ]; then
+  log "the capture ended before its progress showed halfway: viewer B disconnects now"
+  kill -USR1 "$VIEWER_B"
+fi
+log "capture done: $(cat "$WORK/capture.out")"
+log "waiting for the viewers to hold the full model"
 status=0
-wait "$VIEWER_A" || { echo "demo: viewer A failed:" >&2; tail -5 "$WORK/viewer-a.out" "$WORK/viewer-a.log" >&2; status=1; }
-wait "$VIEWER_B" || { echo "demo: viewer B failed:" >&2; tail -5 "$WORK/viewer-b.out" "$WORK/viewer-b.log" >&2; status=1; }
+wait "$VIEWER_A" || { echo "demo: viewer A failed:" >&2; tail -5 "$WORK/viewer-a.log" >&2; status=1; }
+wait "$VIEWER_B" || { echo "demo: viewer B failed:" >&2; tail -5 "$WORK/viewer-b.log" >&2; status=1; }
 [ "$status" = 0 ] || exit 1
 
 # ---- report ----------------------------------------------------------------------------------
 python3 "$ROOT/scripts/demo_report.py" --out "$OUT" \
   --viewer "viewer A=$WORK/viewer-a.csv,$WORK/viewer-a.json" \
   --viewer "viewer B=$WORK/viewer-b.csv,$WORK/viewer-b.json" \
-  --pause "viewer B=$PAUSE_AT,4s" \
   --capture "$CAPTURE_BEGIN,$CAPTURE_END" \
   --reconstruction-metrics "$(metrics_of reconstruction)" \
   --model-server-metrics "$(metrics_of model-server)" \
-  --source "$SOURCE" | tee "$OUT/summary.txt"
+  --capture-summary "$WORK/capture.out" --source "$SOURCE" | tee "$OUT/summary.txt"
 log "done: $(cd "$OUT" && ls viewer-a.glb viewer-b.glb view.png bandwidth.csv bandwidth.png summary.txt | tr '\n' ' ')in $OUT"

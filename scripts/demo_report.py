@@ -10,17 +10,8 @@ import argparse
 import csv
 import json
 import os
-import re
 import sys
 import urllib.request
-
-
-def parse_duration(text):
-    m = re.fullmatch(r"([0-9.]+)(ms|s|m)?", text)
-    if not m:
-        raise ValueError(f"not a duration: {text}")
-    value = float(m.group(1))
-    return value / 1000 if m.group(2) == "ms" else value * 60 if m.group(2) == "m" else value
 
 
 def read_progress(path):
@@ -51,11 +42,11 @@ def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--out", required=True)
     p.add_argument("--viewer", action="append", default=[], help="NAME=PROGRESS_CSV,SUMMARY_JSON")
-    p.add_argument("--pause", action="append", default=[], help="NAME=AT,FOR (a viewer's disconnect)")
     p.add_argument("--capture", help="BEGIN,END unix times of the capture")
     p.add_argument("--reconstruction-metrics", default="")
     p.add_argument("--model-server-metrics", default="")
     p.add_argument("--source", default="")
+    p.add_argument("--capture-summary", default="", help="file with slamcast-capture's summary line")
     p.add_argument("--bin", type=float, default=0.5, help="seconds per bandwidth sample")
     args = p.parse_args()
 
@@ -66,11 +57,6 @@ def main():
         with open(summary_json) as f:
             summary = json.load(f)
         viewers.append((name, read_progress(progress_csv), summary))
-    pauses = {}
-    for spec in args.pause:
-        name, _, times = spec.partition("=")
-        at, length = times.split(",")
-        pauses[name] = (parse_duration(at), parse_duration(length))
     capture_begin, capture_end = (float(t) for t in args.capture.split(",")) if args.capture else (None, None)
     starts = [rows[0]["unix_time"] for _, rows, _ in viewers if rows]
     if capture_begin:
@@ -120,12 +106,20 @@ def main():
         t = [r["time_s"] for r in points]
         top.plot(t, [r["bandwidth_bytes_per_s"] / 1e3 for r in points], label=name)
         bottom.plot(t, [100 * r["completeness"] for r in points], label=name)
-        if name in pauses and rows:
-            at, length = pauses[name]
-            begin = rows[0]["unix_time"] - t0 + at
+        # Disconnected spans after the first welcome (the progress CSV's `connected` column).
+        spans, since, seen = [], None, False
+        for r in rows:
+            if r["connected"]:
+                seen = True
+                if since is not None:
+                    spans.append((since, r["unix_time"]))
+                    since = None
+            elif seen and since is None:
+                since = r["unix_time"]
+        for i, (a, b) in enumerate(spans):
             for ax in (top, bottom):
-                ax.axvspan(begin, begin + length, color="grey", alpha=0.2,
-                           label=f"{name} disconnected" if ax is top else None)
+                ax.axvspan(a - t0, b - t0, color="grey", alpha=0.2,
+                           label=f"{name} disconnected" if ax is top and i == 0 else None)
     if capture_begin:
         for ax in (top, bottom):
             ax.axvline(capture_end - t0, color="black", linestyle="--", linewidth=1,
@@ -156,6 +150,11 @@ def main():
         print(f"  model: {model_blocks:.0f} MC blocks with surface at the model server")
     if capture_begin:
         print(f"  capture: {capture_end - capture_begin:.1f} s")
+    if args.capture_summary and os.path.exists(args.capture_summary):
+        with open(args.capture_summary) as f:
+            line = f.read().strip()
+        if line:
+            print(f"  capture summary: {line}")
     for name, rows, s in viewers:
         done = s.get("seconds_to_complete")
         start = rows[0]["unix_time"] if rows else t0

@@ -3,6 +3,7 @@
 // pose, the capture camera's last pose or an overview with the peers drawn as frusta; or, with
 // --bench RATE,SIZE, runs the paper's fixed-rate benchmark client and prints bandwidth as CSV.
 
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -25,6 +26,10 @@ namespace {
 
 using namespace slamcast;
 using Clock = std::chrono::steady_clock;
+
+// SIGUSR1: disconnect for --pause-for, then resume the session (a scripted network outage).
+volatile std::sig_atomic_t g_pause_requested = 0;
+extern "C" void on_pause_signal(int) { g_pause_requested = 1; }
 
 std::vector<double> parse_numbers(const std::string& text, const std::string& what) {
   std::vector<double> out;
@@ -185,6 +190,7 @@ int run_explore(const Flags& f) {
            "request_blocks,backlog_blocks,complete,unix_time\n";
   }
 
+  std::signal(SIGUSR1, on_pause_signal);
   client::ExploreClient explorer(options);
   const auto begin = Clock::now();
   explorer.start();
@@ -203,6 +209,7 @@ int run_explore(const Flags& f) {
   uint64_t last_bytes = 0;
   auto last_time = begin;
   bool paused = false, pause_done = f.pause_at.count() == 0;
+  auto pause_until = begin;
   auto next_orbit = begin;
   // --publish-pose orbit: circle the model at its bounding radius, looking at its centre, so
   // that other viewers see this one move around the scene.
@@ -219,12 +226,16 @@ int run_explore(const Flags& f) {
   for (;;) {
     const auto now = Clock::now();
     status = explorer.status();
-    if (!pause_done && !paused && now - begin >= f.pause_at) {
+    const bool signalled = g_pause_requested != 0;
+    if (!paused && (signalled || (!pause_done && now - begin >= f.pause_at))) {
+      g_pause_requested = 0;
       std::fprintf(stderr, "[%6.1f s] disconnecting for %.1f s (the session stays resumable)\n", seconds_since(now),
                    f.pause_for.count() / 1e3);
       explorer.pause();
       paused = true;
-    } else if (paused && now - begin >= f.pause_at + f.pause_for) {
+      pause_done = false;
+      pause_until = now + f.pause_for;
+    } else if (paused && now >= pause_until) {
       explorer.resume();
       paused = false;
       pause_done = true;
@@ -379,7 +390,7 @@ int main(int argc, char** argv) {
                  "Own pose shown to other viewers: tx,ty,tz,qx,qy,qz,qw, or orbit (circle the model)");
   cli.add_duration_option("--linger", f.linger, "Stay connected this long after the model is complete");
   cli.add_duration_option("--pause-at", f.pause_at, "Disconnect after this long (0 = never), then resume the session");
-  cli.add_duration_option("--pause-for", f.pause_for, "How long to stay disconnected");
+  cli.add_duration_option("--pause-for", f.pause_for, "How long to stay disconnected (after --pause-at or SIGUSR1)");
   app.add_option("--meshing-threads", f.meshing_threads, "Meshing threads")->capture_default_str();
   app.add_option("--bench", f.bench, "RATE,SIZE: request SIZE blocks RATE times a second, discard them, print CSV");
   cli.add_duration_option("--bench-duration", f.bench_duration, "How long --bench runs");

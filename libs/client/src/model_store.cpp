@@ -209,6 +209,37 @@ std::vector<BlockKey> ModelStore::mesh_blocks() const {
   return out;
 }
 
+void ModelStore::merge_locked(std::span<const BlockKey> keys, mc::Mesh& out) const {
+  // Meshes of blocks not meshed yet are made here; totals first, so that every array grows once.
+  std::vector<mc::Mesh> made;
+  std::vector<const mc::Mesh*> meshes;
+  meshes.reserve(keys.size());
+  size_t vertices = 0, indices = 0;
+  for (BlockKey key : keys) {
+    const Entry& entry = entries_.at(key);
+    if (!entry.meshed) {
+      made.emplace_back();
+      mc::append_mc_block_mesh(key, entry.block, voxel_size_, made.back());
+    }
+    vertices += entry.meshed ? entry.mesh.vertex_count() : made.back().vertex_count();
+    indices += entry.meshed ? entry.mesh.indices.size() : made.back().indices.size();
+  }
+  size_t next_made = 0;
+  for (BlockKey key : keys) {
+    const Entry& entry = entries_.at(key);
+    meshes.push_back(entry.meshed ? &entry.mesh : &made[next_made++]);
+  }
+  out.positions.reserve(out.positions.size() + vertices);
+  out.colours.reserve(out.colours.size() + vertices);
+  out.indices.reserve(out.indices.size() + indices);
+  for (const mc::Mesh* m : meshes) {
+    const auto offset = static_cast<uint32_t>(out.positions.size());
+    out.positions.insert(out.positions.end(), m->positions.begin(), m->positions.end());
+    out.colours.insert(out.colours.end(), m->colours.begin(), m->colours.end());
+    for (uint32_t i : m->indices) out.indices.push_back(i + offset);
+  }
+}
+
 mc::Mesh ModelStore::mesh_block(BlockKey mesh_block) const {
   std::shared_lock lock(mutex_);
   mc::Mesh out;
@@ -216,14 +247,26 @@ mc::Mesh ModelStore::mesh_block(BlockKey mesh_block) const {
   if (m == members_.end()) return out;
   std::vector<BlockKey> keys = m->second;
   std::sort(keys.begin(), keys.end());
-  mc::Mesh scratch;
-  for (BlockKey key : keys) out.append(mesh_of(key, entries_.at(key), scratch));
+  merge_locked(keys, out);
   return out;
 }
 
 mc::Mesh ModelStore::mesh() const {
+  std::shared_lock lock(mutex_);
+  std::vector<BlockKey> groups;
+  groups.reserve(members_.size());
+  for (const auto& [mb, members] : members_) groups.push_back(mb);
+  std::sort(groups.begin(), groups.end());
+  std::vector<BlockKey> keys;
+  keys.reserve(entries_.size());
+  for (BlockKey mb : groups) {
+    const auto& members = members_.at(mb);
+    const size_t first = keys.size();
+    keys.insert(keys.end(), members.begin(), members.end());
+    std::sort(keys.begin() + static_cast<std::ptrdiff_t>(first), keys.end());
+  }
   mc::Mesh out;
-  for (BlockKey mb : mesh_blocks()) out.append(mesh_block(mb));
+  merge_locked(keys, out);
   return out;
 }
 

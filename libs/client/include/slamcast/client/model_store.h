@@ -101,6 +101,8 @@ class ModelStore {
   };
   BlockKey mesh_block_key(BlockKey key) const { return BlockKey(mc::mesh_block_of(key.coord(), side_)); }
   void erase_locked(BlockKey key);
+  // Appends the meshes of `keys` (existing entries) to `out`, in that order.
+  void merge_locked(std::span<const BlockKey> keys, mc::Mesh& out) const;
   // The mesh of an entry, meshed into `scratch` when the stored one is outdated.
   const mc::Mesh& mesh_of(BlockKey key, const Entry& entry, mc::Mesh& scratch) const;
 
