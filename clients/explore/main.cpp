@@ -30,6 +30,9 @@ using Clock = std::chrono::steady_clock;
 // SIGUSR1: disconnect for --pause-for, then resume the session (a scripted network outage).
 volatile std::sig_atomic_t g_pause_requested = 0;
 extern "C" void on_pause_signal(int) { g_pause_requested = 1; }
+// SIGINT / SIGTERM: stop streaming, save --state, leave.
+volatile std::sig_atomic_t g_interrupted = 0;
+extern "C" void on_interrupt(int) { g_interrupted = 1; }
 
 std::vector<double> parse_numbers(const std::string& text, const std::string& what) {
   std::vector<double> out;
@@ -89,6 +92,7 @@ struct Flags {
   std::string tls_server_name;
   std::string name = "slamcast-explore";
   std::string session;
+  std::string state;
   std::string codec;
   std::string strategy = "generation";
   std::chrono::milliseconds timeout{std::chrono::minutes(10)};
@@ -159,6 +163,7 @@ int run_explore(const Flags& f) {
   options.scene = f.scene;
   options.client_name = f.name;
   options.session_id = f.session;
+  options.state_file = f.state;
   if (!f.codec.empty()) {
     options.codec = f.codec == "compact" ? codec::CodecId::kMcCompact : codec::codec_from_name(f.codec);
   }
@@ -191,13 +196,15 @@ int run_explore(const Flags& f) {
   }
 
   std::signal(SIGUSR1, on_pause_signal);
+  std::signal(SIGINT, on_interrupt);
+  std::signal(SIGTERM, on_interrupt);
   client::ExploreClient explorer(options);
   const auto begin = Clock::now();
   explorer.start();
   client::ClientStatus status = explorer.status();
-  if (!f.session.empty() && !status.resumed) {
+  if (status.fresh_starts > 0) {
     std::fprintf(stderr, "session %s is unknown or expired at the server: started a fresh session %s (full model)\n",
-                 f.session.c_str(), status.session_id.c_str());
+                 f.session.empty() ? "of the state file" : f.session.c_str(), status.session_id.c_str());
   }
   std::fprintf(stderr, "connected to %s, scene %s, session %s%s, %llu blocks in the model\n", f.target.c_str(),
                f.scene.c_str(), status.session_id.c_str(), status.resumed ? " (resumed)" : "",
@@ -271,11 +278,17 @@ int run_explore(const Flags& f) {
       complete_after = seconds_since(now);
       break;
     }
-    if (now - begin >= f.timeout) break;
+    if (now - begin >= f.timeout || g_interrupted) break;
     if (auto failure = explorer.failure()) throw *failure;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
   if (csv.is_open()) csv.flush();
+  if (g_interrupted) {
+    if (!f.state.empty()) explorer.save_state(f.state);
+    explorer.stop();
+    std::fprintf(stderr, "interrupted%s\n", f.state.empty() ? "" : "; state saved, resume with the same --state");
+    return 130;
+  }
   // Stay in the scene a while (peers keep seeing this viewer), then export and leave.
   for (const auto linger_end = Clock::now() + f.linger; Clock::now() < linger_end;) {
     if (orbit) publish_orbit(Clock::now());
@@ -316,6 +329,7 @@ int run_explore(const Flags& f) {
     dataset::write_color_png(f.png, client::render(mesh, pose, render_camera, frusta));
   }
   status = explorer.status();
+  if (!f.state.empty()) explorer.save_state(f.state);
   explorer.stop();
   const double total = seconds_since(Clock::now());
   std::fprintf(stderr, "%s: %zu blocks, %llu received in %llu batches, %s, %llu connection(s), session %s\n",
@@ -371,6 +385,8 @@ int main(int argc, char** argv) {
   app.add_option("--tls-server-name", f.tls_server_name, "Name to check the server certificate against");
   app.add_option("--name", f.name, "Client name shown to other viewers")->capture_default_str();
   app.add_option("--session", f.session, "Resume this session id");
+  app.add_option("--state", f.state,
+                 "Viewer state file: resume its session and model when it exists; written at the end and on SIGINT/SIGTERM");
   app.add_option("--codec", f.codec, "MC codec to ask for: compact or mc-zstd (default: the server's)");
   app.add_option("--strategy", f.strategy, "Request strategy: generation, visible or random")->capture_default_str();
   cli.add_duration_option("--timeout", f.timeout, "Give up waiting for the complete model after this long");

@@ -2,7 +2,9 @@
 
 #include <atomic>
 #include <condition_variable>
+#include <cstring>
 #include <deque>
+#include <fstream>
 #include <map>
 #include <mutex>
 #include <set>
@@ -62,6 +64,64 @@ Error fatal_error(const grpc::Status& status, const std::string& scene, const st
     default: break;
   }
   return Error(rpc::to_error_code(status.error_code()), message);
+}
+
+// State files: "SCVS" | u32 version 1 | u32 session id bytes | session id | u64 applied batch |
+// f32 voxel size | u64 batch bytes | an mc-compact block batch of the local model.
+constexpr char kStateMagic[4] = {'S', 'C', 'V', 'S'};
+constexpr uint32_t kStateVersion = 1;
+
+template <class T>
+void put(std::string& out, T value) {
+  out.append(reinterpret_cast<const char*>(&value), sizeof value);
+}
+
+template <class T>
+T take(const std::string& in, size_t& at, const std::string& file) {
+  T value;
+  if (in.size() - at < sizeof value) throw_error(ErrorCode::kInvalidArgument, "state file " + file + " is truncated");
+  std::memcpy(&value, in.data() + at, sizeof value);
+  at += sizeof value;
+  return value;
+}
+
+struct SavedState {
+  std::string session_id;
+  uint64_t applied_batch = 0;
+  float voxel_size = 0;
+  codec::McBatch model;
+};
+
+SavedState read_state(const std::filesystem::path& path) {
+  const std::string file = path.string();
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw_error(ErrorCode::kInvalidArgument, "cannot read state file " + file);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (bytes.size() < 8 || std::memcmp(bytes.data(), kStateMagic, 4) != 0) {
+    throw_error(ErrorCode::kInvalidArgument, "state file " + file + " is not a slamcast viewer state");
+  }
+  size_t at = 4;
+  if (take<uint32_t>(bytes, at, file) != kStateVersion) {
+    throw_error(ErrorCode::kInvalidArgument, "state file " + file + " has an unknown version");
+  }
+  SavedState state;
+  const auto id_bytes = take<uint32_t>(bytes, at, file);
+  if (id_bytes > 64 || bytes.size() - at < id_bytes) throw_error(ErrorCode::kInvalidArgument, "state file " + file + " is corrupt");
+  state.session_id = bytes.substr(at, id_bytes);
+  at += id_bytes;
+  state.applied_batch = take<uint64_t>(bytes, at, file);
+  state.voxel_size = take<float>(bytes, at, file);
+  const auto batch_bytes = take<uint64_t>(bytes, at, file);
+  if (!(state.voxel_size > 0) || batch_bytes != bytes.size() - at) {
+    throw_error(ErrorCode::kInvalidArgument, "state file " + file + " is corrupt");
+  }
+  try {
+    const std::span<const uint8_t> batch(reinterpret_cast<const uint8_t*>(bytes.data()) + at, batch_bytes);
+    state.model = codec::decode_mc_batch(batch, codec::DecodeLimits{1u << 24});
+  } catch (const Error& e) {
+    throw_error(ErrorCode::kInvalidArgument, "state file " + file + ": " + e.what());
+  }
+  return state;
 }
 
 template <class T>
@@ -338,6 +398,7 @@ struct ExploreClient::Impl {
                     "batch block_count disagrees with its payload");
           }
           const auto& removed = item.batch.removed_keys();
+          std::lock_guard apply_lock(apply_mutex);  // model and acknowledgement change together
           store.apply(decoded.keys, decoded.blocks, std::span<const uint64_t>(removed.data(), removed.size()));
           if (item.batch.batch_sequence() != 0) applied_batch_atomic.store(item.batch.batch_sequence());
         } catch (const std::exception& e) {
@@ -598,6 +659,7 @@ struct ExploreClient::Impl {
   std::atomic<uint64_t> mesh_epoch{0};
   std::atomic<bool> stopping_threads{false};
 
+  mutable std::mutex apply_mutex;
   std::mutex calls_mutex;
   std::condition_variable calls_cv;
   size_t live_calls = 0;
@@ -617,6 +679,15 @@ void ExploreClient::start() {
     std::lock_guard lock(m.mutex);
     require(!m.started, ErrorCode::kFailedPrecondition, "explore client: already started");
     m.started = true;
+  }
+  if (!m.options.state_file.empty() && std::filesystem::exists(m.options.state_file)) {
+    SavedState state = read_state(m.options.state_file);
+    require(m.options.session_id.empty() || m.options.session_id == state.session_id, ErrorCode::kInvalidArgument,
+            "the state file belongs to another session than ExploreOptions::session_id");
+    m.session_id = state.session_id;
+    m.applied_batch_atomic.store(state.applied_batch);
+    m.store.reset(state.voxel_size);
+    m.store.apply(state.model.keys, state.model.blocks, {});
   }
   m.channel = rpc::make_channel(m.options.channel);
   m.stub = v1::Explore::NewStub(m.channel);
@@ -710,6 +781,54 @@ std::optional<Error> ExploreClient::failure() const {
 }
 
 uint64_t ExploreClient::applied_batch() const { return impl_->applied_batch_atomic.load(); }
+
+void ExploreClient::save_state(const std::filesystem::path& file) const {
+  const Impl& m = *impl_;
+  std::string session;
+  {
+    std::lock_guard lock(m.mutex);
+    session = m.session_id;
+  }
+  require(!session.empty(), ErrorCode::kFailedPrecondition, "save_state: no session yet (start() first)");
+  std::map<uint64_t, McBlock> blocks;
+  uint64_t applied = 0;
+  float voxel_size = 0;
+  {
+    std::lock_guard lock(m.apply_mutex);
+    blocks = m.store.blocks();
+    applied = m.applied_batch_atomic.load();
+    voxel_size = m.store.voxel_size();
+  }
+  std::vector<BlockKey> keys;
+  std::vector<McBlock> values;
+  keys.reserve(blocks.size());
+  values.reserve(blocks.size());
+  for (const auto& [k, b] : blocks) {
+    keys.emplace_back(k);
+    values.push_back(b);
+  }
+  const std::vector<uint8_t> batch = codec::encode_mc_batch(codec::CodecId::kMcCompact, keys, values);
+  std::string out(kStateMagic, 4);
+  put(out, kStateVersion);
+  put(out, static_cast<uint32_t>(session.size()));
+  out += session;
+  put(out, applied);
+  put(out, voxel_size);
+  put(out, static_cast<uint64_t>(batch.size()));
+  out.append(reinterpret_cast<const char*>(batch.data()), batch.size());
+  // Write then rename: a crash leaves the old state or the new one, never half of one.
+  std::filesystem::path temporary = file;
+  temporary += ".tmp";
+  {
+    std::ofstream f(temporary, std::ios::binary | std::ios::trunc);
+    f.write(out.data(), static_cast<std::streamsize>(out.size()));
+    f.flush();
+    if (!f) throw_error(ErrorCode::kUnavailable, "cannot write state file " + temporary.string());
+  }
+  std::error_code error;
+  std::filesystem::rename(temporary, file, error);
+  if (error) throw_error(ErrorCode::kUnavailable, "cannot write state file " + file.string() + ": " + error.message());
+}
 
 ModelStore& ExploreClient::model() { return impl_->store; }
 const ModelStore& ExploreClient::model() const { return impl_->store; }

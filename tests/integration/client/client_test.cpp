@@ -7,8 +7,12 @@
 #include <cstdlib>
 #include <random>
 
+#include <filesystem>
+#include <fstream>
+
 #include "fixture.h"
 #include "tcp_proxy.h"
+#include "test_support.h"
 
 namespace slamcast::test {
 namespace {
@@ -119,6 +123,55 @@ TEST_F(ClientTest, UnknownSessionStartsFreshAndUnknownSceneIsAClearError) {
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::kNotFound);
     EXPECT_NE(std::string(e.what()).find("nowhere"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(ClientTest, SavedStateResumesInAnotherProcess) {
+  const auto model = make_model(10, true);
+  const auto batches = record_batches(model, 50);
+  auto source = ingest(channel_, "office", batches);
+  TempDir dir;
+  const std::string state = dir.path() + "/viewer.state";
+  std::string session;
+  {
+    auto options = small_steps(direct(), "office");
+    options.rate.max_blocks = 16;
+    options.rate.max_rate_hz = 20;
+    client::ExploreClient first(options);
+    first.start();
+    session = first.status().session_id;
+    ASSERT_TRUE(first.wait_until([](const client::ClientStatus& s) { return s.local_blocks > 100; }, std::chrono::seconds(20)));
+    first.save_state(state);  // while batches still arrive
+  }
+  end_capture(*source, batches.size() + 1);
+
+  auto options = small_steps(direct(), "office");
+  options.state_file = state;
+  client::ExploreClient second(options);
+  second.start();
+  EXPECT_TRUE(second.status().resumed);
+  EXPECT_EQ(second.status().session_id, session);
+  EXPECT_EQ(second.status().fresh_starts, 0u);
+  EXPECT_GT(second.model().block_count(), 100u);  // the saved model, before any batch
+  ASSERT_TRUE(second.wait_complete(std::chrono::seconds(20)));
+  const McMap server_model = export_mc(channel_, "office");
+  EXPECT_EQ(difference(server_model, second.model().blocks()), "");
+  EXPECT_LT(second.status().blocks_received, server_model.size());  // only what was missing
+
+  // A state file of another session, and a damaged one, are refused before connecting.
+  auto other = small_steps(direct(), "office");
+  other.state_file = state;
+  other.session_id = "someone-else";
+  EXPECT_THROW(client::ExploreClient(other).start(), Error);
+  const std::string damaged = dir.write("damaged.state", "SCVS\x01\x00\x00\x00garbage");
+  auto broken = small_steps(direct(), "office");
+  broken.state_file = damaged;
+  try {
+    client::ExploreClient(broken).start();
+    FAIL() << "a damaged state file must be refused";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+    EXPECT_NE(std::string(e.what()).find("damaged.state"), std::string::npos) << e.what();
   }
 }
 

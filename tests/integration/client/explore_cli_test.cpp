@@ -117,6 +117,22 @@ TEST_F(ExploreCliTest, OverviewPictureAndUnknownSession) {
   EXPECT_GT(drawn, 160u * 120u / 10);
 }
 
+TEST_F(ExploreCliTest, StateFileResumesTheSessionInTheNextRun) {
+  const std::string state = dir_.path() + "/viewer.state", json = dir_.path() + "/again.json";
+  auto result = explore({"--scene", "lab", "--token", token("lab", rpc::Role::kExplore), "--state", state});
+  ASSERT_EQ(result.exit_code, 0) << result.out;
+  ASSERT_TRUE(std::filesystem::exists(state));
+  result = explore({"--scene", "lab", "--token", token("lab", rpc::Role::kExplore), "--state", state, "--summary-json",
+                    json});
+  ASSERT_EQ(result.exit_code, 0) << result.out;
+  EXPECT_NE(result.out.find("(resumed)"), std::string::npos) << result.out;
+  std::ifstream in(json);
+  std::stringstream s;
+  s << in.rdbuf();
+  EXPECT_NE(s.str().find("\"blocks_received\": 0,"), std::string::npos) << s.str();  // nothing new to send
+  EXPECT_EQ(s.str().find("\"local_blocks\": 0,"), std::string::npos) << s.str();     // the model came from the file
+}
+
 TEST_F(ExploreCliTest, BadInputGivesClearErrors) {
   auto result = explore({"--scene", "lab", "--token", "sc1.garbage"});
   EXPECT_EQ(result.exit_code, 1) << result.out;

@@ -24,10 +24,12 @@
 // (the session is in use by another client). The same codes end the client later (failure(),
 // wait_complete() rethrows); anything else (broken connection, server restart, gateway drain)
 // is retried. A session id the server no longer knows starts a fresh session: the local model
-// is dropped and status().resumed is false.
+// is dropped and status().resumed is false. A state file that does not parse is
+// kInvalidArgument (from start()).
 
 #include <chrono>
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <future>
 #include <memory>
@@ -55,6 +57,9 @@ struct ExploreOptions {
   std::string session_id;
   // Resuming: the last batch the local model holds (0 = none); see ExploreClient::applied_batch().
   uint64_t acknowledged_batch = 0;
+  // A file written by ExploreClient::save_state(): when it exists, start() resumes its session
+  // with its local model (session_id must then be empty or the same).
+  std::filesystem::path state_file;
   // The MC codec to ask for; nullopt: the server's default.
   std::optional<codec::CodecId> codec;
   Strategy strategy = Strategy::kGenerationOrder;
@@ -149,6 +154,10 @@ class ExploreClient {
   std::optional<Error> failure() const;
   // The last batch applied to model(): with session_id, what a later run resumes from.
   uint64_t applied_batch() const;
+  // Writes session id, last applied batch and the local model (mc-compact) to `file`
+  // atomically, for a later process to resume with ExploreOptions::state_file.
+  // Error(kUnavailable) when the file cannot be written.
+  void save_state(const std::filesystem::path& file) const;
 
   ModelStore& model();
   const ModelStore& model() const;
