@@ -72,8 +72,12 @@ fi
 for t in "${TARGETS[@]}"; do
   [ -x "$BIN/$t" ] || { echo "demo: $BIN/$t is missing (build failed?)" >&2; exit 1; }
 done
-DEVICE=cpu
-[ "$has_gpu" = 1 ] && DEVICE=auto
+# Fusion on the GPU when there is one and this build has CUDA (the service's --device auto).
+gpu_fusion=0
+if [ "$has_gpu" = 1 ] && grep -Eq '^CMAKE_CUDA_COMPILER:[A-Z]+=.+' "$ROOT/build/$PRESET/CMakeCache.txt" 2>/dev/null; then
+  gpu_fusion=1
+fi
+DEVICE=auto
 
 # ---- processes ---------------------------------------------------------------------------------
 WORK="$(mktemp -d "${TMPDIR:-/tmp}/slamcast-demo.XXXXXX")"
@@ -134,14 +138,14 @@ RECONSTRUCTION="$(address_of reconstruction)"
 start gateway "$BIN/slamcast-gateway" --listen 127.0.0.1:0 --metrics-listen 127.0.0.1:0 \
   --model-server "$MODEL_SERVER" --reconstruction "$RECONSTRUCTION" --token-secret-file "$WORK/secret"
 GATEWAY="$(address_of gateway)"
-log "model server $MODEL_SERVER, reconstruction $RECONSTRUCTION (device $DEVICE), gateway $GATEWAY"
+log "model server $MODEL_SERVER, reconstruction $RECONSTRUCTION ($([ "$gpu_fusion" = 1 ] && echo GPU || echo CPU) fusion), gateway $GATEWAY"
 "$BIN/slamcast-token" --secret-file "$WORK/secret" --scene "$SCENE" --role capture --ttl 1h >"$WORK/capture.token"
 "$BIN/slamcast-token" --secret-file "$WORK/secret" --scene "$SCENE" --role explore --ttl 1h >"$WORK/explore.token"
 
 # ---- capture and viewers -----------------------------------------------------------------------
 # Real time (30 fps) with a GPU; on the CPU as fast as fusion goes, so no frame is dropped.
 RATE="${SLAMCAST_DEMO_RATE:-}"
-[ -z "$RATE" ] && { [ "$has_gpu" = 1 ] && RATE=30 || RATE=0; }
+[ -z "$RATE" ] && { [ "$gpu_fusion" = 1 ] && RATE=30 || RATE=0; }
 CAPTURE_ARGS=(--target "$GATEWAY" --token-file "$WORK/capture.token" --scene "$SCENE" --rate "$RATE"
   --device-name "demo camera" --answer-textures)
 if [ -n "$DATASET" ]; then
@@ -198,7 +202,10 @@ wait "$VIEWER_B" || { echo "demo: viewer B failed:" >&2; tail -5 "$WORK/viewer-b
 [ "$status" = 0 ] || exit 1
 
 # ---- report ----------------------------------------------------------------------------------
-python3 "$ROOT/scripts/demo_report.py" --out "$OUT" \
+# Debian's python3 (install-deps puts python3-matplotlib there), not one of a version manager.
+PYTHON=python3
+[ -x /usr/bin/python3 ] && PYTHON=/usr/bin/python3
+"$PYTHON" "$ROOT/scripts/demo_report.py" --out "$OUT" \
   --viewer "viewer A=$WORK/viewer-a.csv,$WORK/viewer-a.json" \
   --viewer "viewer B=$WORK/viewer-b.csv,$WORK/viewer-b.json" \
   --capture "$CAPTURE_BEGIN,$CAPTURE_END" \
