@@ -5,8 +5,11 @@
 //   pipeline   decode mc-compact batches + apply + mesh, all on one thread: the whole local
 //              cost of a received block when the client has a single core
 //   merge      ModelStore::mesh(): the whole model as one mesh (export, rendering)
+//   stream     an ExploreClient pulls the whole model from a model server in this process on
+//              loopback (wall time; server, gRPC and client share the machine's cores), with
+//              the adaptive request size and rate starting small
 //
-//   client_bench [--source synthetic|7scenes[:DIR]|batches:FILE] [--cache DIR] [--batch N]
+//   client_bench [--source synthetic|7scenes[:DIR]|batches:FILE] [--cache DIR] [--batch N] [--no-stream]
 
 #include <algorithm>
 #include <cstdio>
@@ -19,6 +22,11 @@
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/core/error.h"
 #include "slamcast/mc/convert.h"
+#include "slamcast/model_server/server.h"
+#include "slamcast/client/explore_client.h"
+#include "slamcast/v1/ingest.grpc.pb.h"
+
+#include <grpcpp/create_channel.h>
 
 using namespace slamcast;
 
@@ -44,6 +52,46 @@ double best_of_five(Setup&& setup, F&& fn) {
   return best;
 }
 
+// Feeds the TSDF model into the model server's Ingest service and waits until it is durable.
+void ingest_model(const std::string& target, const bench::BlockModel& model, const std::vector<BlockKey>& keys) {
+  auto channel = grpc::CreateChannel(target, grpc::InsecureChannelCredentials());
+  auto stub = v1::Ingest::NewStub(channel);
+  grpc::ClientContext context;
+  auto stream = stub->Stream(&context);
+  v1::IngestRequest hello;
+  hello.mutable_hello()->set_scene_id("bench");
+  hello.mutable_hello()->set_source_id("client-bench");
+  hello.mutable_hello()->set_voxel_size(model.voxel_size);
+  hello.mutable_hello()->set_truncation_distance(4 * model.voxel_size);
+  stream->Write(hello);
+  v1::IngestResponse response;
+  if (!stream->Read(&response) || !response.has_welcome()) throw Error(ErrorCode::kUnavailable, "no ingest welcome");
+  uint64_t sequence = 0;
+  for (size_t i = 0; i < keys.size(); i += 1024) {
+    std::vector<BlockKey> part(keys.begin() + i, keys.begin() + std::min(keys.size(), i + 1024));
+    std::vector<TsdfBlock> blocks;
+    for (BlockKey k : part) blocks.push_back(model.tsdf.at(k));
+    const auto batch = codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, part, blocks);
+    v1::IngestRequest request;
+    request.mutable_blocks()->set_sequence(++sequence);
+    request.mutable_blocks()->mutable_batch()->set_codec(v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD);
+    request.mutable_blocks()->mutable_batch()->set_payload(batch.data(), batch.size());
+    request.mutable_blocks()->mutable_batch()->set_block_count(static_cast<uint32_t>(part.size()));
+    stream->Write(request);
+  }
+  v1::IngestRequest end;
+  end.mutable_end()->set_sequence(++sequence);
+  stream->Write(end);
+  while (stream->Read(&response)) {
+    if (response.has_ack() && response.ack().durable_sequence() >= sequence) break;
+  }
+  stream->WritesDone();
+  while (stream->Read(&response)) {
+  }
+  const auto status = stream->Finish();
+  if (!status.ok()) throw Error(ErrorCode::kUnavailable, "ingest: " + status.error_message());
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -52,6 +100,7 @@ int main(int argc, char** argv) {
     bench::SourceOptions opt;
     opt.cache_dir = std::filesystem::path(SLAMCAST_BINARY_DIR) / "bench-cache";
     size_t batch_blocks = 512;
+    bool stream = true;
     for (int i = 1; i < argc; ++i) {
       const std::string a = argv[i];
       auto next = [&]() -> std::string {
@@ -61,6 +110,7 @@ int main(int argc, char** argv) {
       if (a == "--source") source = next();
       else if (a == "--cache") opt.cache_dir = next();
       else if (a == "--batch") batch_blocks = std::stoul(next());
+      else if (a == "--no-stream") stream = false;
       else throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
     }
     const bench::BlockModel model = bench::load_block_model(source, opt);
@@ -134,6 +184,42 @@ int main(int argc, char** argv) {
                 pipeline_s / n * 1e6);
     std::printf("| merge the whole model into one mesh | %.0fk | %.2f | %.1f ms |\n", n / merge_s / 1e3,
                 merge_s / n * 1e6, merge_s * 1e3);
+    if (!stream) return 0;
+
+    model_server::ServerConfig config;
+    config.flags.server.listen = "127.0.0.1:0";
+    config.flags.server.announce = false;
+    config.flags.metrics_listen = "";
+    config.snapshot_interval = std::chrono::milliseconds(0);
+    model_server::ModelServer server(config);
+    server.start();
+    const std::string target = "127.0.0.1:" + std::to_string(server.port());
+    ingest_model(target, model, keys);
+    for (size_t threads : {size_t{1}, size_t{2}}) {
+      client::ExploreOptions options;
+      options.channel.target = target;
+      options.scene = "bench";
+      options.meshing_threads = threads;
+      client::ExploreClient explorer(options);
+      const auto t0 = std::chrono::steady_clock::now();
+      explorer.start();
+      uint32_t largest = 0;
+      double fastest = 0;
+      explorer.wait_until(
+          [&](const client::ClientStatus& st) {
+            largest = std::max(largest, st.request_blocks);
+            fastest = std::max(fastest, st.request_rate_hz);
+            return st.complete;
+          },
+          std::chrono::minutes(5));
+      const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const client::ClientStatus st = explorer.status();
+      std::printf("| stream the model from a local model server, %zu meshing thread(s) | %.0fk (wall) | %.2f | "
+                  "%.2f s, %.1f MB, %.1f B/block on the wire, requests grew to %u blocks at %.0f Hz |\n",
+                  threads, st.local_blocks / seconds / 1e3, seconds / st.local_blocks * 1e6, seconds,
+                  st.bytes_received / 1e6, static_cast<double>(st.bytes_received) / st.local_blocks, largest, fastest);
+      if (st.local_blocks != n) throw Error(ErrorCode::kInternal, "streamed model differs in size");
+    }
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "client_bench: %s\n", e.what());
