@@ -451,7 +451,9 @@ struct ExploreClient::Impl {
 
   // ---- the request loop ----
 
-  void open_call_locked() {
+  // Makes the next call with its hello queued; the caller starts it outside the lock (a
+  // reaction could run inline and take the lock).
+  std::shared_ptr<Call> open_call_locked() {
     ++call_generation;
     call = std::make_shared<Call>(this, call_generation);
     call_done = false;
@@ -465,8 +467,12 @@ struct ExploreClient::Impl {
     if (options.codec) h->set_preferred_codec(static_cast<v1::BlockCodec>(*options.codec));
     h->set_acknowledged_batch(session_id.empty() ? 0 : applied_batch_atomic.load());
     call->send(std::move(hello));
+    return call;
+  }
+
+  void start_call(const std::shared_ptr<Call>& next) {
     auto* stub_ptr = stub.get();
-    call->start([stub_ptr](grpc::ClientContext* ctx, grpc::ClientBidiReactor<v1::ExploreRequest, v1::ExploreResponse>* r) {
+    next->start([stub_ptr](grpc::ClientContext* ctx, grpc::ClientBidiReactor<v1::ExploreRequest, v1::ExploreResponse>* r) {
       stub_ptr->async()->Stream(ctx, r);
     });
   }
@@ -507,7 +513,10 @@ struct ExploreClient::Impl {
         wait_decoded();
         lock.lock();
         if (stopping) break;
-        open_call_locked();
+        auto next = open_call_locked();
+        lock.unlock();
+        start_call(next);
+        lock.lock();
         continue;
       }
       if (call_done) {
