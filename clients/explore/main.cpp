@@ -107,6 +107,7 @@ struct Flags {
   std::string size = "960x720";
   float fov = 60;
   std::string publish_pose;
+  std::string measure;
   std::chrono::milliseconds pause_at{0};
   std::chrono::milliseconds pause_for{std::chrono::seconds(3)};
   std::chrono::milliseconds linger{0};
@@ -183,6 +184,11 @@ int run_explore(const Flags& f) {
   const Intrinsics render_camera = client::intrinsics_for(width, height, f.fov);
   std::optional<Pose> fixed_view;
   if (f.view != "overview" && f.view != "capture") fixed_view = parse_pose(f.view);
+  std::vector<double> measure_pixels;
+  if (!f.measure.empty()) {
+    measure_pixels = parse_numbers(f.measure, "--measure");
+    require(measure_pixels.size() == 4, ErrorCode::kInvalidArgument, "--measure: U1,V1,U2,V2 (pixels of the --view picture)");
+  }
   std::optional<Pose> published;
   const bool orbit = f.publish_pose == "orbit";
   if (!f.publish_pose.empty() && !orbit) published = parse_pose(f.publish_pose);
@@ -301,28 +307,41 @@ int run_explore(const Flags& f) {
 
   const client::ModelStore& model = explorer.model();
   const mc::Mesh mesh = model.mesh();
+  // The render camera: a given pose, the capture camera's last pose, or an overview.
+  const auto capture = explorer.last_capture_camera();
+  const auto view_pose = [&]() -> Pose {
+    if (fixed_view) return *fixed_view;
+    if (f.view == "capture") {
+      require(capture.has_value(), ErrorCode::kFailedPrecondition,
+              "--view capture: no capture camera was seen (use --view overview or a pose)");
+      return capture->pose;
+    }
+    const auto bounds = model.bounds();
+    require(bounds.has_value(), ErrorCode::kFailedPrecondition, "the model is empty: no overview to look from");
+    return client::overview_pose(*bounds, render_camera);
+  };
+  if (!measure_pixels.empty()) {
+    const Pose pose = view_pose();
+    const auto m = client::measure(
+        model, client::pixel_ray(pose, render_camera, static_cast<float>(measure_pixels[0]), static_cast<float>(measure_pixels[1])),
+        client::pixel_ray(pose, render_camera, static_cast<float>(measure_pixels[2]), static_cast<float>(measure_pixels[3])));
+    if (m) {
+      std::printf("distance %.4f m between (%.4f, %.4f, %.4f) and (%.4f, %.4f, %.4f)\n", m->distance, m->a.position.x,
+                  m->a.position.y, m->a.position.z, m->b.position.x, m->b.position.y, m->b.position.z);
+    } else {
+      std::printf("distance: a picked pixel shows no surface\n");
+    }
+  }
   if (!f.ply.empty()) mc::write_ply(f.ply, mesh);
   if (!f.glb.empty()) mc::write_glb(f.glb, mesh);
   if (!f.png.empty()) {
     std::vector<client::FrustumMarker> frusta;
-    const auto capture = explorer.last_capture_camera();
     for (const client::Peer& peer : explorer.peers()) {
       if (peer.kind == client::Peer::Kind::kViewer && peer.intrinsics) {
         frusta.push_back({peer.pose, *peer.intrinsics, 0.3f, Rgb8{250, 200, 40}});
       }
     }
-    Pose pose;
-    if (fixed_view) {
-      pose = *fixed_view;
-    } else if (f.view == "capture") {
-      require(capture.has_value(), ErrorCode::kFailedPrecondition,
-              "--view capture: no capture camera was seen (use --view overview or a pose)");
-      pose = capture->pose;
-    } else {
-      const auto bounds = model.bounds();
-      require(bounds.has_value(), ErrorCode::kFailedPrecondition, "--png: the model is empty, nothing to render");
-      pose = client::overview_pose(*bounds, render_camera);
-    }
+    const Pose pose = view_pose();
     if (capture && capture->intrinsics && f.view != "capture") {
       frusta.push_back({capture->pose, *capture->intrinsics, 0.3f, Rgb8{230, 40, 40}});
     }
@@ -402,6 +421,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--size", f.size, "Render size WIDTHxHEIGHT")->capture_default_str();
   app.add_option("--fov", f.fov, "Render horizontal field of view, degrees")->capture_default_str();
+  app.add_option("--measure", f.measure,
+                 "U1,V1,U2,V2: print the distance between the surface points seen at two pixels of the --view picture");
   app.add_option("--publish-pose", f.publish_pose,
                  "Own pose shown to other viewers: tx,ty,tz,qx,qy,qz,qw, or orbit (circle the model)");
   cli.add_duration_option("--linger", f.linger, "Stay connected this long after the model is complete");

@@ -117,6 +117,20 @@ TEST_F(ExploreCliTest, OverviewPictureAndUnknownSession) {
   EXPECT_GT(drawn, 160u * 120u / 10);
 }
 
+TEST_F(ExploreCliTest, MeasuresBetweenTwoPickedPixels) {
+  // From 1.5 m in front, the floor (z = 0.2, MC vertices half a voxel off) fills the middle of a
+  // 320x240, 60 degree picture: 100 pixels apart at depth d are 100 d / f metres apart.
+  const auto result = explore({"--scene", "lab", "--token", token("lab", rpc::Role::kExplore), "--view",
+                               "0.5,0.5,-1.5,0,0,0,1", "--size", "320x240", "--fov", "60", "--measure",
+                               "109.5,119.5,209.5,119.5", "--log-level", "error"});
+  ASSERT_EQ(result.exit_code, 0) << result.out;
+  const auto at = result.out.find("distance ");
+  ASSERT_NE(at, std::string::npos) << result.out;
+  const double distance = std::stod(result.out.substr(at + 9));
+  const double f = client::intrinsics_for(320, 240, 60).fx;
+  EXPECT_NEAR(distance, 100 * (0.2 - 0.005 + 1.5) / f, 0.01) << result.out;
+}
+
 TEST_F(ExploreCliTest, StateFileResumesTheSessionInTheNextRun) {
   const std::string state = dir_.path() + "/viewer.state", json = dir_.path() + "/again.json";
   auto result = explore({"--scene", "lab", "--token", token("lab", rpc::Role::kExplore), "--state", state});
