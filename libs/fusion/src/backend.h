@@ -43,7 +43,7 @@ struct HostBlockRef {
 struct IcpStep {
   Pose estimate;
   float max_distance = 0.1f;
-  float min_normal_dot = 0.25f;
+  float min_normal_dot = 0.87f;
 };
 
 class Backend {
@@ -55,7 +55,8 @@ class Backend {
   virtual uint32_t slot_high_water() const = 0;
 
   // Depth (metres, range-filtered, 0 = invalid) and colour (or nullptr) of the
-  // frame; builds the depth pyramid.
+  // frame. The buffers stay valid until the next upload (colour: until
+  // process() returns); a backend may read them in place.
   virtual void upload_frame(const float* depth, const Rgb8* color, const Intrinsics& intrinsics) = 0;
 
   // Tracking: raycasts the model at `pose` into the reference maps, bounded by

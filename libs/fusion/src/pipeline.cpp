@@ -133,7 +133,8 @@ class FusionPipeline::Impl {
         stream_set_(table_options(options, 1024)),
         backend_(make_backend(options, map_)),
         prefetch_(options.prefetch_threshold, options.prefetch_interval, options.ema_tau),
-        last_pose_(options.initial_pose) {
+        last_pose_(options.initial_pose),
+        previous_pose_(options.initial_pose) {
     // Lowest slots first (they are popped from the back), so the used slots
     // stay below a compact high-water mark.
     free_slots_.resize(options.pool_blocks);
@@ -165,6 +166,7 @@ class FusionPipeline::Impl {
     ++stats_frames_;
     if (result.tracking == TrackingState::kLost) {
       ++stats_lost_;
+      previous_pose_ = last_pose_;  // no motion known any more
       result.pose = last_pose_;
       finish_frame(frame.timestamp, result, total);
       return result;
@@ -189,6 +191,7 @@ class FusionPipeline::Impl {
       ++frame_counter_;
     }
     if (result.integrated) {
+      previous_pose_ = have_model_ && !reference_reset_ ? last_pose_ : pose;
       last_pose_ = pose;
       have_model_ = true;
       reference_reset_ = false;
@@ -361,7 +364,8 @@ class FusionPipeline::Impl {
       return TrackingState::kLost;
     }
     const float min_normal_dot = std::cos(t.max_normal_angle_deg * static_cast<float>(M_PI) / 180.0f);
-    Pose estimate = last_pose_;
+    // Constant velocity: start where the last motion would take the camera.
+    Pose estimate = last_pose_ * (previous_pose_.inverse() * last_pose_);
     double sums[detail::kIcpSums];
     bool solved = true;
     for (int level = detail::kPyramidLevels - 1; level >= 0 && solved; --level) {
@@ -505,6 +509,7 @@ class FusionPipeline::Impl {
 
   std::vector<float> depth_;
   Pose last_pose_;
+  Pose previous_pose_;  // the integrated pose before last_pose_
   bool have_model_ = false;
   bool reference_reset_ = false;
   int64_t frame_number_ = 0;

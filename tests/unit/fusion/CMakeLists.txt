@@ -1,7 +1,5 @@
-# fusion_tests: the CPU pipeline (label unit). fusion_concurrency_tests: process()
-# against concurrent extraction (label tsan too: CI runs it under ThreadSanitizer).
-# fusion_slow_tests: tracking on 7scenes-300 at 5 mm (label slow). fusion_gpu_tests:
-# the CUDA backend against the CPU oracle (label gpu).
+# fusion_tests: the CPU pipeline (label unit). fusion_slow_tests: the long tracking
+# runs, the whole noisy synthetic loop and 7scenes-300 at 10 and 5 mm (label slow).
 set(fusion_test_deps slamcast::fusion slamcast::dataset_core)
 set(fusion_test_defs "")
 if(SLAMCAST_HAVE_OPENCV)
@@ -15,3 +13,10 @@ slamcast_test(fusion_tests
   LABELS unit)
 target_include_directories(fusion_tests PRIVATE ${PROJECT_SOURCE_DIR}/libs/fusion/src)
 target_compile_definitions(fusion_tests PRIVATE ${fusion_test_defs})
+
+slamcast_test(fusion_slow_tests
+  SOURCES slow_tracking_test.cpp
+  DEPS ${fusion_test_deps}
+  LABELS slow
+  TIMEOUT 3600)
+target_compile_definitions(fusion_slow_tests PRIVATE ${fusion_test_defs})

@@ -13,7 +13,7 @@ class SurfaceAccuracy : public ::testing::TestWithParam<float> {};
 
 TEST_P(SurfaceAccuracy, SurfaceLiesWithinHalfAVoxelOfTheTruth) {
   const float voxel = GetParam();
-  const size_t frames = small_scale() ? 6 : 40;
+  const size_t frames = small_scale() ? 6 : 15;
   const dataset::SyntheticSequence seq(test::synthetic_options(frames * 3, small_scale() ? test::qvga() : test::vga()));
   FusionPipeline pipeline(test::cpu_options(voxel));
   dataset::Frame frame;

@@ -88,6 +88,8 @@ struct RayHit {
 };
 
 inline constexpr int kMaxRaySteps = 4096;
+inline constexpr int kRaycastRefinements = 4;
+inline constexpr int kBracketSteps = 2;
 
 // Casts origin + z * dir for z in [z_begin, z_end]; dir is the world-space ray of
 // a pixel scaled so that z is the camera depth, ray_length = |dir|.
@@ -122,24 +124,48 @@ SLAMCAST_HD inline RayHit cast_ray(const ModelView& m, const Vec3f& origin, cons
         z += voxel_step;
         continue;
       }
-      // Crossing between prev_z and z: interpolate the trilinear TSDF where it
-      // is defined, else the nearest-voxel values.
+      // Crossing between prev_z and z by the nearest voxels; the trilinear TSDF
+      // brackets it exactly: a sample can sit in a voxel whose centre is in
+      // front of the surface while the point itself is behind it, so the ends
+      // move out by voxel steps until their trilinear values have the signs.
       float za = prev_z, zb = z, fa = prev_f, fb = v.tsdf;
-      float ta, tb;
-      if (trilinear_tsdf(m, origin + dir * za, cache, &ta) && trilinear_tsdf(m, origin + dir * zb, cache, &tb) &&
-          ta > 0.0f && tb < 0.0f) {
+      float ta = 0.0f, tb = 0.0f;
+      bool bracketed = trilinear_tsdf(m, origin + dir * za, cache, &ta) && trilinear_tsdf(m, origin + dir * zb, cache, &tb);
+      for (int back = 0; bracketed && !(ta > 0.0f) && back < kBracketSteps; ++back) {
+        za -= voxel_step;
+        bracketed = trilinear_tsdf(m, origin + dir * za, cache, &ta);
+      }
+      for (int ahead = 0; bracketed && !(tb < 0.0f) && ahead < kBracketSteps; ++ahead) {
+        zb += voxel_step;
+        bracketed = trilinear_tsdf(m, origin + dir * zb, cache, &tb);
+      }
+      if (bracketed && ta > 0.0f && tb < 0.0f) {
         fa = ta;
         fb = tb;
+      } else {
+        za = prev_z;
+        zb = z;
       }
+      // Regula falsi on the trilinear TSDF (Illinois variant: a side kept twice
+      // has its value halved), so the hit does not depend on where the march
+      // happened to step.
       float zh = za + (zb - za) * fa / (fa - fb);
-      float fm;
-      if (trilinear_tsdf(m, origin + dir * zh, cache, &fm)) {
-        if (fm > 0.0f && fm < fa) {
+      int kept = 0;
+      for (int refine = 0; refine < kRaycastRefinements; ++refine) {
+        float fm;
+        if (!trilinear_tsdf(m, origin + dir * zh, cache, &fm)) break;
+        if (fm > 0.0f) {
           za = zh;
           fa = fm;
-        } else if (fm < 0.0f && fm > fb) {
+          if (kept == -1) fb *= 0.5f;
+          kept = -1;
+        } else if (fm < 0.0f) {
           zb = zh;
           fb = fm;
+          if (kept == 1) fa *= 0.5f;
+          kept = 1;
+        } else {
+          break;
         }
         zh = za + (zb - za) * fa / (fa - fb);
       }

@@ -203,9 +203,10 @@ class CpuBackend final : public Backend {
   }
 
   void icp_sums(int level, const IcpStep& step, double sums[kIcpSums]) override {
-    if (level > 0) build_pyramid();
+    build_pyramid();
     IcpLevel in;
-    in.depth = depth_view(level);
+    in.depth = tracking_depth(level);
+    in.normals = normals_[level].data();
     in.intrinsics = intrinsics_.downsampled(level);
     in.estimate = step.estimate;
     in.max_distance = step.max_distance;
@@ -228,7 +229,7 @@ class CpuBackend final : public Backend {
   // --- allocation -----------------------------------------------------------
 
   VisibleSummary collect_visible(const Pose& pose, uint32_t frame) override {
-    const DepthView depth = depth_view(0);
+    const DepthView depth = depth_view();
     const BandFrame band = BandFrame::make(pose, intrinsics_, volume_);
     const size_t rows = static_cast<size_t>(depth.height);
     const size_t parts = part_count(pool_, rows, 4);
@@ -333,7 +334,7 @@ class CpuBackend final : public Backend {
 
   void integrate(const Pose& pose) override {
     IntegrationInputs in;
-    in.depth = depth_view(0);
+    in.depth = depth_view();
     in.color = color_;
     in.intrinsics = intrinsics_;
     in.world_to_camera = pose.inverse();
@@ -457,25 +458,44 @@ class CpuBackend final : public Backend {
 
   TsdfBlock* blocks() { return static_cast<TsdfBlock*>(blocks_.get()); }
 
-  DepthView depth_view(int level) const {
-    const Intrinsics kl = intrinsics_.downsampled(level);
-    return DepthView{level == 0 ? depth0_ : pyramid_[level - 1].data(), kl.width, kl.height};
-  }
+  DepthView depth_view() const { return DepthView{depth0_, intrinsics_.width, intrinsics_.height}; }
 
+  // Tracking depth (smoothed) pyramid and per-level normals, once per frame.
   void build_pyramid() {
     if (pyramid_ready_) return;
-    for (int l = 1; l < kPyramidLevels; ++l) {
-      const DepthView fine = depth_view(l - 1);
+    for (int l = 0; l < kPyramidLevels; ++l) {
       const Intrinsics kl = intrinsics_.downsampled(l);
-      std::vector<float>& out = pyramid_[l - 1];
-      out.resize(static_cast<size_t>(kl.width) * static_cast<size_t>(kl.height));
-      pool_.parallel_for(0, static_cast<size_t>(kl.height), 16, [&](size_t y0, size_t y1) {
+      const size_t n = static_cast<size_t>(kl.width) * static_cast<size_t>(kl.height);
+      pyramid_[l].resize(n);
+      normals_[l].resize(n);
+      const DepthView source = l == 0 ? DepthView{depth0_, kl.width, kl.height} : tracking_depth(l - 1);
+      float* out = pyramid_[l].data();
+      pool_.parallel_for(0, static_cast<size_t>(kl.height), 8, [&](size_t y0, size_t y1) {
         for (size_t y = y0; y < y1; ++y) {
-          for (int x = 0; x < kl.width; ++x) out[y * kl.width + x] = downsample_depth(fine, x, static_cast<int>(y));
+          for (int x = 0; x < kl.width; ++x) {
+            out[y * kl.width + x] =
+                l == 0 ? bilateral_depth(source, x, static_cast<int>(y)) : downsample_depth(source, x, static_cast<int>(y));
+          }
+        }
+      });
+      const DepthView level = tracking_depth(l);
+      Vec3f* normals = normals_[l].data();
+      pool_.parallel_for(0, static_cast<size_t>(kl.height), 8, [&](size_t y0, size_t y1) {
+        for (size_t y = y0; y < y1; ++y) {
+          for (int x = 0; x < kl.width; ++x) {
+            Vec3f normal{};
+            depth_normal(level, kl, x, static_cast<int>(y), &normal);
+            normals[y * kl.width + x] = normal;
+          }
         }
       });
     }
     pyramid_ready_ = true;
+  }
+
+  DepthView tracking_depth(int level) const {
+    const Intrinsics kl = intrinsics_.downsampled(level);
+    return DepthView{pyramid_[level].data(), kl.width, kl.height};
   }
 
   ModelView model_view() {
@@ -561,7 +581,8 @@ class CpuBackend final : public Backend {
   Intrinsics intrinsics_;
   const float* depth0_ = nullptr;
   const Rgb8* color_ = nullptr;
-  std::vector<float> pyramid_[kPyramidLevels - 1];
+  std::vector<float> pyramid_[kPyramidLevels];  // smoothed tracking depth per level
+  std::vector<Vec3f> normals_[kPyramidLevels];
   bool pyramid_ready_ = false;
 
   std::vector<VisibleEntry> visible_;

@@ -19,8 +19,8 @@ struct TrackingOptions {
   int iterations[3] = {4, 6, 10};
   // Pairs farther apart than this (metres, per level, finest first) are outliers.
   float max_pair_distance[3] = {0.04f, 0.08f, 0.12f};
-  // Pairs whose model normal points away from the camera ray by more than this are dropped.
-  float max_normal_angle_deg = 75.0f;
+  // Pairs whose frame and model normals differ by more than this are dropped.
+  float max_normal_angle_deg = 30.0f;
   // Stop a level once the update is below these (radians, metres).
   float min_rotation_step = 1e-5f;
   float min_translation_step = 1e-5f;
