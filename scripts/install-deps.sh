@@ -3,6 +3,7 @@
 # run its demo. Does nothing when they are all present already.
 #   scripts/install-deps.sh              everything (build, tests, benchmarks, checks)
 #   scripts/install-deps.sh --build-only what building the services needs (container images)
+#   scripts/install-deps.sh --demo       what scripts/demo.sh needs (build + python3-matplotlib)
 set -euo pipefail
 
 build_packages=(
@@ -17,13 +18,15 @@ packages=(
   libeigen3-dev libzstd-dev zstd libopencv-dev prometheus-cpp-dev libcivetweb-dev
   libcli11-dev libspdlog-dev libfmt-dev libtbb-dev libssl-dev
   libgtest-dev libgmock-dev libbenchmark-dev libcuckoo-dev
-  libdraco-dev libopen3d-dev
+  libdraco-dev libopen3d-dev nlohmann-json3-dev
   clang libclang-rt-14-dev
-  docker-compose yamllint curl python3
+  docker-compose yamllint curl python3 python3-matplotlib
 )
 
 if [ "${1:-}" = "--build-only" ]; then
   packages=("${build_packages[@]}")
+elif [ "${1:-}" = "--demo" ]; then
+  packages=("${build_packages[@]}" python3 python3-matplotlib)
 fi
 
 missing=()

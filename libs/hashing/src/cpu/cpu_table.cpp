@@ -4,6 +4,8 @@
 
 #include "cpu/cpu_table.h"
 
+#include <sys/mman.h>
+
 #include <cstdlib>
 #include <cstring>
 #include <mutex>
@@ -14,6 +16,7 @@
 #include "growth.h"
 #include "slamcast/core/error.h"
 #include "slamcast/core/thread_pool.h"
+#include "slamcast/hashing/view.h"
 #include "storage.h"
 #include "validate.h"
 
@@ -29,16 +32,39 @@ struct FreeDeleter {
 };
 using HostBuffer = std::unique_ptr<void, FreeDeleter>;
 
+// A table buffer of `bytes` (all of it usable). Buffers of 2 MiB and more are
+// backed by transparent huge pages where the kernel offers them: every
+// operation touches a random bucket, and with 4 KiB pages most of those
+// accesses also miss the TLB.
+void* allocate_buffer(size_t bytes) {
+  constexpr size_t kHugePage = size_t{2} << 20;
+  if (bytes < kHugePage) return std::aligned_alloc(64, (std::max<size_t>(bytes, 64) + 63) / 64 * 64);
+  const size_t rounded = (bytes + kHugePage - 1) / kHugePage * kHugePage;
+  void* p = std::aligned_alloc(kHugePage, rounded);
+  if (p) madvise(p, rounded, MADV_HUGEPAGE);  // advice only: failure leaves 4 KiB pages
+  return p;
+}
+
 template <class V, class Core>
-Status run_upsert(Core& core, UpsertMode mode, uint64_t key, uint64_t hv, V value) {
+Outcome run_upsert_at(Core& core, UpsertMode mode, uint64_t key, uint64_t hv, V value) {
   auto make = [value] { return value; };
   switch (mode) {
-    case UpsertMode::kInsert: return core.template upsert<UpsertMode::kInsert>(key, hv, make).status;
-    case UpsertMode::kInsertOrAssign: return core.template upsert<UpsertMode::kInsertOrAssign>(key, hv, make).status;
-    case UpsertMode::kAssign: return core.template upsert<UpsertMode::kAssign>(key, hv, make).status;
+    case UpsertMode::kInsert: return core.template upsert<UpsertMode::kInsert>(key, hv, make);
+    case UpsertMode::kInsertOrAssign: return core.template upsert<UpsertMode::kInsertOrAssign>(key, hv, make);
+    case UpsertMode::kAssign: return core.template upsert<UpsertMode::kAssign>(key, hv, make);
   }
-  return Status::kInvalidKey;
+  return {Status::kInvalidKey};
 }
+
+template <class V, class Core>
+Status run_upsert(Core& core, UpsertMode mode, uint64_t key, uint64_t hv, V value) {
+  return run_upsert_at<V>(core, mode, key, hv, value).status;
+}
+
+// Single-key insertions look at the rebuild policy once every this many
+// insertions outside the home bucket (per thread): in a table crowded by
+// erased slots nearly every insertion is, in a healthy one few are.
+constexpr uint32_t kDisplacedPerCheck = 64;
 
 template <class V, class Core>
 class CpuTable final : public TableImpl<V> {
@@ -52,24 +78,32 @@ class CpuTable final : public TableImpl<V> {
 
   const TableOptions& options() const override { return options_; }
   size_t size() const override {
-    const int64_t s = gate_.size_sum() + static_cast<int64_t>(std::atomic_ref<uint64_t>(view_size_).load());
+    const int64_t s = gate_.size_sum() + static_cast<int64_t>(view_counter(kSizeCounter).load());
     return s > 0 ? static_cast<size_t>(s) : 0;
   }
-  size_t capacity() const override { return Geo::slots(storage_.buckets); }
+  size_t capacity() const override {
+    SharedGuard guard(gate_);
+    return slots_now();
+  }
   size_t memory_bytes() const override {
+    SharedGuard guard(gate_);
     size_t bytes = 0;
     for (const BufferSpec& b : Geo::buffers(storage_.buckets)) bytes += b.bytes;
     return bytes;
   }
-  uint64_t bucket_of(uint64_t key) const override { return storage_.core.home(hash_key(key)); }
+  uint64_t bucket_of(uint64_t key) const override {
+    SharedGuard guard(gate_);
+    return storage_.core.home(hash_key(key));
+  }
 
   void upsert(UpsertMode mode, const uint64_t* keys, const V* values, size_t n, Status* status) override {
     auto op = [&](Core& core, size_t i, uint64_t key, uint64_t hv) {
       return run_upsert<V>(core, mode, key, hv, values ? values[i] : V{});
     };
+    reclaim_if_crowded();
     std::vector<size_t> full;
     uint64_t gen = bulk(n, nullptr, keys, status, true, op, &full);
-    while (!full.empty() && options_.grow) {
+    while (!full.empty()) {
       if (!grow(gen, full.size())) break;
       std::vector<size_t> again;
       gen = bulk(full.size(), full.data(), keys, status, true, op, &again);
@@ -110,9 +144,10 @@ class CpuTable final : public TableImpl<V> {
       }
       return Status::kInvalidKey;
     };
+    reclaim_if_crowded();
     std::vector<size_t> full;
     uint64_t gen = bulk(n, nullptr, keys, status, true, op, &full);
-    while (!full.empty() && options_.grow) {
+    while (!full.empty()) {
       if (!grow(gen, full.size())) break;
       std::vector<size_t> again;
       gen = bulk(full.size(), full.data(), keys, status, true, op, &again);
@@ -187,7 +222,8 @@ class CpuTable final : public TableImpl<V> {
       scanned += window;
     }
     cursor_.store((start + scanned) % positions, std::memory_order_relaxed);
-    gate_.add_size(Gate::my_stripe(), -static_cast<int64_t>(got));
+    guard.add_size(-static_cast<int64_t>(got));
+    if (counts_erased(core)) guard.add_erased(static_cast<int64_t>(got));
     return got;
   }
 
@@ -204,20 +240,24 @@ class CpuTable final : public TableImpl<V> {
   void clear() override {
     ExclusiveGuard guard(gate_);
     fill(storage_);
-    gate_.reset_size(0);
-    std::atomic_ref<uint64_t>(view_size_).store(0);
+    reset_counters(0);
     cursor_.store(0);
     generation_.fetch_add(1);
   }
 
   void rehash(size_t capacity) override {
     ExclusiveGuard guard(gate_);
-    rebuild(std::max(capacity, size()));
+    rebuild(std::max(capacity, size()), true);
+  }
+
+  bool reclaim_erased() override {
+    ExclusiveGuard guard(gate_);
+    return erased_now() > 0 && rebuild(slots_now(), options_.grow);
   }
 
   ValidationReport validate() const override {
     ExclusiveGuard guard(gate_);
-    return validate_core(storage_.core, size());
+    return validate_core(storage_.core, size(), counts_erased(storage_.core) ? erased_now() : kUntracked);
   }
 
   Status upsert_one(UpsertMode mode, uint64_t key, V value) override {
@@ -226,21 +266,33 @@ class CpuTable final : public TableImpl<V> {
     for (;;) {
       uint64_t gen;
       Status s;
+      bool displaced = false;
       {
         SharedGuard guard(gate_);
+        // The lock word's miss overlaps the bucket's instead of following it.
+        prefetch(storage_.core, key, true);
         gen = generation_.load(std::memory_order_relaxed);
-        s = run_upsert<V>(storage_.core, mode, key, hv, value);
-        gate_.add_size(Gate::my_stripe(), size_delta(s));
+        const Outcome o = run_upsert_at<V>(storage_.core, mode, key, hv, value);
+        s = o.status;
+        guard.add_size(size_delta(s));
+        if constexpr (std::is_same_v<Core, BucketCore<V>>) {
+          displaced = s == Status::kInserted && storage_.core.lock_free() &&
+                      static_cast<uint64_t>(o.slot) / Core::kSlots != storage_.core.home(hv);
+        }
       }
-      if (s != Status::kFull || !options_.grow) return s;
-      if (!grow(gen, 1)) return s;
+      if (displaced) {
+        thread_local uint32_t displaced_inserts = 0;
+        if (++displaced_inserts % kDisplacedPerCheck == 0) reclaim_if_crowded();
+      }
+      if (s != Status::kFull || !grow(gen, 1)) return s;
     }
   }
   Status erase_one(uint64_t key) override {
     if (!is_valid_key(key)) return Status::kInvalidKey;
     SharedGuard guard(gate_);
     const Status s = storage_.core.erase(key, hash_key(key)).status;
-    gate_.add_size(Gate::my_stripe(), size_delta(s));
+    guard.add_size(size_delta(s));
+    if (s == Status::kErased && counts_erased(storage_.core)) guard.add_erased(1);
     return s;
   }
   Status find_one(uint64_t key, V* value) const override {
@@ -263,7 +315,7 @@ class CpuTable final : public TableImpl<V> {
       throw Error(ErrorCode::kFailedPrecondition, "the table has the bucket layout");
     }
   }
-  uint64_t* view_size_counter() const override { return &view_size_; }
+  uint64_t* view_counters() const override { return view_counters_; }
 
   void upsert_device(UpsertMode, const uint64_t*, const V*, size_t, Status*, CUstream_st*) override { no_device(); }
   void erase_device(const uint64_t*, size_t, Status*, CUstream_st*) override { no_device(); }
@@ -271,6 +323,28 @@ class CpuTable final : public TableImpl<V> {
   size_t extract_device(size_t, ExtractOrder, uint64_t*, V*, CUstream_st*) override { no_device(); }
 
  private:
+  // Callers hold the gate.
+  size_t slots_now() const { return Geo::slots(storage_.buckets); }
+
+  // Lock-free bucket tables: removals leave erased slots that rebuilds reclaim.
+  bool reclaims_erased() const {
+    return options_.layout == Layout::kBuckets && options_.insertion == Insertion::kLockFree;
+  }
+
+  std::atomic_ref<uint64_t> view_counter(int i) const { return std::atomic_ref<uint64_t>(view_counters_[i]); }
+  // Erased slots waiting for a rebuild (lock-free bucket tables; 0 otherwise).
+  size_t erased_now() const {
+    const int64_t e = gate_.erased_sum() + static_cast<int64_t>(view_counter(kErasedCounter).load());
+    return e > 0 ? static_cast<size_t>(e) : 0;
+  }
+  // Exclusive gate held: the table now holds `size` keys and no erased slot.
+  void reset_counters(int64_t size) {
+    gate_.reset_size(size);
+    gate_.reset_erased();
+    view_counter(kSizeCounter).store(0);
+    view_counter(kErasedCounter).store(0);
+  }
+
   struct Storage {
     std::array<HostBuffer, kBuffers> buffers;
     uint64_t buckets = 0;
@@ -308,13 +382,12 @@ class CpuTable final : public TableImpl<V> {
     const auto specs = Geo::buffers(buckets);
     BufferPointers ptrs{};
     for (int i = 0; i < kBuffers; ++i) {
-      const size_t bytes = (std::max<size_t>(specs[i].bytes, 64) + 63) / 64 * 64;
-      void* p = std::aligned_alloc(64, bytes);
+      void* p = allocate_buffer(specs[i].bytes);
       if (!p) throw Error(ErrorCode::kResourceExhausted, "hash table: out of host memory");
       s.buffers[i].reset(p);
       ptrs[i] = p;
     }
-    s.core = Geo::bind(ptrs, buckets);
+    s.core = Geo::bind(ptrs, buckets, options_.insertion);
     fill(s);
     return s;
   }
@@ -338,9 +411,10 @@ class CpuTable final : public TableImpl<V> {
     SharedGuard guard(gate_);
     const uint64_t gen = generation_.load(std::memory_order_relaxed);
     Core core = storage_.core;
+    const bool erased_counted = counts_erased(core);
     std::mutex full_mutex;
     pool_.parallel_for(0, count, kGrain, [&](size_t b, size_t e) {
-      int64_t delta = 0;
+      int64_t delta = 0, erased = 0;
       std::vector<size_t> local_full;
       auto index = [&](size_t j) { return idx ? idx[j] : j; };
       for (size_t j = b; j < std::min(e, b + kAhead); ++j) prefetch(core, keys[index(j)], write);
@@ -351,9 +425,11 @@ class CpuTable final : public TableImpl<V> {
         const Status s = is_valid_key(key) ? op(core, i, key, hash_key(key)) : Status::kInvalidKey;
         status[i] = s;
         delta += size_delta(s);
+        erased += erased_counted && s == Status::kErased;
         if (s == Status::kFull && full) local_full.push_back(i);
       }
       gate_.add_size(Gate::my_stripe(), delta);
+      gate_.add_erased(Gate::my_stripe(), erased);
       if (!local_full.empty()) {
         std::lock_guard lock(full_mutex);
         full->insert(full->end(), local_full.begin(), local_full.end());
@@ -364,26 +440,53 @@ class CpuTable final : public TableImpl<V> {
 
   static void prefetch(const Core& core, uint64_t key, bool write) {
     const uint64_t hv = hash_key(key);
-    __builtin_prefetch(Geo::home_address(core, hv), 0);
-    if (write) __builtin_prefetch(Geo::lock_address(core, hv), 1);
+    if (!write) {
+      __builtin_prefetch(Geo::home_address(core, hv), 0);
+      return;
+    }
+    // With write intent: an insertion or removal swaps a slot of the home
+    // bucket (kLocked: also takes the lock word).
+    __builtin_prefetch(Geo::home_address(core, hv), 1);
+    if (const void* lock = Geo::lock_address(core, hv)) __builtin_prefetch(lock, 1);
   }
 
-  // Grows (or rebuilds) unless another thread did since generation `observed`.
-  // False when the table may not grow any more.
+  // After insertions got kFull: grows (or rebuilds at the same size) unless
+  // another thread did since generation `observed`. With growth off only a
+  // table with erased slots is rebuilt, at its size. False when nothing can
+  // make room.
   bool grow(uint64_t observed, size_t pending) {
+    // Counts are exact only under the exclusive gate (concurrent calls add
+    // theirs when they finish a chunk); tables that never reclaim skip it.
+    if (!options_.grow && !reclaims_erased()) return false;
     ExclusiveGuard guard(gate_);
     if (generation_.load() != observed) return true;
-    const size_t target = next_capacity(capacity(), size(), pending);
-    if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, capacity())) return false;
-    return rebuild(target);
+    if (!options_.grow) return erased_now() > 0 && rebuild(slots_now(), false);
+    const size_t target = next_capacity(slots_now(), size(), pending, erased_now());
+    if (Geo::slots(Geo::buckets_for(target)) > std::max(options_.max_capacity, slots_now())) return false;
+    return rebuild(target, true);
+  }
+
+  // Host insertions: rebuild at the same size first when erased slots crowd a
+  // lock-free table (growth.h).
+  void reclaim_if_crowded() {
+    uint64_t gen;
+    {
+      SharedGuard guard(gate_);
+      if (!counts_erased(storage_.core) || !crowded_by_erased(slots_now(), size(), erased_now())) return;
+      gen = generation_.load();
+    }
+    ExclusiveGuard guard(gate_);
+    if (generation_.load() == gen) rebuild(slots_now(), options_.grow);
   }
 
   // Exclusive gate held: moves every key into a table of at least `slots`
-  // slots, doubling until all fit. False (nothing changed) past max_capacity.
-  bool rebuild(size_t slots) {
+  // slots, doubling until all fit (when `may_double`). False (nothing changed)
+  // past max_capacity or when the keys do not fit and may not double.
+  bool rebuild(size_t slots, bool may_double) {
     const Core old = storage_.core;
     for (uint64_t buckets = Geo::buckets_for(slots);; buckets *= 2) {
-      if (Geo::slots(buckets) > std::max(options_.max_capacity, capacity())) return false;
+      if (buckets != Geo::buckets_for(slots) && !may_double) return false;
+      if (Geo::slots(buckets) > std::max(options_.max_capacity, slots_now())) return false;
       Storage fresh = make_storage(buckets);
       std::atomic<bool> failed{false};
       std::atomic<int64_t> moved{0};
@@ -403,8 +506,7 @@ class CpuTable final : public TableImpl<V> {
       });
       if (failed.load()) continue;
       storage_ = std::move(fresh);
-      gate_.reset_size(moved.load());
-      std::atomic_ref<uint64_t>(view_size_).store(0);
+      reset_counters(moved.load());
       generation_.fetch_add(1);
       return true;
     }
@@ -414,7 +516,7 @@ class CpuTable final : public TableImpl<V> {
   ThreadPool& pool_;
   mutable Gate gate_;
   Storage storage_;
-  alignas(64) mutable uint64_t view_size_ = 0;  // changed by view operations (atomically)
+  alignas(64) mutable uint64_t view_counters_[kCounters] = {};  // changed by view operations (atomically)
   std::atomic<uint64_t> generation_{0};
   std::atomic<uint64_t> cursor_{0};
   std::mutex rng_mutex_;
