@@ -1,6 +1,7 @@
 # fusion_bench: ms per frame per stage (CPU; 7-Scenes through the OpenCV readers).
-# fusion_gpu_bench: the same with the CUDA backend on packed frames (no OpenCV).
-# fusion_pack_frames: writes the packed frames. fusion_open3d_bench: Open3D 0.16's
+# fusion_gpu_bench: the same with the CUDA backend (synthetic frames, or packed
+# frames: no OpenCV on the GPU machine), also several sessions on one GPU.
+# fusion_open3d_bench: Open3D 0.16's
 # ScalableTSDFVolume on the same frames, poses and voxel sizes, and the Chamfer
 # distance between the two surfaces.
 set(fusion_bench_deps slamcast::fusion slamcast::dataset_core zstd::libzstd_shared)
@@ -8,6 +9,11 @@ slamcast_benchmark(fusion_bench SOURCES fusion_bench.cpp DEPS ${fusion_bench_dep
 if(SLAMCAST_HAVE_OPENCV)
   target_link_libraries(fusion_bench PRIVATE slamcast::dataset)
   target_compile_definitions(fusion_bench PRIVATE SLAMCAST_BENCH_READERS=1)
+endif()
+
+if(SLAMCAST_HAVE_CUDA)
+  slamcast_benchmark(fusion_gpu_bench SOURCES fusion_bench.cpp DEPS ${fusion_bench_deps} GPU)
+  target_compile_definitions(fusion_gpu_bench PRIVATE FUSION_BENCH_CUDA=1)
 endif()
 
 find_package(Open3D CONFIG QUIET)

@@ -2,13 +2,16 @@
 //
 //   fusion_bench [--source 7scenes|synthetic|FILE] [--frames N] [--voxel 0.005,0.01]
 //                [--mode given|track] [--backend cpu|cuda] [--repeat R] [--threads T]
+//                [--pool BLOCKS] [--sessions S]
 //
 // --mode given integrates with the dataset's poses (allocation + integration +
 // swap-out: the comparison with Open3D); --mode track tracks every frame after
 // the first by ICP (raycast + ICP + allocation + integration + swap-out).
 // Frames are decoded before timing. fusion_gpu_bench is this program with the
 // CUDA backend and, by default, the packed frames beside the bundle
-// (<bin>/../data/7scenes-100.scfp), else the synthetic room.
+// (<bin>/../data/7scenes-100.scfp), else the synthetic room (640x480, Kinect
+// noise). --sessions S runs S pipelines at once, one host thread each, on the
+// same frames (one GPU: how many capture sessions it serves at 30 Hz).
 
 #include <time.h>
 #include <unistd.h>
@@ -20,9 +23,11 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "bench_frames.h"
+#include "slamcast/core/timer.h"
 #include "slamcast/core/device.h"
 #include "slamcast/core/thread_pool.h"
 #include "slamcast/dataset/trajectory.h"
@@ -45,6 +50,8 @@ struct Args {
   Backend backend = FUSION_BENCH_CUDA ? Backend::kCuda : Backend::kCpu;
   int repeat = 3;
   size_t threads = 0;
+  uint32_t pool_blocks = FusionOptions{}.pool_blocks;
+  size_t sessions = 1;
 };
 
 std::vector<float> parse_list(const std::string& s) {
@@ -78,6 +85,8 @@ Args parse(int argc, char** argv) {
     else if (k == "--backend") a.backend = parse_backend(value());
     else if (k == "--repeat") a.repeat = std::stoi(value());
     else if (k == "--threads") a.threads = std::stoul(value());
+    else if (k == "--pool") a.pool_blocks = static_cast<uint32_t>(std::stoul(value()));
+    else if (k == "--sessions") a.sessions = std::max<size_t>(1, std::stoul(value()));
     else {
       std::fprintf(stderr, "unknown option %s\n", k.c_str());
       std::exit(2);
@@ -115,6 +124,47 @@ struct Totals {
   }
 };
 
+FusionOptions pipeline_options(const Args& args, float voxel, ThreadPool& pool) {
+  FusionOptions o;
+  o.voxel_size = voxel;
+  o.backend = args.backend;
+  o.thread_pool = &pool;
+  o.pool_blocks = args.pool_blocks;
+  return o;
+}
+
+// S sessions at once on the same frames: aggregate frames per second over the
+// wall time, and how many 30 Hz sessions that is.
+void run_sessions(const Args& args, const std::vector<dataset::Frame>& frames, ThreadPool& pool) {
+  std::printf("%zu sessions at once, %s\n", args.sessions, args.track ? "tracking" : "given poses");
+  std::printf("%-6s %10s %12s %12s %12s %6s\n", "voxel", "wall s", "frames/s", "ms/frame", "30 Hz sess", "lost");
+  for (float voxel : args.voxels) {
+    std::vector<std::unique_ptr<FusionPipeline>> pipelines;
+    for (size_t s = 0; s < args.sessions; ++s) {
+      pipelines.push_back(std::make_unique<FusionPipeline>(pipeline_options(args, voxel, pool)));
+    }
+    std::vector<size_t> lost(args.sessions, 0);
+    const Stopwatch wall;
+    std::vector<std::thread> threads;
+    for (size_t s = 0; s < args.sessions; ++s) {
+      threads.emplace_back([&, s] {
+        for (size_t i = 0; i < frames.size(); ++i) {
+          const bool given = !args.track || i == 0;
+          const FrameResult r = pipelines[s]->process(frames[i], given ? frames[i].ground_truth : std::nullopt);
+          lost[s] += r.tracking == TrackingState::kLost;
+        }
+      });
+    }
+    for (std::thread& t : threads) t.join();
+    const double seconds = wall.elapsed_seconds();
+    size_t total_lost = 0;
+    for (size_t l : lost) total_lost += l;
+    const double fps = static_cast<double>(frames.size() * args.sessions) / seconds;
+    std::printf("%-6.3f %10.2f %12.1f %12.3f %12.1f %6zu\n", voxel, seconds, fps, 1000.0 / fps, fps / 30.0,
+                total_lost);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -127,6 +177,10 @@ int main(int argc, char** argv) {
   const std::vector<dataset::Frame> frames = bench::load_frames(args.source, args.frames);
   const Intrinsics k = frames.at(0).intrinsics;
   std::printf("%zu frames of %dx%d\n\n", frames.size(), k.width, k.height);
+  if (args.sessions > 1) {
+    run_sessions(args, frames, pool);
+    return 0;
+  }
   std::printf("%-6s %8s %8s %8s %8s %8s %8s %8s %8s | %9s %9s %8s %8s %6s\n", "voxel", "upload", "raycast", "icp",
               "alloc", "integr", "swap", "total", "a+i med", "a+i fps", "total fps", "cpu ms", "blocks", "lost");
   std::string report;
@@ -136,11 +190,7 @@ int main(int argc, char** argv) {
     size_t blocks = 0;
     double ate = 0;
     for (int r = 0; r < args.repeat; ++r) {
-      FusionOptions o;
-      o.voxel_size = voxel;
-      o.backend = args.backend;
-      o.thread_pool = &pool;
-      FusionPipeline pipeline(o);
+      FusionPipeline pipeline(pipeline_options(args, voxel, pool));
       Totals t;
       std::vector<Pose> estimate, reference;
       for (size_t i = 0; i < frames.size(); ++i) {

@@ -106,6 +106,8 @@ class Backend {
 std::unique_ptr<Backend> make_cpu_backend(const FusionOptions& options, BlockMap& map);
 #if SLAMCAST_WITH_CUDA
 std::unique_ptr<Backend> make_cuda_backend(const FusionOptions& options, BlockMap& map);
+// Makes `device` current on the calling thread (the tables are created there).
+void select_cuda_device(int device);
 #endif
 
 }  // namespace slamcast::fusion::detail

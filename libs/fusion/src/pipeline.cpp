@@ -49,14 +49,28 @@ using Vector6d = Eigen::Matrix<double, 6, 1>;
 // not in view: tracking cannot work.
 constexpr double kMinReferenceFraction = 0.02;
 
-std::unique_ptr<detail::Backend> make_backend(const FusionOptions& options, BlockMap& map) {
-  if (options.backend == Backend::kCpu) return detail::make_cpu_backend(options, map);
+// Throws Error(kUnavailable) unless the backend can run here; makes the CUDA
+// device current, so that the tables are created on it.
+void require_backend(const FusionOptions& options) {
+  if (options.backend == Backend::kCpu) return;
 #if SLAMCAST_WITH_CUDA
   if (!cuda_available()) throw_error(ErrorCode::kUnavailable, "fusion: no CUDA device is available");
-  return detail::make_cuda_backend(options, map);
+  if (options.cuda_device >= cuda_device_count()) {
+    throw_error(ErrorCode::kInvalidArgument, "fusion: cuda_device " + std::to_string(options.cuda_device) +
+                                                 " does not exist (" + std::to_string(cuda_device_count()) +
+                                                 " devices)");
+  }
+  detail::select_cuda_device(options.cuda_device);
 #else
   throw_error(ErrorCode::kUnavailable, "fusion: this build has no CUDA backend");
 #endif
+}
+
+std::unique_ptr<detail::Backend> make_backend(const FusionOptions& options, BlockMap& map) {
+#if SLAMCAST_WITH_CUDA
+  if (options.backend == Backend::kCuda) return detail::make_cuda_backend(options, map);
+#endif
+  return detail::make_cpu_backend(options, map);
 }
 
 hashing::TableOptions table_options(const FusionOptions& options, size_t capacity) {
@@ -128,7 +142,7 @@ double rotation_angle_between(const Mat3f& a, const Mat3f& b) {
 class FusionPipeline::Impl {
  public:
   explicit Impl(const FusionOptions& options)
-      : options_((options.validate(), options)),
+      : options_((options.validate(), require_backend(options), options)),
         map_(table_options(options, 4096)),
         stream_set_(table_options(options, 1024)),
         backend_(make_backend(options, map_)),

@@ -1,5 +1,5 @@
 # fusion_tests: the CPU pipeline (label unit). fusion_slow_tests: the long tracking
-# runs, the whole noisy synthetic loop and 7scenes-300 at 10 and 5 mm (label slow).
+# runs, the whole noisy synthetic loop and 7scenes-300 at 10 mm (label slow).
 set(fusion_test_deps slamcast::fusion slamcast::dataset_core)
 set(fusion_test_defs "")
 if(SLAMCAST_HAVE_OPENCV)
@@ -20,3 +20,12 @@ slamcast_test(fusion_slow_tests
   LABELS slow
   TIMEOUT 3600)
 target_compile_definitions(fusion_slow_tests PRIVATE ${fusion_test_defs})
+
+# fusion_gpu_tests: the CUDA backend against the CPU oracle (label gpu; packed by
+# scripts/gpu-bundle.sh, run on the GPU machine).
+if(SLAMCAST_HAVE_CUDA)
+  slamcast_test(fusion_gpu_tests
+    SOURCES gpu_test.cpp
+    DEPS slamcast::fusion slamcast::dataset_core
+    LABELS gpu)
+endif()

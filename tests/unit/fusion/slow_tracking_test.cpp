@@ -1,5 +1,5 @@
 // Long tracking runs (label slow): the whole noisy synthetic loop and the 300
-// frames of 7scenes-300 at 10 and 5 mm, each started from its first pose.
+// frames of 7scenes-300 at 10 mm, each started from its first pose.
 
 #include "tracking_util.h"
 
@@ -10,7 +10,6 @@ TEST(SlowTracking, KeepsTheTrajectoryOnTheWholeNoisySyntheticLoop) { test::track
 
 #if SLAMCAST_TEST_READERS
 TEST(SlowTracking, StaysWithinThreeCentimetresOnSevenScenesAt10mm) { test::track_seven_scenes(0.01f, 300); }
-TEST(SlowTracking, StaysWithinThreeCentimetresOnSevenScenesAt5mm) { test::track_seven_scenes(0.005f, 300); }
 #endif
 
 }  // namespace

@@ -1,0 +1,257 @@
+// The CUDA backend against the CPU oracle: the same frames through both give
+// the same block set, voxels equal within float tolerance, the same raycasts,
+// the same extracted packages after finish(), and tracking that agrees.
+// SLAMCAST_TEST_SCALE=small (compute-sanitizer) runs fewer, smaller frames.
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <random>
+
+#include "fusion_test_util.h"
+#include "slamcast/core/device.h"
+#include "slamcast/dataset/trajectory.h"
+#include "stream_receiver.h"
+
+namespace slamcast::fusion {
+namespace {
+
+using test::small_scale;
+
+FusionOptions options_for(Backend backend, float voxel) {
+  FusionOptions o = test::cpu_options(voxel);
+  o.backend = backend;
+  o.pool_blocks = small_scale() ? (1u << 15) : (1u << 17);
+  return o;
+}
+
+Intrinsics test_camera() { return small_scale() ? test::qvga() : test::vga(); }
+
+struct VoxelDifference {
+  size_t blocks = 0;
+  size_t key_mismatches = 0;
+  size_t voxels = 0;
+  float max_tsdf = 0;
+  float max_weight = 0;
+  int max_color = 0;
+};
+
+VoxelDifference compare_models(const std::vector<BlockRecord>& cpu, const std::vector<BlockRecord>& gpu) {
+  VoxelDifference d;
+  d.blocks = cpu.size();
+  std::map<BlockKey, const TsdfBlock*> by_key;
+  for (const BlockRecord& r : gpu) by_key[r.key] = &r.block;
+  d.key_mismatches = cpu.size() > gpu.size() ? cpu.size() - gpu.size() : gpu.size() - cpu.size();
+  for (const BlockRecord& r : cpu) {
+    const auto it = by_key.find(r.key);
+    if (it == by_key.end()) {
+      ++d.key_mismatches;
+      continue;
+    }
+    for (int v = 0; v < kBlockVoxels; ++v) {
+      const TsdfVoxel& a = r.block.voxels[v];
+      const TsdfVoxel& b = it->second->voxels[v];
+      d.max_tsdf = std::max(d.max_tsdf, std::abs(a.tsdf - b.tsdf));
+      d.max_weight = std::max(d.max_weight, std::abs(a.weight - b.weight));
+      d.max_color = std::max({d.max_color, std::abs(a.r - b.r), std::abs(a.g - b.g), std::abs(a.b - b.b)});
+      ++d.voxels;
+    }
+  }
+  return d;
+}
+
+void expect_same_model(const FusionPipeline& cpu, const FusionPipeline& gpu) {
+  const VoxelDifference d = compare_models(cpu.blocks(), gpu.blocks());
+  std::printf("%zu blocks: %zu key mismatches, max |tsdf| %.3g, max |weight| %.3g, max colour %d\n", d.blocks,
+              d.key_mismatches, d.max_tsdf, d.max_weight, d.max_color);
+  EXPECT_GT(d.blocks, 0u);
+  EXPECT_EQ(d.key_mismatches, 0u);
+  EXPECT_LE(d.max_tsdf, 1e-5f);
+  EXPECT_EQ(d.max_weight, 0.0f);
+  EXPECT_LE(d.max_color, 1);
+}
+
+class GpuOracle : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_TRUE(cuda_available()) << "fusion_gpu_tests needs a CUDA device";
+  }
+};
+
+TEST_F(GpuOracle, SameBlocksAndVoxelsWithGivenPoses) {
+  for (float voxel : {0.01f, 0.005f}) {
+    const size_t frames = small_scale() ? 3 : 12;
+    const dataset::SyntheticSequence seq(test::synthetic_options(frames * 4, test_camera()));
+    FusionPipeline cpu(options_for(Backend::kCpu, voxel)), gpu(options_for(Backend::kCuda, voxel));
+    dataset::Frame f;
+    for (size_t i = 0; i < seq.size(); i += 4) {
+      seq.render_into(i, f);
+      const FrameResult a = cpu.process(f, f.ground_truth);
+      const FrameResult b = gpu.process(f, f.ground_truth);
+      ASSERT_TRUE(a.integrated);
+      ASSERT_TRUE(b.integrated);
+      EXPECT_EQ(a.visible_blocks, b.visible_blocks) << "frame " << i;
+      EXPECT_EQ(a.new_blocks, b.new_blocks) << "frame " << i;
+      EXPECT_EQ(cpu.block_count(), gpu.block_count()) << "frame " << i;
+      EXPECT_EQ(cpu.visible_blocks(), gpu.visible_blocks()) << "frame " << i;
+    }
+    std::printf("voxel %.3f: ", voxel);
+    expect_same_model(cpu, gpu);
+  }
+}
+
+TEST_F(GpuOracle, SameRaycast) {
+  const dataset::SyntheticSequence seq(test::synthetic_options(12, test_camera()));
+  FusionPipeline cpu(options_for(Backend::kCpu, 0.01f)), gpu(options_for(Backend::kCuda, 0.01f));
+  dataset::Frame f;
+  for (size_t i = 0; i < seq.size(); i += 3) {
+    seq.render_into(i, f);
+    cpu.process(f, f.ground_truth);
+    gpu.process(f, f.ground_truth);
+  }
+  const Pose view = seq.pose(seq.size() - 2);
+  const RaycastImage a = cpu.raycast(view, f.intrinsics), b = gpu.raycast(view, f.intrinsics);
+  size_t hits = 0, differ = 0, hit_mismatch = 0;
+  for (int y = 0; y < f.intrinsics.height; ++y) {
+    for (int x = 0; x < f.intrinsics.width; ++x) {
+      const float da = a.depth(x, y), db = b.depth(x, y);
+      if ((da > 0) != (db > 0)) {
+        ++hit_mismatch;
+        continue;
+      }
+      if (!(da > 0)) continue;
+      ++hits;
+      if (std::abs(da - db) > 1e-4f || norm(a.normal(x, y) - b.normal(x, y)) > 1e-3f) ++differ;
+    }
+  }
+  std::printf("raycast: %zu hits, %zu hit mismatches, %zu differing pixels\n", hits, hit_mismatch, differ);
+  EXPECT_GT(hits, static_cast<size_t>(f.intrinsics.width) * f.intrinsics.height / 2);
+  EXPECT_LE(hit_mismatch, hits / 1000);
+  EXPECT_LE(differ, hits / 1000);
+}
+
+// Swap-out, swap-in, prefetch and finish(): the packages a receiver gets from
+// each backend build the same model, each change once.
+TEST_F(GpuOracle, SameExtractedPackagesAfterFinish) {
+  dataset::SyntheticOptions so = test::synthetic_options(small_scale() ? 30 : 150, test::qvga());
+  so.path.speed = 2.0f;  // blocks leave the view and come back
+  const dataset::SyntheticSequence seq(so);
+  auto run = [&](Backend backend, test::StreamReceiver& receiver) {
+    FusionOptions o = options_for(backend, 0.02f);
+    o.swap_out_frames = 4;
+    o.prefetch_threshold = 200;
+    o.prefetch_interval = 1.0;
+    FusionPipeline pipeline(o);
+    dataset::Frame f;
+    for (size_t i = 0; i < seq.size(); ++i) {
+      seq.render_into(i, f);
+      EXPECT_TRUE(pipeline.process(f, f.ground_truth).integrated);
+      if (i % 3 == 0) receiver.receive(pipeline.extract_package(100 + 7 * (i % 11)));
+    }
+    const PipelineStats s = pipeline.stats();
+    EXPECT_GT(s.swapped_out, 0u);
+    EXPECT_GT(s.swapped_in, 0u);
+    pipeline.finish();
+    while (pipeline.stream_set_size() > 0) receiver.receive(pipeline.extract_package(97));
+    EXPECT_EQ(receiver.repeats(), 0u) << "a block was sent again without a change";
+    receiver.expect_model(pipeline.blocks());
+    EXPECT_EQ(pipeline.finish(), 0u);
+    return pipeline.blocks();
+  };
+  test::StreamReceiver cpu_receiver, gpu_receiver;
+  const std::vector<BlockRecord> cpu = run(Backend::kCpu, cpu_receiver);
+  const std::vector<BlockRecord> gpu = run(Backend::kCuda, gpu_receiver);
+  const VoxelDifference d = compare_models(cpu, gpu);
+  std::printf("packages: cpu %zu blocks in %zu packages, gpu %zu in %zu; %zu key mismatches, max |tsdf| %.3g\n",
+              cpu_receiver.received(), cpu_receiver.packages(), gpu_receiver.received(), gpu_receiver.packages(),
+              d.key_mismatches, d.max_tsdf);
+  EXPECT_EQ(d.key_mismatches, 0u);
+  EXPECT_LE(d.max_tsdf, 1e-5f);
+  EXPECT_EQ(d.max_weight, 0.0f);
+  // The same blocks changed between the same extractions: the same deliveries.
+  EXPECT_EQ(cpu_receiver.received(), gpu_receiver.received());
+}
+
+TEST_F(GpuOracle, TrackingAgrees) {
+  const size_t frames = small_scale() ? 8 : 40;
+  const dataset::SyntheticSequence seq(test::synthetic_options(frames, test_camera(), /*noise=*/true));
+  FusionPipeline cpu(options_for(Backend::kCpu, 0.01f)), gpu(options_for(Backend::kCuda, 0.01f));
+  std::vector<Pose> gpu_poses, truth;
+  double max_apart = 0, max_angle = 0;
+  dataset::Frame f;
+  for (size_t i = 0; i < seq.size(); ++i) {
+    seq.render_into(i, f);
+    const std::optional<Pose> given = i == 0 ? f.ground_truth : std::nullopt;
+    const FrameResult a = cpu.process(f, given);
+    const FrameResult b = gpu.process(f, given);
+    EXPECT_EQ(a.tracking, b.tracking) << "frame " << i;
+    max_apart = std::max(max_apart, static_cast<double>(norm(a.pose.translation - b.pose.translation)));
+    max_angle = std::max(max_angle, dataset::rotation_angle(a.pose.rotation.transposed() * b.pose.rotation));
+    gpu_poses.push_back(b.pose);
+    truth.push_back(*f.ground_truth);
+  }
+  const auto ate = dataset::absolute_trajectory_error(gpu_poses, truth, dataset::TrajectoryAlignment::kNone);
+  std::printf("tracking: cpu and gpu poses at most %.5f m and %.4f deg apart; gpu ATE %.4f m\n", max_apart,
+              max_angle * 180.0 / M_PI, ate.rmse);
+  EXPECT_LE(max_apart, 0.002);
+  EXPECT_LE(max_angle * 180.0 / M_PI, 0.1);
+  EXPECT_LE(ate.rmse, 0.01);
+  expect_same_model(cpu, gpu);  // within tolerance only if the poses agree closely
+}
+
+TEST_F(GpuOracle, ResetRemovesTheSameBlocks) {
+  const dataset::SyntheticSequence seq(test::synthetic_options(10, test::qvga()));
+  FusionPipeline cpu(options_for(Backend::kCpu, 0.02f)), gpu(options_for(Backend::kCuda, 0.02f));
+  dataset::Frame f;
+  for (size_t i = 0; i < seq.size(); ++i) {
+    seq.render_into(i, f);
+    cpu.process(f, f.ground_truth);
+    gpu.process(f, f.ground_truth);
+  }
+  const std::vector<BlockKey> a = cpu.reset_visible(), b = gpu.reset_visible();
+  EXPECT_FALSE(a.empty());
+  EXPECT_EQ(a, b);
+  EXPECT_EQ(cpu.block_count(), gpu.block_count());
+  expect_same_model(cpu, gpu);
+}
+
+// A pool far smaller than the scene: eviction to host storage and swap-in keep
+// every block, as on the CPU; a frame that cannot fit at all is refused.
+TEST_F(GpuOracle, ASmallPoolLosesNothing) {
+  const dataset::SyntheticSequence seq(test::synthetic_options(60, test::qvga()));
+  auto options = [](Backend backend) {
+    FusionOptions o = test::cpu_options(0.02f);
+    o.backend = backend;
+    o.pool_blocks = 3000;
+    o.swap_out_frames = 1000;  // only eviction frees slots
+    return o;
+  };
+  FusionPipeline cpu(options(Backend::kCpu)), gpu(options(Backend::kCuda));
+  dataset::Frame f;
+  for (size_t i = 0; i < seq.size(); ++i) {
+    seq.render_into(i, f);
+    const FrameResult a = cpu.process(f, f.ground_truth);
+    const FrameResult b = gpu.process(f, f.ground_truth);
+    EXPECT_EQ(a.integrated, b.integrated) << "frame " << i;
+    EXPECT_EQ(a.pool_exhausted, b.pool_exhausted) << "frame " << i;
+    EXPECT_EQ(a.swapped_in, b.swapped_in) << "frame " << i;
+  }
+  EXPECT_GT(gpu.stats().host_blocks, 0u);
+  EXPECT_EQ(cpu.stats().host_blocks, gpu.stats().host_blocks);
+  expect_same_model(cpu, gpu);
+
+  FusionOptions tiny = options(Backend::kCuda);
+  tiny.pool_blocks = 16;
+  FusionPipeline refused(tiny);
+  seq.render_into(0, f);
+  const FrameResult r = refused.process(f, f.ground_truth);
+  EXPECT_TRUE(r.pool_exhausted);
+  EXPECT_FALSE(r.integrated);
+  EXPECT_EQ(refused.block_count(), 0u);
+}
+
+}  // namespace
+}  // namespace slamcast::fusion
