@@ -462,6 +462,10 @@ class CudaBackend final : public Backend {
     fresh_list_.download(fresh.data(), fresh.size(), stream_);
     host_list_.download(host.data(), host.size(), stream_);
     stream_.synchronize();
+    // In key order, as the CPU lists them: the same blocks get the same slots
+    // and host indices on both backends.
+    std::sort(fresh.begin(), fresh.end());
+    std::sort(host.begin(), host.end(), [](const HostEntry& a, const HostEntry& b) { return a.key < b.key; });
     std::vector<VisibleEntry> tail;
     tail.reserve(fresh.size() + host.size());
     for (const BlockKey& k : fresh) tail.push_back({k, kNoSlot});
