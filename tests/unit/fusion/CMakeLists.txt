@@ -1,0 +1,31 @@
+# fusion_tests: the CPU pipeline (label unit). fusion_slow_tests: the long tracking
+# runs, the whole noisy synthetic loop and 7scenes-300 at 10 mm (label slow).
+set(fusion_test_deps slamcast::fusion slamcast::dataset_core)
+set(fusion_test_defs "")
+if(SLAMCAST_HAVE_OPENCV)
+  list(APPEND fusion_test_deps slamcast::dataset)
+  set(fusion_test_defs SLAMCAST_TEST_READERS=1)
+endif()
+
+slamcast_test(fusion_tests
+  SOURCES allocation_test.cpp pipeline_test.cpp surface_test.cpp stream_test.cpp ema_test.cpp tracking_test.cpp
+  DEPS ${fusion_test_deps}
+  LABELS unit)
+target_include_directories(fusion_tests PRIVATE ${PROJECT_SOURCE_DIR}/libs/fusion/src)
+target_compile_definitions(fusion_tests PRIVATE ${fusion_test_defs})
+
+slamcast_test(fusion_slow_tests
+  SOURCES slow_tracking_test.cpp
+  DEPS ${fusion_test_deps}
+  LABELS slow
+  TIMEOUT 3600)
+target_compile_definitions(fusion_slow_tests PRIVATE ${fusion_test_defs})
+
+# fusion_gpu_tests: the CUDA backend against the CPU oracle (label gpu; packed by
+# scripts/gpu-bundle.sh, run on the GPU machine).
+if(SLAMCAST_HAVE_CUDA)
+  slamcast_test(fusion_gpu_tests
+    SOURCES gpu_test.cpp
+    DEPS slamcast::fusion slamcast::dataset_core
+    LABELS gpu)
+endif()
