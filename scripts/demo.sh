@@ -12,8 +12,8 @@
 #
 #   scripts/demo.sh [DATASET_DIR] [--frames N] [--out DIR] [--no-build] [--keep-logs]
 #
-# Environment: SLAMCAST_PRESET (CMake preset, default: an existing build, else cuda when a GPU
-# and nvcc are present, else cpu).
+# Environment: SLAMCAST_PRESET (use build/<preset>; default: build/default or build/cpu when
+# one exists, else a build/demo of just the demo's binaries), SLAMCAST_DEMO_RATE (capture fps).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -50,20 +50,25 @@ log() { printf '[demo %6.1f s] %s\n' "$(awk -v now="$(date +%s.%N)" -v t0="$STAR
 [ -x /usr/local/cuda/bin/nvcc ] && export PATH="/usr/local/cuda/bin:$PATH"
 has_gpu=0
 command -v nvidia-smi >/dev/null 2>&1 && nvidia-smi -L >/dev/null 2>&1 && has_gpu=1
+# An existing build tree is reused; otherwise build/demo gets only what the demo runs (no tests
+# or benchmarks, so their packages are not needed), with CUDA when a GPU and nvcc are present.
 PRESET="${SLAMCAST_PRESET:-}"
-if [ -z "$PRESET" ]; then
-  if [ -f "$ROOT/build/default/CMakeCache.txt" ]; then PRESET=default
-  elif [ -f "$ROOT/build/cpu/CMakeCache.txt" ]; then PRESET=cpu
-  elif [ "$has_gpu" = 1 ] && command -v nvcc >/dev/null; then PRESET=default
-  else PRESET=cpu
-  fi
+BUILD_DIR=""
+if [ -n "$PRESET" ]; then BUILD_DIR="build/$PRESET"
+elif [ -f "$ROOT/build/default/CMakeCache.txt" ]; then PRESET=default; BUILD_DIR=build/default
+elif [ -f "$ROOT/build/cpu/CMakeCache.txt" ]; then PRESET=cpu; BUILD_DIR=build/cpu
+else
+  BUILD_DIR=build/demo
+  if [ "$has_gpu" = 1 ] && command -v nvcc >/dev/null; then PRESET=default; else PRESET=cpu; fi
 fi
-BIN="$ROOT/build/$PRESET/bin"
+BIN="$ROOT/$BUILD_DIR/bin"
 TARGETS=(slamcast-model-server slamcast-reconstruction slamcast-gateway slamcast-token slamcast-capture slamcast-explore)
 if [ "$BUILD" = 1 ]; then
-  log "building (preset $PRESET): ${TARGETS[*]}"
-  if ! (cd "$ROOT" && { [ -f "build/$PRESET/CMakeCache.txt" ] || cmake --preset "$PRESET"; } &&
-    cmake --build "build/$PRESET" -j"$(nproc)" --target "${TARGETS[@]}") >"${TMPDIR:-/tmp}/slamcast-demo-build.log" 2>&1; then
+  log "building $BUILD_DIR (preset $PRESET): ${TARGETS[*]}"
+  configure=(cmake --preset "$PRESET")
+  [ "$BUILD_DIR" = build/demo ] && configure+=(-B build/demo -DSLAMCAST_BUILD_TESTS=OFF -DSLAMCAST_BUILD_BENCHMARKS=OFF)
+  if ! (cd "$ROOT" && { [ -f "$BUILD_DIR/CMakeCache.txt" ] || "${configure[@]}"; } &&
+    cmake --build "$BUILD_DIR" -j"$(nproc)" --target "${TARGETS[@]}") >"${TMPDIR:-/tmp}/slamcast-demo-build.log" 2>&1; then
     tail -30 "${TMPDIR:-/tmp}/slamcast-demo-build.log" >&2
     echo "demo: the build failed (log: ${TMPDIR:-/tmp}/slamcast-demo-build.log)" >&2
     exit 1
@@ -74,7 +79,7 @@ for t in "${TARGETS[@]}"; do
 done
 # Fusion on the GPU when there is one and this build has CUDA (the service's --device auto).
 gpu_fusion=0
-if [ "$has_gpu" = 1 ] && grep -Eq '^CMAKE_CUDA_COMPILER:[A-Z]+=.+' "$ROOT/build/$PRESET/CMakeCache.txt" 2>/dev/null; then
+if [ "$has_gpu" = 1 ] && grep -Eq '^CMAKE_CUDA_COMPILER:[A-Z]+=.+' "$ROOT/$BUILD_DIR/CMakeCache.txt" 2>/dev/null; then
   gpu_fusion=1
 fi
 DEVICE=auto
