@@ -437,6 +437,8 @@ class CudaBackend final : public Backend {
                                                                                    candidates_.view());
       SLAMCAST_CUDA_CHECK_LAUNCH();
       stream_.synchronize();
+      // The map (not the list) ran out of room: erased slots may be what fills it.
+      if (c.candidates <= candidate_capacity_ && candidates_.reclaim_erased()) continue;
       if (candidate_capacity_ >= capacity_) {
         visible_host_.erase(visible_host_.begin(), visible_host_.end());
         swap_in_.clear();
