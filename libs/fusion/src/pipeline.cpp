@@ -49,14 +49,28 @@ using Vector6d = Eigen::Matrix<double, 6, 1>;
 // not in view: tracking cannot work.
 constexpr double kMinReferenceFraction = 0.02;
 
-std::unique_ptr<detail::Backend> make_backend(const FusionOptions& options, BlockMap& map) {
-  if (options.backend == Backend::kCpu) return detail::make_cpu_backend(options, map);
+// Throws Error(kUnavailable) unless the backend can run here; makes the CUDA
+// device current, so that the tables are created on it.
+void require_backend(const FusionOptions& options) {
+  if (options.backend == Backend::kCpu) return;
 #if SLAMCAST_WITH_CUDA
   if (!cuda_available()) throw_error(ErrorCode::kUnavailable, "fusion: no CUDA device is available");
-  return detail::make_cuda_backend(options, map);
+  if (options.cuda_device >= cuda_device_count()) {
+    throw_error(ErrorCode::kInvalidArgument, "fusion: cuda_device " + std::to_string(options.cuda_device) +
+                                                 " does not exist (" + std::to_string(cuda_device_count()) +
+                                                 " devices)");
+  }
+  detail::select_cuda_device(options.cuda_device);
 #else
   throw_error(ErrorCode::kUnavailable, "fusion: this build has no CUDA backend");
 #endif
+}
+
+std::unique_ptr<detail::Backend> make_backend(const FusionOptions& options, BlockMap& map) {
+#if SLAMCAST_WITH_CUDA
+  if (options.backend == Backend::kCuda) return detail::make_cuda_backend(options, map);
+#endif
+  return detail::make_cpu_backend(options, map);
 }
 
 hashing::TableOptions table_options(const FusionOptions& options, size_t capacity) {
@@ -128,12 +142,13 @@ double rotation_angle_between(const Mat3f& a, const Mat3f& b) {
 class FusionPipeline::Impl {
  public:
   explicit Impl(const FusionOptions& options)
-      : options_((options.validate(), options)),
+      : options_((options.validate(), require_backend(options), options)),
         map_(table_options(options, 4096)),
         stream_set_(table_options(options, 1024)),
         backend_(make_backend(options, map_)),
         prefetch_(options.prefetch_threshold, options.prefetch_interval, options.ema_tau),
-        last_pose_(options.initial_pose) {
+        last_pose_(options.initial_pose),
+        previous_pose_(options.initial_pose) {
     // Lowest slots first (they are popped from the back), so the used slots
     // stay below a compact high-water mark.
     free_slots_.resize(options.pool_blocks);
@@ -165,6 +180,7 @@ class FusionPipeline::Impl {
     ++stats_frames_;
     if (result.tracking == TrackingState::kLost) {
       ++stats_lost_;
+      previous_pose_ = last_pose_;  // no motion known any more
       result.pose = last_pose_;
       finish_frame(frame.timestamp, result, total);
       return result;
@@ -189,6 +205,7 @@ class FusionPipeline::Impl {
       ++frame_counter_;
     }
     if (result.integrated) {
+      previous_pose_ = have_model_ && !reference_reset_ ? last_pose_ : pose;
       last_pose_ = pose;
       have_model_ = true;
       reference_reset_ = false;
@@ -361,7 +378,8 @@ class FusionPipeline::Impl {
       return TrackingState::kLost;
     }
     const float min_normal_dot = std::cos(t.max_normal_angle_deg * static_cast<float>(M_PI) / 180.0f);
-    Pose estimate = last_pose_;
+    // Constant velocity: start where the last motion would take the camera.
+    Pose estimate = last_pose_ * (previous_pose_.inverse() * last_pose_);
     double sums[detail::kIcpSums];
     bool solved = true;
     for (int level = detail::kPyramidLevels - 1; level >= 0 && solved; --level) {
@@ -505,6 +523,7 @@ class FusionPipeline::Impl {
 
   std::vector<float> depth_;
   Pose last_pose_;
+  Pose previous_pose_;  // the integrated pose before last_pose_
   bool have_model_ = false;
   bool reference_reset_ = false;
   int64_t frame_number_ = 0;
