@@ -259,6 +259,17 @@ class CaptureCall final : public rpc::ClientBidiStream<v1::CaptureRequest, v1::C
   const bool answer_;
 };
 
+// Waits for the end of the call and for its reactor to be gone: gRPC runs OnDone on its own
+// thread, and a process that exits while it still runs trips over gRPC's shutdown.
+grpc::Status settle(std::shared_ptr<CaptureCall>& call) {
+  const grpc::Status status = call->wait();
+  std::weak_ptr<CaptureCall> gone = call;
+  call.reset();
+  const auto deadline = Clock::now() + std::chrono::seconds(2);
+  while (!gone.expired() && Clock::now() < deadline) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  return status;
+}
+
 double since(Clock::time_point start) { return std::chrono::duration<double>(Clock::now() - start).count(); }
 
 PlayResult play_impl(v1::CaptureHello hello, size_t count, const std::function<v1::RgbdFrame(size_t)>& frame_at,
@@ -288,12 +299,12 @@ PlayResult play_impl(v1::CaptureHello hello, size_t count, const std::function<v
     lock.unlock();
     call->cancel();
     result.status = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "the service did not accept the capture in time");
-    call->wait();
+    settle(call);
     return result;
   }
   if (!call->accepted) {
     lock.unlock();
-    result.status = call->wait();
+    result.status = settle(call);
     return result;
   }
   result.accepted = *call->accepted;
@@ -308,6 +319,19 @@ PlayResult play_impl(v1::CaptureHello hello, size_t count, const std::function<v
     lock.unlock();
     on_progress(copy);
     lock.lock();
+  };
+
+  // With the lock held: sends, waiting while the call's queue is full.
+  auto send_waiting = [&](v1::CaptureRequest&& request) {
+    while (true) {
+      call->writable = false;
+      lock.unlock();
+      const rpc::SendResult sent = call->send(std::move(request));
+      lock.lock();
+      if (sent != rpc::SendResult::kFull) return;
+      call->changed.wait(lock, [&] { return call->writable || call->over; });
+      if (call->over) return;
+    }
   };
 
   uint64_t last_sequence = 0;
@@ -331,7 +355,7 @@ PlayResult play_impl(v1::CaptureHello hello, size_t count, const std::function<v
       *request.mutable_frame() = frame_at(i);
     } catch (...) {
       call->cancel();
-      call->wait();
+      settle(call);
       throw;
     }
     last_sequence = request.frame().sequence();
@@ -345,23 +369,15 @@ PlayResult play_impl(v1::CaptureHello hello, size_t count, const std::function<v
     }
     lock.lock();
     if (texture) call->texture = std::move(texture);
-    while (true) {
-      call->writable = false;
-      lock.unlock();
-      const rpc::SendResult sent = call->send(std::move(request));
-      lock.lock();
-      if (sent != rpc::SendResult::kFull) break;
-      call->changed.wait(lock, [&] { return call->writable || call->over; });
-      if (call->over) break;
-    }
+    send_waiting(std::move(request));
     ++call->progress.sent;
     report(false);
   }
   if (!call->over) {
     v1::CaptureRequest end;
     end.mutable_end()->set_last_sequence(last_sequence);
+    send_waiting(std::move(end));
     lock.unlock();
-    call->send(std::move(end));
     call->writes_done();
     lock.lock();
     result.seconds_to_end = since(start);
@@ -383,11 +399,11 @@ PlayResult play_impl(v1::CaptureHello hello, size_t count, const std::function<v
   lock.unlock();
   if (timed_out) {
     call->cancel();
-    call->wait();
+    settle(call);
     result.status = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "the service did not complete the capture in time");
     return result;
   }
-  result.status = call->wait();
+  result.status = settle(call);
   return result;
 }
 

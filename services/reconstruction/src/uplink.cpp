@@ -129,7 +129,7 @@ void IngestUplink::send_unsequenced(v1::IngestRequest&& request) {
   std::shared_ptr<IngestCall> call;
   {
     std::lock_guard lock(mutex_);
-    if (!ready_ || call_done_) return;
+    if (!ready_ || call_done_ || !call_) return;
     call = call_;
   }
   const uint64_t bytes = request.ByteSizeLong();
@@ -157,7 +157,7 @@ void IngestUplink::pump(uint64_t generation) {
   pumping_ = true;
   while (true) {
     pump_again_ = false;
-    if (generation != generation_ || !ready_ || call_done_ || stopping_ || unacked_.empty()) break;
+    if (generation != generation_ || !ready_ || call_done_ || stopping_ || !call_ || unacked_.empty()) break;
     const uint64_t front = unacked_.front().sequence;
     if (next_send_ < front) next_send_ = front;
     if (next_send_ - front >= unacked_.size()) break;
@@ -311,6 +311,19 @@ void IngestUplink::connection_loop() {
   if (call) {
     call->cancel();
     call->wait();
+    // gRPC runs OnDone on its own thread: wait until the reactor is gone, so that nothing of
+    // the call outlives the uplink (or the process).
+    std::weak_ptr<IngestCall> gone = call;
+    call.reset();
+    {
+      std::lock_guard reset(mutex_);
+      call_.reset();
+      ready_ = false;
+    }
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+    while (!gone.expired() && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
   }
   {
     std::lock_guard done(mutex_);
