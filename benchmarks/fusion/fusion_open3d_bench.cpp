@@ -7,6 +7,12 @@
 // Marching-Cubes vertices of ours, fusion::surface_points).
 //
 //   fusion_open3d_bench [--frames 100] [--voxel 0.01,0.005] [--repeat 3]
+//
+// Open3D integrates in OpenMP regions; with libgomp's default spin-waiting its
+// threads burn most of their time in barriers whenever another process shares
+// the cores (68 % in libgomp here, 7x slower). The benchmark runs it with
+// OMP_WAIT_POLICY=passive unless the caller set a policy (it re-executes itself:
+// libgomp reads the variable when it loads).
 
 #include <open3d/camera/PinholeCameraIntrinsic.h>
 #include <open3d/geometry/Image.h>
@@ -15,10 +21,12 @@
 #include <open3d/geometry/TriangleMesh.h>
 #include <open3d/pipelines/integration/ScalableTSDFVolume.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <Eigen/Core>
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <memory>
 #include <numeric>
@@ -83,6 +91,12 @@ double mean(const std::vector<double>& v) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (!std::getenv("OMP_WAIT_POLICY")) {
+    setenv("OMP_WAIT_POLICY", "passive", 1);
+    execv("/proc/self/exe", argv);
+    std::perror("fusion_open3d_bench: re-executing with OMP_WAIT_POLICY=passive");
+    return 1;
+  }
   size_t count = 100;
   std::vector<float> voxels{0.01f, 0.005f};
   int repeat = 3;
@@ -107,8 +121,9 @@ int main(int argc, char** argv) {
   const o3d::camera::PinholeCameraIntrinsic intrinsic(k.width, k.height, k.fx, k.fy, k.cx, k.cy);
   ThreadPool pool;
   std::printf("fusion_open3d_bench: %zu frames of 7scenes-300 (%dx%d), truncation %.0f mm, depth <= %.1f m, %zu "
-              "threads, best of %d\n\n",
-              frames.size(), k.width, k.height, kTruncation * 1000, kMaxDepth, pool.concurrency(), repeat);
+              "threads, best of %d, OMP_WAIT_POLICY=%s\n\n",
+              frames.size(), k.width, k.height, kTruncation * 1000, kMaxDepth, pool.concurrency(), repeat,
+              std::getenv("OMP_WAIT_POLICY"));
   std::printf("%-6s | %10s %10s | %10s %10s | %7s | %10s %10s | %9s %9s %9s\n", "voxel", "o3d fps", "o3d cpu/f",
               "ours fps", "ours cpu/f", "speedup", "o3d verts", "our verts", "o3d->us", "us->o3d", "chamfer");
   for (float voxel : voxels) {

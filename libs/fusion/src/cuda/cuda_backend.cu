@@ -433,9 +433,11 @@ class CudaBackend final : public Backend {
       // Empty the candidate map again, then retry with twice the room, up to a
       // frame's worth of pool: more blocks than the pool holds cannot be placed.
       const uint32_t listed = std::min(c.candidates, candidate_capacity_);
-      forget_candidates_kernel<<<grid_for(listed, kThreads), kThreads, 0, stream_>>>(candidate_list_.data(), listed,
-                                                                                   candidates_.view());
-      SLAMCAST_CUDA_CHECK_LAUNCH();
+      if (listed > 0) {
+        forget_candidates_kernel<<<grid_for(listed, kThreads), kThreads, 0, stream_>>>(candidate_list_.data(), listed,
+                                                                                     candidates_.view());
+        SLAMCAST_CUDA_CHECK_LAUNCH();
+      }
       stream_.synchronize();
       // The map (not the list) ran out of room: erased slots may be what fills it.
       if (c.candidates <= candidate_capacity_ && candidates_.reclaim_erased()) continue;
@@ -452,11 +454,13 @@ class CudaBackend final : public Backend {
       candidates_.rehash(static_cast<size_t>(grown) * 2);
       resize_candidate_lists(grown);
     }
-    classify_kernel<<<grid_for(c.candidates, kThreads), kThreads, 0, stream_>>>(
-        candidate_list_.data(), c.candidates, map_.view(), candidates_.view(), last_seen_.data(), frame,
-        visible_.data(), fresh_list_.data(), host_list_.data(), counters_.data());
-    SLAMCAST_CUDA_CHECK_LAUNCH();
-    c = read_counters();
+    if (c.candidates > 0) {
+      classify_kernel<<<grid_for(c.candidates, kThreads), kThreads, 0, stream_>>>(
+          candidate_list_.data(), c.candidates, map_.view(), candidates_.view(), last_seen_.data(), frame,
+          visible_.data(), fresh_list_.data(), host_list_.data(), counters_.data());
+      SLAMCAST_CUDA_CHECK_LAUNCH();
+      c = read_counters();
+    }
     // visible_: resident, then fresh (in the order of place_blocks' fresh slots),
     // then the blocks to swap in.
     std::vector<BlockKey> fresh(c.fresh);
