@@ -5,7 +5,9 @@
 // map updates, pool slots, host storage, integration) and every read of block
 // voxels by other threads (extraction, block listing). Tracking (reference
 // raycast and ICP) only reads, and only the owner thread writes, so it runs
-// without the lock. The stream set is a concurrent set and needs no lock.
+// without the lock. Queueing into the stream set and taking keys out of it both
+// hold the lock too (a key and its dirty flag change together); stream_set_size()
+// reads the concurrent set without it.
 
 #include "slamcast/fusion/pipeline.h"
 
@@ -221,9 +223,12 @@ class FusionPipeline::Impl {
     out.keys.clear();
     out.blocks.clear();
     if (max_blocks == 0) return 0;
+    // Keys leave the stream set and their dirty flags clear under the storage
+    // lock, the lock that queueing holds: otherwise a block taken out here could
+    // be queued again (still dirty) before its flag clears, and sent twice.
+    std::lock_guard lock(storage_mutex_);
     const std::vector<BlockKey> keys = stream_set_.extract(max_blocks);
     if (keys.empty()) return 0;
-    std::lock_guard lock(storage_mutex_);
     const hashing::FindResult<uint32_t> found = map_.find(keys);
     std::vector<uint32_t> slots;
     std::vector<size_t> host;

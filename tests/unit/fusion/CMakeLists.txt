@@ -1,4 +1,5 @@
-# fusion_tests: the CPU pipeline (label unit). fusion_slow_tests: the long tracking
+# fusion_tests: the CPU pipeline (label unit). fusion_concurrency_tests: process()
+# against concurrent extraction and reads (labels unit, tsan). fusion_slow_tests: the long tracking
 # runs, the whole noisy synthetic loop and 7scenes-300 at 10 mm (label slow).
 set(fusion_test_deps slamcast::fusion slamcast::dataset_core)
 set(fusion_test_defs "")
@@ -13,6 +14,11 @@ slamcast_test(fusion_tests
   LABELS unit)
 target_include_directories(fusion_tests PRIVATE ${PROJECT_SOURCE_DIR}/libs/fusion/src)
 target_compile_definitions(fusion_tests PRIVATE ${fusion_test_defs})
+
+slamcast_test(fusion_concurrency_tests
+  SOURCES concurrency_test.cpp
+  DEPS slamcast::fusion slamcast::dataset_core
+  LABELS unit tsan)
 
 slamcast_test(fusion_slow_tests
   SOURCES slow_tracking_test.cpp
