@@ -101,15 +101,14 @@ __global__ void depth_normal_kernel(DepthView depth, Intrinsics k, Vec3f* normal
 
 // --- raycasting -------------------------------------------------------------
 
-// Tile depth ranges of blocks: the listed slots, or (slots == nullptr) every
-// slot below `count` that holds a block.
-__global__ void footprint_kernel(const uint32_t* slots, uint32_t count, const uint64_t* slot_key, Pose world_to_camera,
-                                 Intrinsics k, VolumeParams vp, int tiles_x, int tiles_y, float* near_z,
-                                 float* far_z) {
+// Tile depth ranges of blocks: the listed visible entries, or (entries ==
+// nullptr) every slot below `count` that holds a block.
+__global__ void footprint_kernel(const VisibleEntry* entries, uint32_t count, const uint64_t* slot_key,
+                                 Pose world_to_camera, Intrinsics k, VolumeParams vp, int tiles_x, int tiles_y,
+                                 float* near_z, float* far_z) {
   const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
   if (i >= count) return;
-  const uint32_t slot = slots ? slots[i] : i;
-  const BlockKey key(slot_key[slot]);
+  const BlockKey key = entries ? entries[i].key : BlockKey(slot_key[i]);
   if (!key.valid()) return;
   TileFootprint f;
   if (!block_footprint(key, world_to_camera, k, vp, tiles_x, tiles_y, &f)) return;
@@ -369,13 +368,8 @@ class CudaBackend final : public Backend {
 
   uint32_t raycast_reference(const Pose& pose, const Intrinsics& k) override {
     const DeviceScope scope(device_);
-    std::vector<uint32_t> slots;
-    slots.reserve(visible_host_.size());
-    for (const VisibleEntry& e : visible_host_) {
-      if (e.slot != kNoSlot) slots.push_back(e.slot);
-    }
-    range_slots_.upload(slots, stream_);
-    build_ranges(pose, k, range_slots_.data(), static_cast<uint32_t>(slots.size()));
+    // The visible entries of the last integrated frame (all placed).
+    build_ranges(pose, k, visible_.data(), visible_count_);
     const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
     ref_points_.resize(n);
     ref_normals_.resize(n);
@@ -442,7 +436,6 @@ class CudaBackend final : public Backend {
       // The map (not the list) ran out of room: erased slots may be what fills it.
       if (c.candidates <= candidate_capacity_ && candidates_.reclaim_erased()) continue;
       if (candidate_capacity_ >= capacity_) {
-        visible_host_.erase(visible_host_.begin(), visible_host_.end());
         swap_in_.clear();
         resident_count_ = 0;
         visible_count_ = 0;
@@ -486,7 +479,7 @@ class CudaBackend final : public Backend {
     }
     resident_count_ = c.resident;
     visible_count_ = c.resident + c.fresh + c.on_host;
-    download_visible();
+
     VisibleSummary summary;
     summary.resident = c.resident;
     summary.fresh = c.fresh;
@@ -520,12 +513,10 @@ class CudaBackend final : public Backend {
     SLAMCAST_CUDA_CHECK_LAUNCH();
     const CollectCounters c = read_counters();
     if (c.failed) throw_error(ErrorCode::kInternal, "fusion: a block map update failed although room was reserved");
-    download_visible();
   }
 
   void discard_visible() override {
     visible_count_ = resident_count_;
-    visible_host_.resize(resident_count_);
     swap_in_.clear();
   }
 
@@ -538,9 +529,9 @@ class CudaBackend final : public Backend {
     in.intrinsics = intrinsics_;
     in.world_to_camera = pose.inverse();
     in.volume = volume_;
+    // Not synchronised: what follows on this stream (swap-out, reads) comes after it.
     integrate_kernel<<<visible_count_, kBlockVoxels, 0, stream_>>>(visible_.data(), in, pool_.data(), dirty_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    stream_.synchronize();
   }
 
   // --- swapping -------------------------------------------------------------
@@ -558,6 +549,7 @@ class CudaBackend final : public Backend {
     count_.download(&count, 1, stream_);
     stream_.synchronize();
     std::vector<SlotBlock> out(count);
+    if (count == 0) return out;
     slot_blocks_.download(out.data(), count, stream_);
     stream_.synchronize();
     // Slot order, as the CPU lists them.
@@ -586,10 +578,12 @@ class CudaBackend final : public Backend {
   std::vector<SlotBlock> visible_blocks() override {
     const DeviceScope scope(device_);
     std::vector<SlotBlock> out;
-    if (visible_host_.empty()) return out;
-    const Metadata m = download_metadata();
-    out.reserve(visible_host_.size());
-    for (const VisibleEntry& e : visible_host_) out.push_back({e.key, e.slot, m.dirty[e.slot] != 0});
+    if (visible_count_ == 0) return out;
+    std::vector<VisibleEntry> visible(visible_count_);
+    visible_.download(visible.data(), visible_count_, stream_);
+    const Metadata m = download_metadata();  // synchronises
+    out.reserve(visible.size());
+    for (const VisibleEntry& e : visible) out.push_back({e.key, e.slot, m.dirty[e.slot] != 0});
     return out;
   }
 
@@ -620,7 +614,6 @@ class CudaBackend final : public Backend {
   void release_slots(std::span<const uint32_t> slots) override { update_slots(slots, true); }
 
   void forget_visible() override {
-    visible_host_.clear();
     swap_in_.clear();
     visible_count_ = 0;
     resident_count_ = 0;
@@ -685,13 +678,6 @@ class CudaBackend final : public Backend {
     return *host_counters_;
   }
 
-  // The host copy of the visible list (keys and slots), for the pipeline's rules.
-  void download_visible() {
-    visible_host_.resize(visible_count_);
-    visible_.download(visible_host_.data(), visible_count_, stream_);
-    stream_.synchronize();
-  }
-
   Metadata download_metadata() {
     Metadata m;
     m.keys.resize(high_water_);
@@ -742,8 +728,8 @@ class CudaBackend final : public Backend {
 
   ModelView model_view() { return ModelView{map_.view(), pool_.data(), volume_}; }
 
-  // Tile depth ranges of the listed slots (or every slot below `count`).
-  void build_ranges(const Pose& pose, const Intrinsics& k, const uint32_t* slots, uint32_t count) {
+  // Tile depth ranges of the listed entries (or every slot below `count`).
+  void build_ranges(const Pose& pose, const Intrinsics& k, const VisibleEntry* entries, uint32_t count) {
     tiles_x_ = (k.width + kRangeTile - 1) / kRangeTile;
     tiles_y_ = (k.height + kRangeTile - 1) / kRangeTile;
     const size_t tiles = static_cast<size_t>(tiles_x_) * static_cast<size_t>(tiles_y_);
@@ -754,7 +740,7 @@ class CudaBackend final : public Backend {
     range_far_.fill_zero(stream_);
     if (count > 0) {
       footprint_kernel<<<grid_for(count, kThreads), kThreads, 0, stream_>>>(
-          slots, count, slot_key_.data(), pose.inverse(), k, volume_, tiles_x_, tiles_y_, range_near_.data(),
+          entries, count, slot_key_.data(), pose.inverse(), k, volume_, tiles_x_, tiles_y_, range_near_.data(),
           range_far_.data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
     }
@@ -787,12 +773,11 @@ class CudaBackend final : public Backend {
   DeviceBuffer<BlockKey> candidate_list_, fresh_list_;
   DeviceBuffer<HostEntry> host_list_;
   DeviceBuffer<VisibleEntry> visible_;
-  std::vector<VisibleEntry> visible_host_;
   uint32_t resident_count_ = 0, visible_count_ = 0;
   std::vector<HostBlockRef> swap_in_;
   DeviceBuffer<CollectCounters> counters_;
   CollectCounters* host_counters_ = nullptr;
-  DeviceBuffer<uint32_t> place_slots_, read_slots_, update_slots_, range_slots_, count_;
+  DeviceBuffer<uint32_t> place_slots_, read_slots_, update_slots_, count_;
   DeviceBuffer<uint8_t> swap_dirty_;
   DeviceBuffer<TsdfBlock> swap_data_, staging_;
   DeviceBuffer<SlotBlock> slot_blocks_;
