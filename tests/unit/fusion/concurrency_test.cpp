@@ -15,7 +15,7 @@ namespace slamcast::fusion {
 namespace {
 
 TEST(Concurrency, ExtractionAndReadsWhileProcessing) {
-  dataset::SyntheticOptions so = test::synthetic_options(test::small_scale() ? 24 : 90, test::qvga());
+  dataset::SyntheticOptions so = test::synthetic_options(test::small_scale() ? 45 : 90, test::qvga());
   so.path.speed = 2.0f;  // blocks leave the view (swap-out) and come back (swap-in)
   const dataset::SyntheticSequence seq(so);
   std::vector<dataset::Frame> frames(seq.size());
