@@ -72,8 +72,28 @@ struct Run {
   std::vector<double> frame_latency, ack_latency, end_latency;
   uint64_t blocks_sent = 0, payload_bytes = 0, model_blocks = 0, packages = 0;
   std::string backend;
+  std::string stages;  // mean ms per frame (per package for encode) of each stage
   bool ok = true;
 };
+
+std::string stage_means(const std::shared_ptr<prometheus::Registry>& registry) {
+  std::string out;
+  for (const auto& family : registry->Collect()) {
+    if (family.name != "slamcast_reconstruction_stage_seconds") continue;
+    for (const auto& metric : family.metric) {
+      if (metric.histogram.sample_count == 0) continue;
+      std::string stage;
+      for (const auto& label : metric.label) {
+        if (label.name == "stage") stage = label.value;
+      }
+      char text[64];
+      std::snprintf(text, sizeof text, "%s %.2f  ", stage.c_str(),
+                    metric.histogram.sample_sum * 1e3 / static_cast<double>(metric.histogram.sample_count));
+      out += text;
+    }
+  }
+  return out;
+}
 
 Run run_once(const Options& o, int sessions, const v1::CaptureHello& hello, const std::vector<v1::RgbdFrame>& frames) {
   model_server::ServerConfig ms;
@@ -128,6 +148,7 @@ Run run_once(const Options& o, int sessions, const v1::CaptureHello& hello, cons
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   run.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  run.stages = stage_means(server.metrics().registry());
   run.cpu = cpu_seconds() - cpu0;
   for (const auto& r : results) {
     if (!r.status.ok() || !r.complete) {
@@ -230,6 +251,7 @@ int main(int argc, char** argv) {
                 static_cast<unsigned long long>(run.blocks_sent), per_block, 100.0 * per_block / 6144.0, per_model,
                 capture_seconds > 0 ? static_cast<double>(run.payload_bytes) * 8 / 1e6 / capture_seconds / sessions : 0,
                 run.fused ? run.cpu * 1e3 / static_cast<double>(run.fused) : 0);
+    std::printf("         stages, mean ms: %s\n", run.stages.c_str());
     std::fflush(stdout);
   }
   return ok ? 0 : 1;

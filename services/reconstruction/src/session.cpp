@@ -139,9 +139,10 @@ void CaptureSession::fusion_loop() {
   stream_thread_ = std::thread([this] { stream_loop(); });
   ready(grpc::Status::OK);
 
+  decode_thread_ = std::thread([this] { decode_loop(); });
   std::unique_lock lock(mutex_);
   while (true) {
-    wake_.wait(lock, [&] { return stopping_ || !frames_.empty() || !resets_.empty() || ending_; });
+    wake_.wait(lock, [&] { return stopping_ || !decoded_.empty() || !resets_.empty() || decoder_done_; });
     if (stopping_) break;
     if (!resets_.empty()) {
       v1::ResetRequest request = std::move(resets_.front());
@@ -151,18 +152,19 @@ void CaptureSession::fusion_loop() {
       lock.lock();
       continue;
     }
-    if (!frames_.empty()) {
-      QueuedFrame queued = std::move(frames_.front());
-      frames_.pop_front();
+    if (!decoded_.empty()) {
+      QueuedFrame queued = std::move(decoded_.front());
+      decoded_.pop_front();
       lock.unlock();
       fuse(queued);
       lock.lock();
       continue;
     }
-    if (ending_) break;
+    if (decoder_done_) break;
   }
   const bool stopped = stopping_;
   lock.unlock();
+  if (decode_thread_.joinable()) decode_thread_.join();
   if (!stopped) pipeline_->finish();
   {
     std::lock_guard stream_lock(stream_mutex_);
@@ -171,18 +173,41 @@ void CaptureSession::fusion_loop() {
   stream_wake_.notify_all();
 }
 
+void CaptureSession::decode_loop() {
+  // Decodes the next frame while the fusion thread fuses the one before (they overlap on the
+  // CPU; on a GPU the decoding is most of a session's CPU work).
+  std::unique_lock lock(mutex_);
+  while (true) {
+    wake_.wait(lock, [&] { return stopping_ || !frames_.empty() || ending_; });
+    if (stopping_) break;
+    if (frames_.empty()) {
+      if (ending_) break;
+      continue;
+    }
+    QueuedFrame queued = std::move(frames_.front());
+    frames_.pop_front();
+    lock.unlock();
+    bool ok = true;
+    try {
+      Stopwatch decode;
+      decode_frame(queued.frame, params_.camera, queued.decoded);
+      metrics_.stage_decode.Observe(decode.elapsed_seconds());
+    } catch (const Error& e) {
+      reject(queued, e);
+      ok = false;
+    }
+    lock.lock();
+    if (ok) decoded_.push_back(std::move(queued));
+    wake_.notify_all();
+  }
+  decoder_done_ = true;
+  wake_.notify_all();
+}
+
 void CaptureSession::fuse(QueuedFrame& queued) {
   const uint64_t sequence = queued.frame.sequence();
-  dataset::Frame frame;
+  const dataset::Frame& frame = queued.decoded;
   v1::CaptureResponse response;
-  try {
-    Stopwatch decode;
-    decode_frame(queued.frame, params_.camera, frame);
-    metrics_.stage_decode.Observe(decode.elapsed_seconds());
-  } catch (const Error& e) {
-    reject(queued, e);
-    return;
-  }
 
   std::optional<Pose> given;
   if (params_.hello.options().use_provided_poses() || first_frame_) given = frame.ground_truth;
@@ -374,7 +399,11 @@ void CaptureSession::submit(v1::RgbdFrame&& frame, Clock::time_point arrival) {
       complete_slot_locked(slot, frame_ack(sequence, v1::FRAME_RESULT_DROPPED));
     } else {
       ++in_flight_;
-      frames_.push_back(QueuedFrame{std::move(frame), arrival, reserve_slot_locked()});
+      QueuedFrame queued;
+      queued.frame = std::move(frame);
+      queued.arrival = arrival;
+      queued.slot = reserve_slot_locked();
+      frames_.push_back(std::move(queued));
       wake_.notify_all();
     }
     flush_acks_locked(out);

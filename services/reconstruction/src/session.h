@@ -87,7 +87,8 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   struct QueuedFrame {
     v1::RgbdFrame frame;
     Clock::time_point arrival;
-    uint64_t slot;
+    uint64_t slot = 0;
+    dataset::Frame decoded;  // filled by the decode thread
   };
   struct AckSlot {
     uint64_t id;
@@ -100,6 +101,7 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   };
 
   void fusion_loop();
+  void decode_loop();
   void stream_loop();
   bool build_pipeline();
   void fuse(QueuedFrame& queued);
@@ -135,7 +137,9 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   mutable std::mutex mutex_;
   std::condition_variable wake_;  // fusion thread: frames, resets, end, stop
   std::shared_ptr<CaptureStream> call_;
-  std::deque<QueuedFrame> frames_;
+  std::deque<QueuedFrame> frames_;   // received, waiting for the decode thread
+  std::deque<QueuedFrame> decoded_;  // decoded, waiting for the fusion thread
+  bool decoder_done_ = false;
   std::deque<v1::ResetRequest> resets_;
   std::deque<AckSlot> acks_;
   uint64_t next_slot_ = 0;
@@ -173,6 +177,7 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   std::mutex done_mutex_;
   std::condition_variable done_cv_;
   std::thread fusion_thread_;
+  std::thread decode_thread_;
   std::thread stream_thread_;
 };
 

@@ -1,6 +1,7 @@
 # reconstruction_unit_tests: placement policy and frame decoding (pure, label unit).
-# reconstruction_tests: the service on loopback with real model servers, in-process and as a
-# child process that is killed and restarted; the capture CLI (label integration).
+# reconstruction_tests: the service on loopback with a real model server in-process;
+# reconstruction_process_tests: the model server as a child process that is killed and
+# restarted, the capture CLI and the service binary (label integration).
 # reconstruction_gpu_tests: the same on CUDA sessions (label gpu, run on the device).
 slamcast_test(reconstruction_unit_tests
   SOURCES placement_test.cpp frame_decoder_test.cpp
@@ -20,11 +21,17 @@ target_compile_definitions(reconstruction_test_support PUBLIC
 target_compile_options(reconstruction_test_support PRIVATE ${SLAMCAST_WARNINGS})
 
 slamcast_test(reconstruction_tests
-  SOURCES service_test.cpp restart_test.cpp cli_test.cpp
+  SOURCES service_test.cpp
   DEPS reconstruction_test_support
   LABELS integration
   TIMEOUT 300)
-add_dependencies(reconstruction_tests slamcast-model-server slamcast-capture slamcast-reconstruction)
+
+slamcast_test(reconstruction_process_tests
+  SOURCES restart_test.cpp cli_test.cpp
+  DEPS reconstruction_test_support
+  LABELS integration
+  TIMEOUT 300)
+add_dependencies(reconstruction_process_tests slamcast-model-server slamcast-capture slamcast-reconstruction)
 
 slamcast_test(reconstruction_gpu_tests
   SOURCES gpu_test.cpp
