@@ -211,19 +211,23 @@ class CpuBackend final : public Backend {
     in.estimate = step.estimate;
     in.max_distance = step.max_distance;
     in.min_normal_dot = step.min_normal_dot;
-    std::fill(sums, sums + kIcpSums, 0.0);
-    std::mutex merge;
-    pool_.parallel_for(0, static_cast<size_t>(in.depth.height), 8, [&](size_t y0, size_t y1) {
-      double local[kIcpSums] = {};
+    // Sums per image row, added in row order: the result does not depend on
+    // how the rows were spread over the threads (tracking is reproducible).
+    const size_t rows = static_cast<size_t>(in.depth.height);
+    row_sums_.assign(rows * kIcpSums, 0.0);
+    pool_.parallel_for(0, rows, 8, [&](size_t y0, size_t y1) {
       for (size_t y = y0; y < y1; ++y) {
+        double* local = &row_sums_[y * kIcpSums];
         for (int x = 0; x < in.depth.width; ++x) {
           IcpRow row;
           if (icp_row(reference_, in, x, static_cast<int>(y), &row)) add_icp_row(local, row);
         }
       }
-      std::lock_guard lock(merge);
-      for (int i = 0; i < kIcpSums; ++i) sums[i] += local[i];
     });
+    std::fill(sums, sums + kIcpSums, 0.0);
+    for (size_t y = 0; y < rows; ++y) {
+      for (int i = 0; i < kIcpSums; ++i) sums[i] += row_sums_[y * kIcpSums + i];
+    }
   }
 
   // --- allocation -----------------------------------------------------------
@@ -591,6 +595,7 @@ class CpuBackend final : public Backend {
   std::vector<Vec3f> ref_points_, ref_normals_;
   std::vector<float> ref_depth_;
   IcpReference reference_;
+  std::vector<double> row_sums_;  // ICP sums per image row
 
   int tiles_x_ = 0, tiles_y_ = 0;
   std::vector<float> range_near_, range_far_;
