@@ -3,6 +3,7 @@
 //
 //   reconstruction_bench [--sessions N] [--rate HZ] [--frames N] [--voxel M] [--device cpu|cuda|auto]
 //                        [--source 7scenes|synthetic] [--package-blocks N] [--codec C] [--data-dir DIR]
+//                        [--frame-queue N] [--pool-blocks N]
 //
 // Frames are encoded once up front (7-Scenes: the dataset's PNG depth and JPEG colour files as
 // they are; synthetic: zstd16 depth + JPEG), so the service's decoding is part of what is
@@ -61,6 +62,7 @@ struct Options {
   std::string codec = "tsdf-shuffle-zstd";
   std::string data_dir;
   uint32_t pool_blocks = 1u << 16;
+  uint32_t frame_queue = 1;
 };
 
 struct Run {
@@ -117,6 +119,7 @@ Run run_once(const Options& o, int sessions, const v1::CaptureHello& hello, cons
   rc.codec = codec::codec_from_name(o.codec);
   rc.max_sessions = static_cast<uint32_t>(std::max(64, sessions));
   rc.pool_blocks = o.pool_blocks;
+  rc.frame_queue = o.frame_queue;
   rc.on_session_done = [&](const reconstruction::SessionReport& r) {
     std::lock_guard lock(mutex);
     reports.push_back(r);
@@ -191,6 +194,7 @@ int main(int argc, char** argv) {
   app.add_option("--codec", o.codec, "tsdf-shuffle-zstd or tsdf-zstd");
   app.add_option("--data-dir", o.data_dir, "Model-server data directory (fsync'd durability); empty: in memory");
   app.add_option("--pool-blocks", o.pool_blocks, "Active pool of each session, blocks");
+  app.add_option("--frame-queue", o.frame_queue, "Frames the service queues while fusing (--frame-queue)");
   CLI11_PARSE(app, argc, argv);
   spdlog::set_level(spdlog::level::warn);
 
