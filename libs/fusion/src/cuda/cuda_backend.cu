@@ -361,6 +361,7 @@ class CudaBackend final : public Backend {
     depth0_.upload(depth, n, stream_);
     has_color_ = color != nullptr;
     if (color) color_.upload(color, n, stream_);
+    stream_.synchronize();  // the copies belong to the upload stage's time
     pyramid_ready_ = false;
   }
 
@@ -529,9 +530,10 @@ class CudaBackend final : public Backend {
     in.intrinsics = intrinsics_;
     in.world_to_camera = pose.inverse();
     in.volume = volume_;
-    // Not synchronised: what follows on this stream (swap-out, reads) comes after it.
     integrate_kernel<<<visible_count_, kBlockVoxels, 0, stream_>>>(visible_.data(), in, pool_.data(), dirty_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
+    // Finished here, so that the stage timings of process() measure it.
+    stream_.synchronize();
   }
 
   // --- swapping -------------------------------------------------------------
