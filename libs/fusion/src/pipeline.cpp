@@ -268,6 +268,8 @@ class FusionPipeline::Impl {
       slots.push_back(b.slot);
     }
     map_.erase(keys);
+    // Backends insert through views, which never reuse erased slots: give them back.
+    map_.reclaim_erased();
     stream_set_.erase(keys);
     backend_->release_slots(slots);
     backend_->forget_visible();
