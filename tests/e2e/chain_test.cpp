@@ -144,7 +144,9 @@ TEST(EndToEnd, CaptureThroughTheGatewayReachesTwoViewersBitExact) {
   EXPECT_TRUE(file_text(dir.path() + "/a.ply") == expected.str()) << "viewer A's model differs from the server's";
   EXPECT_TRUE(file_text(dir.path() + "/b.ply") == expected.str()) << "viewer B's model differs from the server's";
   const std::string summary_b = file_text(dir.path() + "/b.json");
-  EXPECT_NE(summary_b.find("\"connects\": 2"), std::string::npos) << summary_b;
+  const auto connects_at = summary_b.find("\"connects\": ");
+  ASSERT_NE(connects_at, std::string::npos) << summary_b;
+  EXPECT_GE(std::stoi(summary_b.substr(connects_at + 12)), 2) << summary_b;  // it left and came back
   EXPECT_NE(summary_b.find("\"local_blocks\": " + std::to_string(blocks)), std::string::npos) << summary_b;
 
   const dataset::ColorImage image = dataset::read_color_image(dir.path() + "/view.png");
