@@ -165,7 +165,7 @@ VIEWER_ARGS=(--target "$GATEWAY" --token-file "$WORK/explore.token" --scene "$SC
   --timeout 8m --log-level warn)
 start viewer-a "$BIN/slamcast-explore" "${VIEWER_ARGS[@]}" --name "viewer A" \
   --progress-csv "$WORK/viewer-a.csv" --summary-json "$WORK/viewer-a.json" --glb "$OUT/viewer-a.glb" \
-  --png "$OUT/view.png" --view overview --size 1280x960
+  --png "$OUT/view.png" --view behind-capture --size 1280x960
 VIEWER_A=${PIDS[-1]}
 # Viewer B circles the model (viewer A draws it as a frustum), leaves halfway through the
 # capture for 4 s (SIGUSR1) and resumes its session.

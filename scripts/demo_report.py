@@ -63,7 +63,13 @@ def main():
         starts.append(capture_begin)
     t0 = min(starts)
 
-    # Bandwidth per bin from the cumulative byte counts; completeness = local / model blocks.
+    # Completeness is measured against the final model (the model server's at the end, else the
+    # largest model any viewer was told of): a disconnected viewer does not learn that the model
+    # grew, so its own ratio would stay at 100%.
+    final_blocks = metric(args.model_server_metrics, "slamcast_model_server_model_blocks")
+    if not final_blocks:
+        final_blocks = max([r["model_blocks"] for _, rows, _ in viewers for r in rows] + [1])
+    # Bandwidth per bin from the cumulative byte counts.
     table = []
     for name, rows, _ in viewers:
         if not rows:
@@ -83,7 +89,8 @@ def main():
                 "bytes_received": int(row["bytes_received"]),
                 "local_blocks": int(row["local_blocks"]),
                 "model_blocks": int(model),
-                "completeness": round(row["local_blocks"] / model, 4) if model > 0 else 0.0,
+                "completeness": round(row["local_blocks"] / final_blocks, 4),
+                "model_completeness": round(model / final_blocks, 4),
                 "connected": int(row["connected"]),
                 "request_rate_hz": row["request_rate_hz"],
                 "request_blocks": int(row["request_blocks"]),
@@ -92,7 +99,7 @@ def main():
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "bandwidth.csv"), "w", newline="") as f:
         fields = ["time_s", "viewer", "bandwidth_bytes_per_s", "bytes_received", "local_blocks", "model_blocks",
-                  "completeness", "connected", "request_rate_hz", "request_blocks"]
+                  "completeness", "model_completeness", "connected", "request_rate_hz", "request_blocks"]
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(table)
@@ -101,6 +108,10 @@ def main():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    # The model's own growth, as the first viewer saw it while connected.
+    first = [r for r in table if r["viewer"] == viewers[0][0] and r["connected"]] if viewers else []
+    bottom.plot([r["time_s"] for r in first], [100 * r["model_completeness"] for r in first], color="grey",
+                linestyle=":", label="model at the server")
     for name, rows, _ in viewers:
         points = [r for r in table if r["viewer"] == name]
         t = [r["time_s"] for r in points]
@@ -127,7 +138,7 @@ def main():
     top.set_ylabel("bandwidth (kB/s)")
     top.set_title("slamcast demo: per-viewer bandwidth and model completeness")
     top.legend(loc="upper right", fontsize="small")
-    bottom.set_ylabel("model completeness (%)")
+    bottom.set_ylabel("blocks held (% of the final model)")
     bottom.set_xlabel("time since the capture started (s)")
     bottom.set_ylim(0, 105)
     bottom.legend(loc="lower right", fontsize="small")
@@ -145,9 +156,8 @@ def main():
     dropped = metric(args.reconstruction_metrics, "slamcast_reconstruction_frames_total", 'state="dropped"')
     if received is not None:
         print(f"  frames: {received:.0f} received, {fused or 0:.0f} fused, {dropped or 0:.0f} dropped")
-    model_blocks = metric(args.model_server_metrics, "slamcast_model_server_model_blocks")
-    if model_blocks is not None:
-        print(f"  model: {model_blocks:.0f} MC blocks with surface at the model server")
+    if final_blocks:
+        print(f"  model: {final_blocks:.0f} MC blocks with surface at the model server")
     if capture_begin:
         print(f"  capture: {capture_end - capture_begin:.1f} s")
     if args.capture_summary and os.path.exists(args.capture_summary):

@@ -106,6 +106,7 @@ struct Flags {
   std::string view = "overview";
   std::string size = "960x720";
   float fov = 60;
+  bool two_sided = false;
   std::string publish_pose;
   std::string measure;
   std::chrono::milliseconds pause_at{0};
@@ -183,7 +184,7 @@ int run_explore(const Flags& f) {
           ErrorCode::kInvalidArgument, "--size: WIDTHxHEIGHT, at most 8192x8192");
   const Intrinsics render_camera = client::intrinsics_for(width, height, f.fov);
   std::optional<Pose> fixed_view;
-  if (f.view != "overview" && f.view != "capture") fixed_view = parse_pose(f.view);
+  if (f.view != "overview" && f.view != "capture" && f.view != "behind-capture") fixed_view = parse_pose(f.view);
   std::vector<double> measure_pixels;
   if (!f.measure.empty()) {
     measure_pixels = parse_numbers(f.measure, "--measure");
@@ -311,12 +312,18 @@ int run_explore(const Flags& f) {
   const auto capture = explorer.last_capture_camera();
   const auto view_pose = [&]() -> Pose {
     if (fixed_view) return *fixed_view;
-    if (f.view == "capture") {
-      require(capture.has_value(), ErrorCode::kFailedPrecondition,
-              "--view capture: no capture camera was seen (use --view overview or a pose)");
-      return capture->pose;
-    }
     const auto bounds = model.bounds();
+    if (f.view == "capture" || f.view == "behind-capture") {
+      require(capture.has_value(), ErrorCode::kFailedPrecondition,
+              ("--view " + f.view + ": no capture camera was seen (use --view overview or a pose)").c_str());
+      if (f.view == "capture" || !bounds) return capture->pose;
+      // Stepped back and up from the capture camera along its own axes, by a third of the model's
+      // size: its frustum in the picture, the scene beyond it (walls behind are culled).
+      const float step = norm(bounds->max - bounds->min) / 3.0f;
+      Pose pose = capture->pose;
+      pose.translation += pose.rotation * Vec3f{0.0f, -0.35f * step, -step};
+      return pose;
+    }
     require(bounds.has_value(), ErrorCode::kFailedPrecondition, "the model is empty: no overview to look from");
     return client::overview_pose(*bounds, render_camera);
   };
@@ -342,10 +349,12 @@ int run_explore(const Flags& f) {
       }
     }
     const Pose pose = view_pose();
-    if (capture && capture->intrinsics && f.view != "capture") {
+    if (capture && capture->intrinsics && f.view != "capture") {  // not when looking through it
       frusta.push_back({capture->pose, *capture->intrinsics, 0.3f, Rgb8{230, 40, 40}});
     }
-    dataset::write_color_png(f.png, client::render(mesh, pose, render_camera, frusta));
+    client::RenderOptions render_options;
+    render_options.cull_back_faces = !f.two_sided;
+    dataset::write_color_png(f.png, client::render(mesh, pose, render_camera, frusta, render_options));
   }
   status = explorer.status();
   if (!f.state.empty()) explorer.save_state(f.state);
@@ -417,10 +426,14 @@ int main(int argc, char** argv) {
   app.add_option("--ply", f.ply, "Export the mesh as binary PLY");
   app.add_option("--glb", f.glb, "Export the mesh as binary glTF (.glb)");
   app.add_option("--png", f.png, "Render the model to a PNG");
-  app.add_option("--view", f.view, "Render pose: overview, capture (the capture camera's last pose) or tx,ty,tz,qx,qy,qz,qw")
+  app.add_option("--view", f.view,
+                 "Render pose: overview, capture (the capture camera's last pose), behind-capture (stepped back from "
+                 "it) or tx,ty,tz,qx,qy,qz,qw")
       ->capture_default_str();
   app.add_option("--size", f.size, "Render size WIDTHxHEIGHT")->capture_default_str();
   app.add_option("--fov", f.fov, "Render horizontal field of view, degrees")->capture_default_str();
+  app.add_flag("--two-sided", f.two_sided,
+               "Also draw surfaces seen from behind (default: culled, so that overviews look into rooms)");
   app.add_option("--measure", f.measure,
                  "U1,V1,U2,V2: print the distance between the surface points seen at two pixels of the --view picture");
   app.add_option("--publish-pose", f.publish_pose,

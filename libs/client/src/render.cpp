@@ -70,6 +70,8 @@ RgbImage render(const mc::Mesh& mesh, const Pose& camera_to_world, const Intrins
     const Vec3f& c = camera_points[ic];
     if (a.z < options.near || b.z < options.near || c.z < options.near) continue;
     if (a.z > options.far && b.z > options.far && c.z > options.far) continue;
+    // Counter-clockwise seen from free space: the normal points to the side the surface faces.
+    if (options.cull_back_faces && dot(cross(b - a, c - a), a) >= 0.0f) continue;
     const Vec2f pa = k.project(a), pb = k.project(b), pc = k.project(c);
     const float area = (pb.x - pa.x) * (pc.y - pa.y) - (pb.y - pa.y) * (pc.x - pa.x);
     if (std::fabs(area) < 1e-12f) continue;

@@ -40,9 +40,10 @@ class ExploreCliTest : public GatewayClientTest {
 TEST_F(ExploreCliTest, ExportsAndRendersThePictureWhereTheModelProjects) {
   const std::string png = dir_.path() + "/view.png", glb = dir_.path() + "/lab.glb", ply = dir_.path() + "/lab.ply",
                     json = dir_.path() + "/summary.json", csv = dir_.path() + "/progress.csv";
-  // Looking along +z from 1.5 m in front of the scene, 320x240 with a 60 degree field of view.
+  // Looking along +z from 1.5 m in front of the scene, 320x240 with a 60 degree field of view
+  // (from the floor's solid side: --two-sided, so that every vertex counts).
   const auto result = explore({"--scene", "lab", "--token", token("lab", rpc::Role::kExplore), "--png", png, "--view",
-                               "0.5,0.5,-1.5,0,0,0,1", "--size", "320x240", "--fov", "60", "--glb", glb, "--ply", ply,
+                               "0.5,0.5,-1.5,0,0,0,1", "--size", "320x240", "--fov", "60", "--two-sided", "--glb", glb, "--ply", ply,
                                "--summary-json", json, "--progress-csv", csv, "--timeout", "30s"});
   ASSERT_EQ(result.exit_code, 0) << result.out;
   EXPECT_NE(result.out.find("complete"), std::string::npos) << result.out;
@@ -108,7 +109,7 @@ TEST_F(ExploreCliTest, ExportsAndRendersThePictureWhereTheModelProjects) {
 TEST_F(ExploreCliTest, OverviewPictureAndUnknownSession) {
   const std::string png = dir_.path() + "/overview.png";
   const auto result = explore({"--scene", "lab", "--token", token("lab", rpc::Role::kExplore), "--session",
-                               "forgotten-session", "--png", png, "--size", "160x120", "--timeout", "30s"});
+                               "forgotten-session", "--png", png, "--size", "160x120", "--two-sided", "--timeout", "30s"});
   ASSERT_EQ(result.exit_code, 0) << result.out;
   EXPECT_NE(result.out.find("session forgotten-session is unknown or expired"), std::string::npos) << result.out;
   const dataset::ColorImage image = dataset::read_color_image(png);

@@ -4,6 +4,8 @@
 
 #include "slamcast/client/render.h"
 #include "slamcast/core/error.h"
+#include "slamcast/mc/convert.h"
+#include "slamcast/mc/sdf_sampler.h"
 
 namespace slamcast::client {
 namespace {
@@ -127,6 +129,56 @@ TEST(Render, RejectsBadCameras) {
   EXPECT_THROW(render(mc::Mesh{}, Pose::identity(), Intrinsics{}), Error);
   EXPECT_THROW(intrinsics_for(0, 10), Error);
   EXPECT_THROW(intrinsics_for(10, 10, 180), Error);
+}
+
+}  // namespace
+}  // namespace slamcast::client
+
+namespace slamcast::client {
+namespace {
+
+// A floor whose free side is z > 0.2 (solid below), as MC blocks meshed by the store.
+mc::Mesh floor_mesh() {
+  mc::SdfScene scene;
+  scene.add_plane({0, 0, 1}, 0.2f, {120, 120, 120});
+  mc::SdfSampling sampling;
+  sampling.voxel_size = 0.02f;
+  sampling.truncation = 0.08f;
+  sampling.min = {0, 0, 0};
+  sampling.max = {1, 1, 0.4f};
+  const auto tsdf = mc::sample_sdf_blocks(scene, sampling);
+  ModelStore store(sampling.voxel_size);
+  std::vector<BlockKey> keys;
+  std::vector<McBlock> blocks;
+  for (const auto& [key, block] : tsdf) {
+    McBlock mc = mc::convert_block(key, [&](BlockKey k) -> const TsdfBlock* {
+      auto it = tsdf.find(k);
+      return it == tsdf.end() ? nullptr : &it->second;
+    });
+    keys.push_back(key);
+    blocks.push_back(mc);
+  }
+  store.apply(keys, blocks, {});
+  return store.mesh();
+}
+
+TEST(Render, CullsFacesSeenFromInsideTheSolid) {
+  const mc::Mesh mesh = floor_mesh();
+  ASSERT_GT(mesh.triangle_count(), 100u);
+  const Intrinsics k = intrinsics_for(160, 120, 60);
+  RenderOptions culling;
+  culling.cull_back_faces = true;
+  // From the free side (above, z = 1.5, looking down -z) the floor shows; from below it does not.
+  const Pose above = look_at({0.5f, 0.5f, 1.5f}, {0.5f, 0.5f, 0.0f}, {0, -1, 0});
+  const Pose below = look_at({0.5f, 0.5f, -1.5f}, {0.5f, 0.5f, 0.0f}, {0, -1, 0});
+  auto drawn = [&](const RgbImage& image) {
+    size_t n = 0;
+    for (const Rgb8& p : image.pixels()) n += p == culling.background ? 0 : 1;
+    return n;
+  };
+  EXPECT_GT(drawn(render(mesh, above, k, {}, culling)), 160u * 120u / 4);
+  EXPECT_EQ(drawn(render(mesh, below, k, {}, culling)), 0u);
+  EXPECT_GT(drawn(render(mesh, below, k)), 160u * 120u / 4);  // two-sided by default
 }
 
 }  // namespace

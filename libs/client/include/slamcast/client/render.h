@@ -31,6 +31,10 @@ struct RenderOptions {
   Rgb8 background{24, 24, 28};
   float near = 0.01f;
   float far = 1000.0f;
+  // Skip triangles seen from behind (from inside the solid): walls between an outside camera
+  // and a scanned room vanish, so overviews look into the room. MC triangles are
+  // counter-clockwise seen from free space.
+  bool cull_back_faces = false;
 };
 
 // Renders mesh and frusta as seen by the camera. kInvalidArgument for invalid intrinsics.
