@@ -62,7 +62,7 @@ ENTRYPOINT ["slamcast-gateway"]
 
 FROM runtime-cpu AS model-server
 USER 10001
-ENV SLAMCAST_LISTEN=0.0.0.0:50052 SLAMCAST_METRICS_LISTEN=0.0.0.0:9102 SLAMCAST_DATA_DIR=/var/lib/slamcast/data
+ENV SLAMCAST_LISTEN=0.0.0.0:50052 SLAMCAST_METRICS_LISTEN=0.0.0.0:9102 SLAMCAST_MODEL_DATA_DIR=/var/lib/slamcast/data
 VOLUME /var/lib/slamcast/data
 EXPOSE 50052 9102
 HEALTHCHECK --interval=10s --timeout=3s --start-period=30s --retries=3 \

@@ -48,7 +48,7 @@ services:
       <<: *common-env
       SLAMCAST_LISTEN: 0.0.0.0:50052
       SLAMCAST_METRICS_LISTEN: 0.0.0.0:9102
-      SLAMCAST_DATA_DIR: /var/lib/slamcast/data
+      SLAMCAST_MODEL_DATA_DIR: /var/lib/slamcast/data
       SLAMCAST_SESSION_TTL: "600"
       SLAMCAST_SNAPSHOT_INTERVAL: "60"
       SLAMCAST_CODEC: compact

@@ -28,6 +28,7 @@
 #include <cstdio>
 #include <fstream>
 #include <mutex>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -137,6 +138,12 @@ class Source final : public rpc::ClientBidiStream<v1::IngestRequest, v1::IngestR
     if (send(std::move(request)) != rpc::SendResult::kQueued) throw std::runtime_error("ingest queue full");
     return sequence_;
   }
+  // The welcome; nullopt when the call ended first or the time ran out.
+  std::optional<v1::IngestWelcome> welcome(std::chrono::seconds timeout) {
+    std::unique_lock lock(mutex_);
+    cv_.wait_for(lock, timeout, [&] { return welcome_.has_value() || ended_; });
+    return welcome_;
+  }
   bool wait_ack(uint64_t sequence, std::chrono::seconds timeout) {
     std::unique_lock lock(mutex_);
     return cv_.wait_for(lock, timeout, [&] { return acked_ >= sequence || ended_; }) && acked_ >= sequence;
@@ -144,10 +151,15 @@ class Source final : public rpc::ClientBidiStream<v1::IngestRequest, v1::IngestR
 
  protected:
   void on_message(v1::IngestResponse& response) override {
-    if (!response.has_ack()) return;
     {
       std::lock_guard lock(mutex_);
-      acked_ = std::max(acked_, response.ack().durable_sequence());
+      if (response.has_welcome()) {
+        welcome_ = response.welcome();
+      } else if (response.has_ack()) {
+        acked_ = std::max(acked_, response.ack().durable_sequence());
+      } else {
+        return;
+      }
     }
     cv_.notify_all();
   }
@@ -165,6 +177,7 @@ class Source final : public rpc::ClientBidiStream<v1::IngestRequest, v1::IngestR
   uint64_t sequence_ = 0;
   std::mutex mutex_;
   std::condition_variable cv_;
+  std::optional<v1::IngestWelcome> welcome_;
   uint64_t acked_ = 0;
   bool ended_ = false;
 };
@@ -299,14 +312,23 @@ int run(int argc, char** argv) {
     std::string mode;
     std::getline(list, mode, ',');
     if (mode.empty()) continue;
-    ServerProcess server({server_binary, "--listen", "127.0.0.1:0", "--metrics-listen", "", "--log-level", "warn",
-                          "--session-ttl", "1s", "--compress-once", mode == "once" ? "true" : "false"});
+    // In memory: the source numbers its batches from 1, which a recovered scene takes for resends.
+    ServerProcess server({server_binary, "--listen", "127.0.0.1:0", "--metrics-listen", "", "--data-dir", "",
+                          "--log-level", "warn", "--session-ttl", "1s", "--compress-once",
+                          mode == "once" ? "true" : "false"});
     rpc::ChannelOptions channel_options;
     channel_options.target = "127.0.0.1:" + std::to_string(server.port());
     channel_options.own_connection = true;
     auto channel = rpc::make_channel(channel_options);
     auto source = std::make_shared<Source>();
     source->open(channel, "bench", model.voxel_size);
+    const auto welcome = source->welcome(std::chrono::seconds(30));
+    if (!welcome) throw std::runtime_error("the ingest call was not welcomed");
+    if (welcome->scene_blocks() != 0 || welcome->last_durable_sequence() != 0) {
+      throw std::runtime_error("the server already holds scene 'bench' (" + std::to_string(welcome->scene_blocks()) +
+                               " blocks, last durable sequence " + std::to_string(welcome->last_durable_sequence()) +
+                               "): its re-ingest would be taken for resends");
+    }
     uint64_t last = 0;
     for (const auto& b : plain) last = source->push(b.bytes, b.blocks);
     if (!source->wait_ack(last, std::chrono::seconds(600))) throw std::runtime_error("model not ingested");

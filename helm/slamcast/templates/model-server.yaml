@@ -56,7 +56,7 @@ spec:
               value: "0.0.0.0:{{ .Values.modelServer.port }}"
             - name: SLAMCAST_METRICS_LISTEN
               value: "0.0.0.0:{{ .Values.modelServer.metricsPort }}"
-            - name: SLAMCAST_DATA_DIR
+            - name: SLAMCAST_MODEL_DATA_DIR
               value: /var/lib/slamcast/data
             - name: SLAMCAST_SESSION_TTL
               value: {{ .Values.modelServer.sessionTtlSeconds | quote }}

@@ -45,7 +45,8 @@ struct Certificate {
 // A self-signed certificate for "localhost" and 127.0.0.1 (EC P-256, valid one day).
 Certificate make_self_signed_certificate();
 
-// A child process whose stdout (stderr stays inherited) is read line by line.
+// A child process whose stdout (stderr stays inherited) is read line by line; extra_env
+// ("NAME=value") is added to the inherited environment and overrides variables of that name.
 class Subprocess {
  public:
   explicit Subprocess(const std::vector<std::string>& argv, const std::vector<std::string>& extra_env = {});

@@ -164,7 +164,7 @@ TEST(PersistenceTest, TheBinaryRecoversAfterSigtermAndReportsDurableSequences) {
   const std::vector<std::string> argv = {SLAMCAST_MODEL_SERVER_BINARY, "--listen", "127.0.0.1:0", "--metrics-listen",
                                          "127.0.0.1:0", "--log-level", "warn"};
   {
-    Subprocess server(argv, {"SLAMCAST_DATA_DIR=" + dir.path()});
+    Subprocess server(argv, {"SLAMCAST_MODEL_DATA_DIR=" + dir.path()});
     const auto metrics = server.wait_for_line("metrics on ");
     const auto address = server.wait_for_line("listening on ");
     ASSERT_TRUE(address && metrics);
@@ -176,7 +176,7 @@ TEST(PersistenceTest, TheBinaryRecoversAfterSigtermAndReportsDurableSequences) {
     server.signal(SIGTERM);
     EXPECT_EQ(server.wait(), 0);
   }
-  Subprocess server(argv, {"SLAMCAST_DATA_DIR=" + dir.path()});
+  Subprocess server(argv, {"SLAMCAST_MODEL_DATA_DIR=" + dir.path()});
   const auto address = server.wait_for_line("listening on ");
   ASSERT_TRUE(address);
   auto channel = channel_to(std::stoi(address->substr(address->rfind(':') + 1)));

@@ -135,7 +135,7 @@ TEST(ServiceTest, EnvironmentConfiguresAndSigtermDrains) {
   TempDir dir;
   Subprocess server({SLAMCAST_MODEL_SERVER_BINARY, "--log-level", "warn"},
                     {"SLAMCAST_LISTEN=127.0.0.1:0", "SLAMCAST_METRICS_LISTEN=127.0.0.1:0",
-                     "SLAMCAST_MAX_REQUEST_BLOCKS=77", "SLAMCAST_DATA_DIR=" + dir.path(), "SLAMCAST_DRAIN_TIMEOUT=2s"});
+                     "SLAMCAST_MAX_REQUEST_BLOCKS=77", "SLAMCAST_MODEL_DATA_DIR=" + dir.path(), "SLAMCAST_DRAIN_TIMEOUT=2s"});
   const auto metrics = server.wait_for_line("metrics on ");
   const auto address = server.wait_for_line("listening on ");
   ASSERT_TRUE(metrics && address);

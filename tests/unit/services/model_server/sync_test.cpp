@@ -3,12 +3,16 @@
 
 #include <gtest/gtest.h>
 
+#include <signal.h>
+
 #include <cstdlib>
+#include <filesystem>
 #include <random>
 
 #include "slamcast/mc/convert.h"
 #include "slamcast/model_server/frustum.h"
 #include "support.h"
+#include "test_support.h"
 
 namespace slamcast::test {
 namespace {
@@ -473,6 +477,75 @@ TEST_F(SyncTest, PosesTexturesAndPeersAreRelayed) {
   const auto refused = a->wait_other([](const v1::ExploreResponse& m) { return m.has_error() && m.error().request_id() == 6; });
   ASSERT_TRUE(refused);
   EXPECT_EQ(refused->error().code(), static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION));
+}
+
+// A live capture re-ingests blocks a synced viewer holds: with the paper's per-request
+// compression too, the viewer gets every changed block. The binary runs twice in a row (as
+// server_bench starts it once per mode) where SLAMCAST_DATA_DIR names the test data, as in CI;
+// that is not the server's data directory, so the second run does not recover the first run's
+// scene and take the re-ingest for resends of batches it holds.
+TEST(SyncBinaryTest, ReingestedBlocksReachAPerRequestViewerRunAfterRun) {
+  TempDir test_data;
+  for (const bool compress_once : {true, false}) {
+    SCOPED_TRACE(compress_once ? "compress once" : "per request");
+    Subprocess server({SLAMCAST_MODEL_SERVER_BINARY, "--listen", "127.0.0.1:0", "--metrics-listen", "", "--log-level",
+                       "warn", "--compress-once", compress_once ? "true" : "false"},
+                      {"SLAMCAST_DATA_DIR=" + test_data.path()});
+    const auto address = server.wait_for_line("listening on ");
+    ASSERT_TRUE(address);
+    auto channel = channel_to(std::stoi(address->substr(address->rfind(':') + 1)));
+
+    // Each run its own model, and a new colour for every other block of it.
+    const TsdfMap model = make_model(compress_once ? 61 : 62);
+    TsdfMap changed;
+    bool pick = true;
+    for (const auto& [key, block] : model) {
+      if ((pick = !pick)) continue;
+      TsdfBlock recoloured = block;
+      for (auto& voxel : recoloured.voxels) voxel.r ^= 1;
+      changed.emplace(key, recoloured);
+    }
+    const McMap first = convert_model(model);
+    const McMap expected = convert_model(overlay(model, changed));
+    size_t changed_mc = 0;
+    for (const auto& [key, block] : expected) changed_mc += !first.contains(key) || !same_bytes(first.at(key), block);
+    ASSERT_GT(changed_mc, 50u);
+
+    auto source = std::make_shared<IngestClient>();
+    source->open(channel, "live");
+    const auto welcome = source->welcome();
+    ASSERT_TRUE(welcome);
+    EXPECT_EQ(welcome->scene_blocks(), 0u);
+    EXPECT_EQ(welcome->last_durable_sequence(), 0u);
+    uint64_t sequence = 1;
+    for (const auto& batch : record_batches(model, 64)) {
+      source->send_blocks(sequence++, batch, codec::CodecId::kTsdfShuffleZstd);
+    }
+    ASSERT_TRUE(source->wait_ack(sequence - 1));
+    auto viewer = std::make_shared<Viewer>();
+    viewer->open(channel, "live");
+    ASSERT_TRUE(viewer->welcome());
+    ASSERT_TRUE(viewer->sync(512));
+    ASSERT_EQ(difference(first, viewer->model()), "");
+
+    for (const auto& batch : record_batches(changed, 64)) {
+      source->send_blocks(sequence++, batch, codec::CodecId::kTsdfShuffleZstd);
+    }
+    ASSERT_TRUE(source->wait_ack(sequence - 1));
+    const size_t received = viewer->blocks_received();
+    ASSERT_TRUE(viewer->sync(512));
+    EXPECT_EQ(viewer->blocks_received() - received, changed_mc);
+    EXPECT_EQ(difference(expected, viewer->model()), "");
+    EXPECT_EQ(difference(export_mc(channel, "live"), viewer->model()), "");
+
+    source->cancel();
+    source->wait();
+    viewer->cancel();
+    viewer->wait();
+    server.signal(SIGTERM);
+    EXPECT_EQ(server.wait(), 0);
+  }
+  EXPECT_FALSE(std::filesystem::exists(std::filesystem::path(test_data.path()) / "scenes"));
 }
 
 }  // namespace
