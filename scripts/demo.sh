@@ -129,7 +129,7 @@ address_of() {
 metrics_of() { grep -m1 '^metrics on ' "$WORK/$1.out" | sed 's/^metrics on //'; }
 
 start model-server "$BIN/slamcast-model-server" --listen 127.0.0.1:0 --metrics-listen 127.0.0.1:0 \
-  --data-dir "$WORK/model-data"
+  --model-data-dir "$WORK/model-data"
 MODEL_SERVER="$(address_of model-server)"
 start reconstruction "$BIN/slamcast-reconstruction" --listen 127.0.0.1:0 --metrics-listen 127.0.0.1:0 \
   --model-server "$MODEL_SERVER" --device "$DEVICE"

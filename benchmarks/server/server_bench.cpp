@@ -313,7 +313,7 @@ int run(int argc, char** argv) {
     std::getline(list, mode, ',');
     if (mode.empty()) continue;
     // In memory: the source numbers its batches from 1, which a recovered scene takes for resends.
-    ServerProcess server({server_binary, "--listen", "127.0.0.1:0", "--metrics-listen", "", "--data-dir", "",
+    ServerProcess server({server_binary, "--listen", "127.0.0.1:0", "--metrics-listen", "", "--model-data-dir", "",
                           "--log-level", "warn", "--session-ttl", "1s", "--compress-once",
                           mode == "once" ? "true" : "false"});
     rpc::ChannelOptions channel_options;

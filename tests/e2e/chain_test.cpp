@@ -102,7 +102,7 @@ TEST(EndToEnd, CaptureThroughTheGatewayReachesTwoViewersBitExact) {
   const std::string explore_token =
       dir.write("explore.token", rpc::mint_token(token_secret, rpc::make_claims(scene, rpc::Role::kExplore, 1h)));
 
-  ServerProcess model_server(SLAMCAST_MODEL_SERVER_BIN, {"--data-dir", dir.path() + "/model"});
+  ServerProcess model_server(SLAMCAST_MODEL_SERVER_BIN, {"--model-data-dir", dir.path() + "/model"});
   ServerProcess reconstruction(SLAMCAST_RECONSTRUCTION_BIN, {"--model-server", model_server.address(), "--device", "cpu"});
   ServerProcess gateway(SLAMCAST_GATEWAY_BIN, {"--model-server", model_server.address(), "--reconstruction",
                                                reconstruction.address(), "--token-secret-file", secret_file});

@@ -13,11 +13,10 @@ rpc::ServerFlags ServerConfig::default_flags() {
 void add_flags(rpc::CommandLine& cli, ServerConfig& config) {
   cli.add_server_flags(config.flags);
   CLI::App& app = cli.app();
-  // Not SLAMCAST_DATA_DIR, which names the test data: a server started by a test or benchmark
-  // would keep its scenes there and recover them in the next run.
-  app.add_option("--data-dir", config.data_dir,
+  // Not --data-dir: its variable SLAMCAST_DATA_DIR names the test data, and a server started by
+  // a test or benchmark would keep its scenes there and recover them in the next run.
+  app.add_option("--model-data-dir", config.data_dir,
                  "Directory of the scenes' append-only block logs and snapshots; empty: in memory only")
-      ->envname("SLAMCAST_MODEL_DATA_DIR")
       ->capture_default_str();
   cli.add_duration_option("--session-ttl", config.session_ttl,
                           "How long a disconnected session keeps its stream set for resumption");

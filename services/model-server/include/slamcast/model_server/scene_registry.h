@@ -1,6 +1,6 @@
 #pragma once
 // The scenes a model server holds, by id; with a data directory each scene lives in
-// <data-dir>/scenes/<scene-id>/ (storage.h) and is recovered at startup.
+// <model-data-dir>/scenes/<scene-id>/ (storage.h) and is recovered at startup.
 
 #include <map>
 #include <memory>
