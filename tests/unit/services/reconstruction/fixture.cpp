@@ -87,7 +87,7 @@ ModelServerProcess::ModelServerProcess(std::string data_dir, int port) : data_di
 void ModelServerProcess::start() {
   process_ = std::make_unique<Subprocess>(std::vector<std::string>{
       SLAMCAST_MODEL_SERVER_BINARY, "--listen", "127.0.0.1:" + std::to_string(port_), "--metrics-listen", "",
-      "--data-dir", data_dir_, "--log-level", "warn", "--worker-threads", "2"});
+      "--model-data-dir", data_dir_, "--log-level", "warn", "--worker-threads", "2"});
   if (!process_->wait_for_line("listening on")) throw std::runtime_error("the model server did not start");
 }
 
