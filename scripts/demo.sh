@@ -134,7 +134,7 @@ address_of() {
 metrics_of() { grep -m1 '^metrics on ' "$WORK/$1.out" | sed 's/^metrics on //'; }
 
 start model-server "$BIN/slamcast-model-server" --listen 127.0.0.1:0 --metrics-listen 127.0.0.1:0 \
-  --data-dir "$WORK/model-data"
+  --model-data-dir "$WORK/model-data"
 MODEL_SERVER="$(address_of model-server)"
 start reconstruction "$BIN/slamcast-reconstruction" --listen 127.0.0.1:0 --metrics-listen 127.0.0.1:0 \
   --model-server "$MODEL_SERVER" --device "$DEVICE"
@@ -165,7 +165,7 @@ VIEWER_ARGS=(--target "$GATEWAY" --token-file "$WORK/explore.token" --scene "$SC
   --timeout 8m --log-level warn)
 start viewer-a "$BIN/slamcast-explore" "${VIEWER_ARGS[@]}" --name "viewer A" \
   --progress-csv "$WORK/viewer-a.csv" --summary-json "$WORK/viewer-a.json" --glb "$OUT/viewer-a.glb" \
-  --png "$OUT/view.png" --view overview --size 1280x960
+  --png "$OUT/view.png" --view behind-capture --size 1280x960
 VIEWER_A=${PIDS[-1]}
 # Viewer B circles the model (viewer A draws it as a frustum), leaves halfway through the
 # capture for 4 s (SIGUSR1) and resumes its session.
