@@ -317,6 +317,31 @@ __global__ void release_kernel(const uint32_t* slots, uint32_t count, uint64_t* 
   if (release) slot_key[slots[i]] = BlockKey::invalid().packed();
 }
 
+// Page-locked host memory that grows to the largest size asked for.
+template <class T>
+class PinnedBuffer {
+ public:
+  PinnedBuffer() = default;
+  ~PinnedBuffer() {
+    if (data_) cudaFreeHost(data_);
+  }
+  PinnedBuffer(const PinnedBuffer&) = delete;
+  PinnedBuffer& operator=(const PinnedBuffer&) = delete;
+  void reserve(size_t count) {
+    if (count <= capacity_) return;
+    if (data_) cudaFreeHost(data_);
+    data_ = nullptr;
+    capacity_ = 0;
+    SLAMCAST_CUDA_CHECK(cudaMallocHost(&data_, count * sizeof(T)));
+    capacity_ = count;
+  }
+  T* data() { return data_; }
+
+ private:
+  T* data_ = nullptr;
+  size_t capacity_ = 0;
+};
+
 class DeviceScope {
  public:
   explicit DeviceScope(int device) { SLAMCAST_CUDA_CHECK(cudaSetDevice(device)); }
@@ -358,9 +383,21 @@ class CudaBackend final : public Backend {
     const DeviceScope scope(device_);
     intrinsics_ = k;
     const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
-    depth0_.upload(depth, n, stream_);
+    // Through pinned staging memory: DMA at full speed, and the caller's
+    // buffers are free again when this returns.
+    staging_depth_.reserve(n);
+    std::memcpy(staging_depth_.data(), depth, n * sizeof(float));
+    depth0_.resize(n);
+    SLAMCAST_CUDA_CHECK(
+        cudaMemcpyAsync(depth0_.data(), staging_depth_.data(), n * sizeof(float), cudaMemcpyHostToDevice, stream_));
     has_color_ = color != nullptr;
-    if (color) color_.upload(color, n, stream_);
+    if (color) {
+      staging_color_.reserve(n);
+      std::memcpy(staging_color_.data(), color, n * sizeof(Rgb8));
+      color_.resize(n);
+      SLAMCAST_CUDA_CHECK(
+          cudaMemcpyAsync(color_.data(), staging_color_.data(), n * sizeof(Rgb8), cudaMemcpyHostToDevice, stream_));
+    }
     stream_.synchronize();  // the copies belong to the upload stage's time
     pyramid_ready_ = false;
   }
@@ -737,7 +774,8 @@ class CudaBackend final : public Backend {
     const size_t tiles = static_cast<size_t>(tiles_x_) * static_cast<size_t>(tiles_y_);
     range_near_.resize(tiles);
     range_far_.resize(tiles);
-    // +inf and 0 as bit patterns: 0x7f800000 and 0.
+    // Near: bytes 0x7f, i.e. 3.4e38 (larger than any depth; memset cannot write
+    // +inf); far: 0. A tile no block covers keeps near > far and casts no ray.
     SLAMCAST_CUDA_CHECK(cudaMemsetAsync(range_near_.data(), 0x7f, range_near_.bytes(), stream_));
     range_far_.fill_zero(stream_);
     if (count > 0) {
@@ -764,6 +802,8 @@ class CudaBackend final : public Backend {
   Intrinsics intrinsics_;
   DeviceBuffer<float> depth0_;
   DeviceBuffer<Rgb8> color_;
+  PinnedBuffer<float> staging_depth_;
+  PinnedBuffer<Rgb8> staging_color_;
   bool has_color_ = false;
   DeviceBuffer<float> pyramid_[kPyramidLevels];
   DeviceBuffer<Vec3f> normals_[kPyramidLevels];
