@@ -71,6 +71,9 @@ void IngestUplink::stop() {
   }
   changed_.notify_all();
   if (call) call->cancel();
+  // Several threads may stop the uplink at once (the session's and the server's): one joins,
+  // the others wait for it.
+  std::lock_guard join(join_mutex_);
   if (thread_.joinable()) {
     if (thread_.get_id() == std::this_thread::get_id()) {
       thread_.detach();

@@ -127,6 +127,7 @@ class IngestUplink : public std::enable_shared_from_this<IngestUplink> {
   std::optional<grpc::Status> failure_;
   bool loop_over_ = false;
   std::chrono::steady_clock::time_point started_;
+  std::mutex join_mutex_;
   std::thread thread_;
 };
 
