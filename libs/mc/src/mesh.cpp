@@ -73,8 +73,11 @@ void Mesh::append(const Mesh& other) {
   const auto offset = static_cast<uint32_t>(positions.size());
   positions.insert(positions.end(), other.positions.begin(), other.positions.end());
   colours.insert(colours.end(), other.colours.begin(), other.colours.end());
-  indices.reserve(indices.size() + other.indices.size());
-  for (uint32_t i : other.indices) indices.push_back(i + offset);
+  // Inserting then offsetting keeps the vector's geometric growth (an exact
+  // reserve per call made merging many small meshes quadratic).
+  const size_t first = indices.size();
+  indices.insert(indices.end(), other.indices.begin(), other.indices.end());
+  for (size_t i = first; i < indices.size(); ++i) indices[i] += offset;
 }
 
 void append_mc_block_mesh(BlockKey key, const McBlock& block, float voxel_size, Mesh& mesh) {
