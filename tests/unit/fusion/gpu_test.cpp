@@ -24,7 +24,8 @@ using test::small_scale;
 FusionOptions options_for(Backend backend, float voxel) {
   FusionOptions o = test::cpu_options(voxel);
   o.backend = backend;
-  o.pool_blocks = small_scale() ? (1u << 15) : (1u << 17);
+  // One 5 mm frame needs more than 2^15 blocks: a smaller pool refuses it.
+  o.pool_blocks = 1u << 17;
   return o;
 }
 
@@ -171,8 +172,10 @@ TEST_F(GpuOracle, SameExtractedPackagesAfterFinish) {
   EXPECT_EQ(d.key_mismatches, 0u);
   EXPECT_LE(d.max_tsdf, 1e-5f);
   EXPECT_EQ(d.max_weight, 0.0f);
-  // The same blocks changed between the same extractions: the same deliveries.
-  EXPECT_EQ(cpu_receiver.received(), gpu_receiver.received());
+  // Delivery counts may differ: which queued keys a package takes depends on
+  // each backend's set order, and a block taken before its next change is sent
+  // twice, one taken after once. Each receiver checked above that it got every
+  // change once and ends with its pipeline's model.
 }
 
 TEST_F(GpuOracle, TrackingAgrees) {
