@@ -115,7 +115,7 @@ TEST(EndToEnd, CaptureThroughTheGatewayReachesTwoViewersBitExact) {
     argv.insert(argv.end(), extra.begin(), extra.end());
     return std::make_unique<Subprocess>(argv);
   };
-  auto a = viewer("a", {"--png", dir.path() + "/view.png", "--size", "320x240"});
+  auto a = viewer("a", {"--png", dir.path() + "/view.png", "--size", "320x240", "--view", "capture"});
   // B leaves a second into the stream for a second and resumes its session.
   auto b = viewer("b", {"--pause-at", "1s", "--pause-for", "1s", "--publish-pose", "orbit", "--linger", "1s"});
 
