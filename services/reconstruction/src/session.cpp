@@ -256,7 +256,6 @@ void CaptureSession::fuse(QueuedFrame& queued) {
   camera.set_timestamp(frame.timestamp);
   uplink_->send_camera(camera);
 
-  std::vector<v1::CaptureResponse> out;
   {
     std::lock_guard lock(mutex_);
     --in_flight_;
@@ -292,15 +291,14 @@ void CaptureSession::fuse(QueuedFrame& queued) {
     if (outcome == v1::FRAME_RESULT_FUSED) ack->set_processing_seconds(seconds_between(queued.arrival, fused_at));
     ack->set_model_blocks(pipeline_->block_count());
     complete_slot_locked(queued.slot, std::move(response));
-    flush_acks_locked(out);
+    flush_acks_locked();
   }
-  deliver(std::move(out));
+  deliver_outbox();
 }
 
 void CaptureSession::reject(const QueuedFrame& queued, const Error& error) {
   metrics_.frames_rejected.Increment();
   const uint64_t sequence = queued.frame.sequence();
-  std::vector<v1::CaptureResponse> out;
   {
     std::lock_guard lock(mutex_);
     ++rejected_;
@@ -308,9 +306,9 @@ void CaptureSession::reject(const QueuedFrame& queued, const Error& error) {
     v1::CaptureResponse response = frame_ack(sequence, v1::FRAME_RESULT_REJECTED);
     set_error(response.mutable_ack()->mutable_error(), rpc::to_grpc_code(error.code()), error.what(), sequence);
     complete_slot_locked(queued.slot, std::move(response));
-    flush_acks_locked(out);
+    flush_acks_locked();
   }
-  deliver(std::move(out));
+  deliver_outbox();
 }
 
 v1::CaptureResponse CaptureSession::frame_ack(uint64_t sequence, v1::FrameResult result) const {
@@ -344,11 +342,32 @@ void CaptureSession::complete_slot_locked(uint64_t slot, v1::CaptureResponse&& r
   }
 }
 
-void CaptureSession::flush_acks_locked(std::vector<v1::CaptureResponse>& out) {
+void CaptureSession::flush_acks_locked() {
   while (!acks_.empty() && acks_.front().ready) {
-    out.push_back(std::move(acks_.front().response));
+    outbox_.push_back(std::move(acks_.front().response));
     acks_.pop_front();
   }
+}
+
+void CaptureSession::deliver_outbox() {
+  std::lock_guard delivering(delivery_mutex_);
+  std::deque<v1::CaptureResponse> batch;
+  std::shared_ptr<CaptureStream> stream;
+  {
+    std::lock_guard lock(mutex_);
+    batch.swap(outbox_);
+    stream = call_;
+  }
+  if (!stream) return;
+  for (auto& response : batch) stream->deliver(std::move(response));
+}
+
+void CaptureSession::post(v1::CaptureResponse&& response) {
+  {
+    std::lock_guard lock(mutex_);
+    outbox_.push_back(std::move(response));
+  }
+  deliver_outbox();
 }
 
 std::shared_ptr<CaptureStream> CaptureSession::call() const {
@@ -356,16 +375,8 @@ std::shared_ptr<CaptureStream> CaptureSession::call() const {
   return call_;
 }
 
-void CaptureSession::deliver(std::vector<v1::CaptureResponse>&& responses) {
-  if (responses.empty()) return;
-  auto stream = call();
-  if (!stream) return;
-  for (auto& response : responses) stream->deliver(std::move(response));
-}
-
 void CaptureSession::submit(v1::RgbdFrame&& frame, Clock::time_point arrival) {
   metrics_.frames_received.Increment();
-  std::vector<v1::CaptureResponse> out;
   {
     std::lock_guard lock(mutex_);
     ++received_;
@@ -406,9 +417,9 @@ void CaptureSession::submit(v1::RgbdFrame&& frame, Clock::time_point arrival) {
       frames_.push_back(std::move(queued));
       wake_.notify_all();
     }
-    flush_acks_locked(out);
+    flush_acks_locked();
   }
-  deliver(std::move(out));
+  deliver_outbox();
 }
 
 void CaptureSession::texture_answer(v1::TextureImage&& image) { uplink_->send_texture(image); }
@@ -436,11 +447,9 @@ void CaptureSession::detach() {
 
 void CaptureSession::on_texture_request(const v1::TextureRequest& request) {
   if (params_.hello.options().answers_texture_requests()) {
-    if (auto stream = call()) {
-      v1::CaptureResponse response;
-      *response.mutable_texture_request() = request;
-      stream->deliver(std::move(response));
-    }
+    v1::CaptureResponse response;
+    *response.mutable_texture_request() = request;
+    post(std::move(response));
     return;
   }
   std::optional<v1::TextureImage> image;
@@ -472,15 +481,13 @@ void CaptureSession::run_reset(const v1::ResetRequest& request) {
   }
   spdlog::info("session {}: reset {} by '{}' removed {} blocks", params_.id, request.reset_id(),
                request.requested_by(), removed);
-  if (auto stream = call()) {
-    v1::CaptureResponse response;
-    auto* notice = response.mutable_reset();
-    notice->set_reset_id(request.reset_id());
-    *notice->mutable_region() = request.region();
-    notice->set_removed_blocks(static_cast<uint32_t>(removed));
-    notice->set_requested_by(request.requested_by());
-    stream->deliver(std::move(response));
-  }
+  v1::CaptureResponse response;
+  auto* notice = response.mutable_reset();
+  notice->set_reset_id(request.reset_id());
+  *notice->mutable_region() = request.region();
+  notice->set_removed_blocks(static_cast<uint32_t>(removed));
+  notice->set_requested_by(request.requested_by());
+  post(std::move(response));
 }
 
 std::optional<std::string> CaptureSession::stop_reason() const {
@@ -593,7 +600,8 @@ void CaptureSession::stream_loop() {
   // Done before the client hears of it: a capture of the same scene may follow at once.
   finish_session(true, "");
   if (stream && wanted) {
-    stream->deliver(std::move(response));
+    // After every acknowledgement: the client stops reading at CaptureComplete.
+    post(std::move(response));
     stream->finish(grpc::Status::OK);
   }
 }

@@ -121,8 +121,12 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   // With mutex_ held: an acknowledgement in frame order.
   uint64_t reserve_slot_locked();
   void complete_slot_locked(uint64_t slot, v1::CaptureResponse&& response);
-  void flush_acks_locked(std::vector<v1::CaptureResponse>& out);
-  void deliver(std::vector<v1::CaptureResponse>&& responses);
+  // Moves the acknowledgements that are ready, in frame order, to the outbox.
+  void flush_acks_locked();
+  // Sends what the outbox holds to the call. Several threads post; one delivers at a time and
+  // takes the outbox whole, so messages reach the client in the order they were posted.
+  void deliver_outbox();
+  void post(v1::CaptureResponse&& response);
   v1::CaptureResponse frame_ack(uint64_t sequence, v1::FrameResult result) const;
   std::shared_ptr<CaptureStream> call() const;
 
@@ -134,6 +138,7 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   std::shared_ptr<IngestUplink> uplink_;
   std::function<void(const grpc::Status&)> ready_;
 
+  std::mutex delivery_mutex_;  // taken before mutex_, never while holding it
   mutable std::mutex mutex_;
   std::condition_variable wake_;  // fusion thread: frames, resets, end, stop
   std::shared_ptr<CaptureStream> call_;
@@ -143,6 +148,7 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   std::deque<v1::ResetRequest> resets_;
   std::deque<AckSlot> acks_;
   uint64_t next_slot_ = 0;
+  std::deque<v1::CaptureResponse> outbox_;  // posted, not yet handed to the call
   uint32_t in_flight_ = 0;        // accepted and not yet acknowledged
   uint64_t last_sequence_ = 0;
   bool any_sequence_ = false;

@@ -120,10 +120,17 @@ TEST_F(ReconstructionTest, BadFramesOfOtherKinds) {
   for (const auto& ack : result.rejections) {
     EXPECT_EQ(ack.error().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT)) << ack.error().message();
   }
-  EXPECT_NE(result.rejections[0].error().message().find("does not increase"), std::string::npos);
-  EXPECT_NE(result.rejections[1].error().message().find("pose"), std::string::npos);
-  EXPECT_NE(result.rejections[2].error().message().find("colour codec"), std::string::npos);
-  EXPECT_NE(result.rejections[3].error().message().find("orthonormal"), std::string::npos);
+  // Acknowledgements come in frame order, whichever thread (receiver, decoder) rejected the frame.
+  const uint64_t expected_sequences[] = {2, 10, 11, 12};
+  for (size_t i = 0; i < 4; ++i) EXPECT_EQ(result.rejections[i].sequence(), expected_sequences[i]);
+  EXPECT_NE(result.rejections[0].error().message().find("does not increase"), std::string::npos)
+      << result.rejections[0].error().message();
+  EXPECT_NE(result.rejections[1].error().message().find("pose"), std::string::npos)
+      << result.rejections[1].error().message();
+  EXPECT_NE(result.rejections[2].error().message().find("colour codec"), std::string::npos)
+      << result.rejections[2].error().message();
+  EXPECT_NE(result.rejections[3].error().message().find("orthonormal"), std::string::npos)
+      << result.rejections[3].error().message();
   EXPECT_EQ(result.complete->frames_fused(), 3u);
 }
 
