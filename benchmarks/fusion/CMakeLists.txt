@@ -1,6 +1,8 @@
 # fusion_bench: ms per frame per stage (CPU; 7-Scenes through the OpenCV readers).
 # fusion_gpu_bench: the same with the CUDA backend (synthetic frames, or packed
 # frames: no OpenCV on the GPU machine), also several sessions on one GPU.
+# fusion_frame_pack: writes a packed frame file of a dataset folder (the GPU
+# bench's input; needs the OpenCV readers).
 # fusion_open3d_bench: Open3D 0.16's
 # ScalableTSDFVolume on the same frames, poses and voxel sizes, and the Chamfer
 # distance between the two surfaces.
@@ -9,6 +11,8 @@ slamcast_benchmark(fusion_bench SOURCES fusion_bench.cpp DEPS ${fusion_bench_dep
 if(SLAMCAST_HAVE_OPENCV)
   target_link_libraries(fusion_bench PRIVATE slamcast::dataset)
   target_compile_definitions(fusion_bench PRIVATE SLAMCAST_BENCH_READERS=1)
+  slamcast_benchmark(fusion_frame_pack SOURCES fusion_frame_pack.cpp DEPS ${fusion_bench_deps} slamcast::dataset)
+  target_compile_definitions(fusion_frame_pack PRIVATE SLAMCAST_BENCH_READERS=1)
 endif()
 
 if(SLAMCAST_HAVE_CUDA)

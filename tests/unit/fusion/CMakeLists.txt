@@ -14,6 +14,10 @@ slamcast_test(fusion_tests
   LABELS unit)
 target_include_directories(fusion_tests PRIVATE ${PROJECT_SOURCE_DIR}/libs/fusion/src)
 target_compile_definitions(fusion_tests PRIVATE ${fusion_test_defs})
+# frame_pack_test.cpp: the GPU bench's packed frame file (benchmarks/fusion/frame_pack.h).
+target_sources(fusion_tests PRIVATE frame_pack_test.cpp)
+target_include_directories(fusion_tests PRIVATE ${PROJECT_SOURCE_DIR}/benchmarks/fusion)
+target_link_libraries(fusion_tests PRIVATE zstd::libzstd_shared)
 
 slamcast_test(fusion_concurrency_tests
   SOURCES concurrency_test.cpp
