@@ -1,9 +1,16 @@
 // The CUDA backend: the per-element functions of src/common as kernels over a
 // pool in device memory (allocated at construction, FusionOptions::pool_blocks
 // blocks) and per-frame images on the device. One stream per backend, so that
-// several pipelines share a GPU; every method that returns data or changes the
-// block map synchronises it before returning, so the pipeline's host calls on
-// the map (another stream) always see a finished state.
+// several pipelines share a GPU, and as few host waits per frame as the
+// Backend interface allows: host arrays go to the device through pinned
+// staging memory (no pageable copy, which would synchronise the stream),
+// scratch buffers only grow (cudaFree waits for the whole device), and a
+// method waits for the stream only where it returns device data (counts,
+// lists, sums, voxels) or where the pipeline's host calls on the block map
+// (another stream) come next. The frame upload and the slot updates do not
+// wait; the placement of new blocks is finished by integrate()'s wait (or by
+// any other call first). A frame without tracking waits 4 times (allocation
+// counts, visible lists, integration, swap-out list with its voxels).
 //
 // Allocation: each pixel walks the blocks of its truncation band (the same walk
 // as the CPU) and offers every block once to a per-frame candidate map through
@@ -15,7 +22,11 @@
 
 #include <cuda_runtime.h>
 
+#include <cub/device/device_radix_sort.cuh>
+#include <cub/device/device_scan.cuh>
+
 #include <algorithm>
+#include <cstddef>
 #include <cstring>
 #include <vector>
 
@@ -38,8 +49,17 @@ using CandidateView = hashing::MapView<BlockKey, uint32_t>;
 constexpr unsigned kThreads = 256;
 constexpr int kImageBlockX = 32, kImageBlockY = 8;
 constexpr uint32_t kInitialCandidates = 1u << 16;
-// Blocks copied per transfer when reading voxels back (bounded staging memory).
-constexpr size_t kStagingBlocks = 2048;
+// Entries read back with the counts of a pass, in the same transfer; a pass
+// that lists more waits for a second one.
+constexpr uint32_t kListReadback = 2048;
+// Swap-out / eviction blocks whose voxels the selection pass writes straight
+// into pinned host memory (6 MiB), and the grid that copies them.
+constexpr uint32_t kPrefetchBlocks = 1024;
+constexpr uint32_t kPrefetchGrid = 256;
+// Blocks per transfer of read_blocks() (bounded pinned memory: 3 MiB).
+constexpr size_t kReadChunk = 512;
+// Swapped-in voxels of one frame up to this go through pinned memory.
+constexpr size_t kStageDataLimit = size_t{32} << 20;
 
 struct VisibleEntry {
   BlockKey key;
@@ -287,26 +307,79 @@ __global__ void __launch_bounds__(kBlockVoxels) integrate_kernel(const VisibleEn
 
 // --- swapping and reading ---------------------------------------------------
 
-__global__ void swap_out_kernel(uint32_t count, const uint64_t* slot_key, uint32_t* last_seen, const uint8_t* dirty,
-                                ViewFrustum frustum, float voxel_size, uint32_t frame, uint32_t frames,
-                                SlotBlock* out, uint32_t* out_count) {
+// Swap-out selection, stable (slot order, as the CPU lists them): flags, an
+// exclusive scan of the flags, then each selected slot writes its entry.
+__global__ void swap_out_flags_kernel(uint32_t count, const uint64_t* slot_key, uint32_t* last_seen,
+                                      ViewFrustum frustum, float voxel_size, uint32_t frame, uint32_t frames,
+                                      uint32_t* flags) {
   const uint32_t s = blockIdx.x * blockDim.x + threadIdx.x;
   if (s >= count) return;
+  uint32_t flag = 0;
   const BlockKey key(slot_key[s]);
-  if (!key.valid()) return;
-  if (block_in_frustum(key, frustum, voxel_size)) {
-    last_seen[s] = frame;
-  } else if (frame - last_seen[s] >= frames) {
-    out[atomicAdd(out_count, 1u)] = SlotBlock{key, s, dirty[s] != 0};
+  if (key.valid()) {
+    if (block_in_frustum(key, frustum, voxel_size)) {
+      last_seen[s] = frame;
+    } else if (frame - last_seen[s] >= frames) {
+      flag = 1;
+    }
   }
+  flags[s] = flag;
+}
+
+__global__ void scatter_selected_kernel(uint32_t count, const uint32_t* flags, const uint32_t* positions,
+                                        const uint64_t* slot_key, const uint8_t* dirty, SlotBlock* out,
+                                        uint32_t* out_count) {
+  const uint32_t s = blockIdx.x * blockDim.x + threadIdx.x;
+  if (s >= count) return;
+  if (flags[s]) out[positions[s]] = SlotBlock{BlockKey(slot_key[s]), s, dirty[s] != 0};
+  if (s == count - 1) *out_count = positions[s] + flags[s];
+}
+
+// Eviction order as the CPU's: (frames since seen, slot), largest first, as
+// one 64-bit sort key; 0 for slots that are free or seen in `frame`.
+__global__ void eviction_keys_kernel(uint32_t count, const uint64_t* slot_key, const uint32_t* last_seen,
+                                     uint32_t frame, uint64_t* keys, uint32_t* eligible) {
+  const uint32_t s = blockIdx.x * blockDim.x + threadIdx.x;
+  bool ok = false;
+  if (s < count) {
+    ok = BlockKey(slot_key[s]).valid() && last_seen[s] != frame;
+    keys[s] = ok ? (static_cast<uint64_t>(frame - last_seen[s]) << 32) | s : 0;
+  }
+  const unsigned ballot = __ballot_sync(0xffffffffu, ok);
+  if (lane_id() == 0 && ballot) atomicAdd(eligible, static_cast<uint32_t>(__popc(ballot)));
+}
+
+// The first min(count, *eligible) sorted keys as blocks.
+__global__ void eviction_list_kernel(const uint64_t* sorted, uint32_t count, const uint32_t* eligible,
+                                     const uint64_t* slot_key, const uint8_t* dirty, SlotBlock* out) {
+  const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
+  if (i >= count || i >= *eligible) return;
+  const uint32_t s = static_cast<uint32_t>(sorted[i]);
+  out[i] = SlotBlock{BlockKey(slot_key[s]), s, dirty[s] != 0};
+}
+
+// Copies whole blocks as 32-bit words: a warp moves 128 contiguous bytes, which
+// also suits writes into mapped host memory (over PCIe).
+static_assert(sizeof(TsdfBlock) % sizeof(uint32_t) == 0);
+constexpr int kBlockWords = static_cast<int>(sizeof(TsdfBlock) / sizeof(uint32_t));
+
+__device__ __forceinline__ void copy_block(const TsdfBlock& in, TsdfBlock& out) {
+  const uint32_t* from = reinterpret_cast<const uint32_t*>(&in);
+  uint32_t* to = reinterpret_cast<uint32_t*>(&out);
+  for (int w = threadIdx.x; w < kBlockWords; w += blockDim.x) to[w] = from[w];
 }
 
 __global__ void gather_blocks_kernel(const uint32_t* slots, uint32_t count, const TsdfBlock* pool, TsdfBlock* out) {
   const uint32_t b = blockIdx.x;
-  if (b >= count) return;
-  const TsdfVoxel* in = pool[slots[b]].voxels.data();
-  TsdfVoxel* o = out[b].voxels.data();
-  for (int v = threadIdx.x; v < kBlockVoxels; v += blockDim.x) o[v] = in[v];
+  if (b < count) copy_block(pool[slots[b]], out[b]);
+}
+
+// The voxels of the first min(*count, limit) listed blocks (count known only
+// on the device), into `out` (mapped host memory).
+__global__ void prefetch_blocks_kernel(const SlotBlock* list, const uint32_t* count, uint32_t limit,
+                                       const TsdfBlock* pool, TsdfBlock* out) {
+  const uint32_t n = min(*count, limit);
+  for (uint32_t b = blockIdx.x; b < n; b += gridDim.x) copy_block(pool[list[b].slot], out[b]);
 }
 
 __global__ void release_kernel(const uint32_t* slots, uint32_t count, uint64_t* slot_key, uint8_t* dirty,
@@ -317,7 +390,8 @@ __global__ void release_kernel(const uint32_t* slots, uint32_t count, uint64_t* 
   if (release) slot_key[slots[i]] = BlockKey::invalid().packed();
 }
 
-// Page-locked host memory that grows to the largest size asked for.
+// Page-locked host memory that grows to the largest size asked for, mapped into
+// the device's address space (kernels may write it directly: zero-copy).
 template <class T>
 class PinnedBuffer {
  public:
@@ -327,24 +401,101 @@ class PinnedBuffer {
   }
   PinnedBuffer(const PinnedBuffer&) = delete;
   PinnedBuffer& operator=(const PinnedBuffer&) = delete;
+  // Discards the contents when it grows.
   void reserve(size_t count) {
     if (count <= capacity_) return;
     if (data_) cudaFreeHost(data_);
     data_ = nullptr;
+    device_ = nullptr;
     capacity_ = 0;
-    SLAMCAST_CUDA_CHECK(cudaMallocHost(&data_, count * sizeof(T)));
+    SLAMCAST_CUDA_CHECK(cudaHostAlloc(reinterpret_cast<void**>(&data_), count * sizeof(T), cudaHostAllocMapped));
+    SLAMCAST_CUDA_CHECK(cudaHostGetDevicePointer(reinterpret_cast<void**>(&device_), data_, 0));
     capacity_ = count;
   }
   T* data() { return data_; }
+  T* device_data() { return device_; }  // the same memory, as kernels address it
+  size_t capacity() const { return capacity_; }
 
  private:
   T* data_ = nullptr;
+  T* device_ = nullptr;
   size_t capacity_ = 0;
 };
+
+class Event {
+ public:
+  Event() { SLAMCAST_CUDA_CHECK(cudaEventCreateWithFlags(&event_, cudaEventDisableTiming)); }
+  ~Event() {
+    if (event_) cudaEventDestroy(event_);
+  }
+  Event(const Event&) = delete;
+  Event& operator=(const Event&) = delete;
+  void record(cudaStream_t stream) { SLAMCAST_CUDA_CHECK(cudaEventRecord(event_, stream)); }
+  // Returns at once when nothing was recorded yet.
+  void wait() const { SLAMCAST_CUDA_CHECK(cudaEventSynchronize(event_)); }
+
+ private:
+  cudaEvent_t event_ = nullptr;
+};
+
+// Host arrays on their way to the device go through pinned memory: from there
+// cudaMemcpyAsync is a DMA in stream order, while from pageable memory it first
+// synchronises the stream. Two buffers take turns, and a batch reuses one only
+// after the copies of its last batch have left it: the batch before it may
+// still be in flight (allocation's visible list while the placement is staged).
+class UploadStage {
+ public:
+  static size_t room(size_t bytes) { return (bytes + 255) & ~size_t{255}; }
+
+  // Starts a batch of at most `bytes` (the sum of room() of its arrays).
+  void begin(size_t bytes) {
+    turn_ ^= 1;
+    Half& h = halves_[turn_];
+    h.done.wait();
+    if (bytes > h.buffer.capacity()) h.buffer.reserve(std::max(bytes, 2 * h.buffer.capacity()));
+    used_ = 0;
+  }
+  template <class T>
+  void copy(T* device, const T* host, size_t count, cudaStream_t stream) {
+    if (count == 0) return;
+    Half& h = halves_[turn_];
+    const size_t bytes = count * sizeof(T);
+    if (used_ + bytes > h.buffer.capacity()) throw_error(ErrorCode::kInternal, "fusion: upload batch overflows");
+    std::byte* at = h.buffer.data() + used_;
+    std::memcpy(at, host, bytes);
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(device, at, bytes, cudaMemcpyHostToDevice, stream));
+    used_ += room(bytes);
+  }
+  void end(cudaStream_t stream) { halves_[turn_].done.record(stream); }
+
+ private:
+  struct Half {
+    PinnedBuffer<std::byte> buffer;
+    Event done;
+  };
+  Half halves_[2];
+  int turn_ = 0;
+  size_t used_ = 0;
+};
+
+// Scratch buffers only grow, geometrically: a resize frees, and cudaFree waits
+// for the whole device (every session on it).
+template <class T>
+void grow(DeviceBuffer<T>& buffer, size_t count) {
+  if (count > buffer.size()) buffer.resize(std::max(count, 2 * buffer.size()));
+}
 
 class DeviceScope {
  public:
   explicit DeviceScope(int device) { SLAMCAST_CUDA_CHECK(cudaSetDevice(device)); }
+};
+
+// What the host reads back of a pass, in pinned memory.
+struct Readback {
+  CollectCounters collect;
+  uint32_t placement_failed;
+  uint32_t selected;         // swap-out candidates / evictable blocks
+  uint32_t reference_valid;  // reference pixels with a point and a normal
 };
 
 class CudaBackend final : public Backend {
@@ -368,12 +519,35 @@ class CudaBackend final : public Backend {
     counters_.resize(1);
     sums_.resize(kIcpSums);
     count_.resize(1);
+    selected_count_.resize(1);
     resize_candidate_lists(std::min(options.pool_blocks, kInitialCandidates));
-    SLAMCAST_CUDA_CHECK(cudaMallocHost(&host_counters_, sizeof(CollectCounters)));
+    // The per-frame passes over the slots (swap-out, eviction) and their cub
+    // scratch, for the whole pool: nothing is allocated in the frame loop.
+    slot_blocks_.resize(capacity_);
+    select_flags_.resize(capacity_);
+    select_positions_.resize(capacity_);
+    eviction_keys_.resize(capacity_);
+    eviction_sorted_.resize(capacity_);
+    size_t scan_bytes = 0, sort_bytes = 0;
+    SLAMCAST_CUDA_CHECK(cub::DeviceScan::ExclusiveSum(nullptr, scan_bytes, select_flags_.data(),
+                                                      select_positions_.data(), capacity_, stream_.get()));
+    SLAMCAST_CUDA_CHECK(cub::DeviceRadixSort::SortKeysDescending(nullptr, sort_bytes, eviction_keys_.data(),
+                                                                 eviction_sorted_.data(), capacity_, 0, 64,
+                                                                 stream_.get()));
+    cub_scratch_.resize(std::max(scan_bytes, sort_bytes));
+    read_slots_.resize(kReadChunk);
+    readback_.reserve(1);
+    sums_host_.reserve(kIcpSums);
+    fresh_readback_.reserve(kListReadback);
+    host_readback_.reserve(kListReadback);
+    slot_readback_.reserve(kListReadback);
+    prefetch_.reserve(std::min(capacity_, kPrefetchBlocks));
+    read_chunk_.reserve(kReadChunk);
     stream_.synchronize();
   }
   ~CudaBackend() override {
-    if (host_counters_) cudaFreeHost(host_counters_);
+    // Copies and kernels may still use the buffers freed below.
+    cudaStreamSynchronize(stream_);
   }
 
   size_t pool_bytes() const override { return pool_.bytes(); }
@@ -384,7 +558,10 @@ class CudaBackend final : public Backend {
     intrinsics_ = k;
     const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
     // Through pinned staging memory: DMA at full speed, and the caller's
-    // buffers are free again when this returns.
+    // buffers are free again when this returns. Nothing waits for the copies
+    // here: the next readback on the stream does. The staging memory is
+    // rewritten once the last frame's copies have left it.
+    frame_uploaded_.wait();
     staging_depth_.reserve(n);
     std::memcpy(staging_depth_.data(), depth, n * sizeof(float));
     depth0_.resize(n);
@@ -398,7 +575,7 @@ class CudaBackend final : public Backend {
       SLAMCAST_CUDA_CHECK(
           cudaMemcpyAsync(color_.data(), staging_color_.data(), n * sizeof(Rgb8), cudaMemcpyHostToDevice, stream_));
     }
-    stream_.synchronize();  // the copies belong to the upload stage's time
+    frame_uploaded_.record(stream_);
     pyramid_ready_ = false;
   }
 
@@ -407,27 +584,27 @@ class CudaBackend final : public Backend {
   uint32_t raycast_reference(const Pose& pose, const Intrinsics& k) override {
     const DeviceScope scope(device_);
     // The visible entries of the last integrated frame (all placed).
-    build_ranges(pose, k, visible_.data(), visible_count_);
+    tracking_ranges_.build(stream_, pose, k, volume_, visible_.data(), visible_count_, slot_key_.data());
     const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
     ref_points_.resize(n);
     ref_normals_.resize(n);
     ref_depth_.resize(n);
     hit_depth_.resize(n);
     cast_rays_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
-        model_view(), pose, k, range_near_.data(), range_far_.data(), tiles_x_, hit_depth_.data(), ref_points_.data(),
-        nullptr);
+        model_view(), pose, k, tracking_ranges_.near_z.data(), tracking_ranges_.far_z.data(), tracking_ranges_.tiles_x,
+        hit_depth_.data(), ref_points_.data(), nullptr);
     SLAMCAST_CUDA_CHECK_LAUNCH();
     count_.fill_zero(stream_);
     reference_normals_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
         ref_points_.data(), hit_depth_.data(), k.width, k.height, pose.translation, 8.0f * volume_.voxel_size,
         ref_normals_.data(), ref_depth_.data(), count_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    uint32_t valid = 0;
-    count_.download(&valid, 1, stream_);
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->reference_valid, count_.data(), sizeof(uint32_t),
+                                        cudaMemcpyDeviceToHost, stream_));
     stream_.synchronize();
     reference_ = IcpReference{ref_points_.data(), ref_normals_.data(), ref_depth_.data(), k.width, k.height, k,
                               pose.inverse()};
-    return valid;
+    return readback_.data()->reference_valid;
   }
 
   void icp_sums(int level, const IcpStep& step, double sums[kIcpSums]) override {
@@ -444,14 +621,17 @@ class CudaBackend final : public Backend {
     const size_t n = static_cast<size_t>(in.depth.width) * static_cast<size_t>(in.depth.height);
     icp_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(reference_, in, sums_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    sums_.download(sums, kIcpSums, stream_);
+    // Into pinned memory: a DMA, where a pageable destination takes a staged copy.
+    sums_.download(sums_host_.data(), kIcpSums, stream_);
     stream_.synchronize();
+    std::memcpy(sums, sums_host_.data(), kIcpSums * sizeof(double));
   }
 
   // --- allocation -----------------------------------------------------------
 
   VisibleSummary collect_visible(const Pose& pose, uint32_t frame) override {
     const DeviceScope scope(device_);
+    settle();
     const BandFrame band = BandFrame::make(pose, intrinsics_, volume_);
     const DepthView depth = depth_view();
     CollectCounters c{};
@@ -485,20 +665,36 @@ class CudaBackend final : public Backend {
       candidates_.rehash(static_cast<size_t>(grown) * 2);
       resize_candidate_lists(grown);
     }
+    std::vector<BlockKey> fresh;
+    std::vector<HostEntry> host;
     if (c.candidates > 0) {
       classify_kernel<<<grid_for(c.candidates, kThreads), kThreads, 0, stream_>>>(
           candidate_list_.data(), c.candidates, map_.view(), candidates_.view(), last_seen_.data(), frame,
           visible_.data(), fresh_list_.data(), host_list_.data(), counters_.data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
-      c = read_counters();
+      // One readback: the counts with the first entries of both lists (the
+      // candidates bound both); only a frame with more new or swapped-in blocks
+      // than that (the first frames) waits for a second one.
+      const uint32_t listed = std::min(c.candidates, kListReadback);
+      SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->collect, counters_.data(), sizeof(CollectCounters),
+                                          cudaMemcpyDeviceToHost, stream_));
+      fresh_list_.download(fresh_readback_.data(), listed, stream_);
+      host_list_.download(host_readback_.data(), listed, stream_);
+      stream_.synchronize();
+      c = readback_.data()->collect;
+      fresh.resize(c.fresh);
+      host.resize(c.on_host);
+      if (c.fresh > listed || c.on_host > listed) {
+        fresh_list_.download(fresh.data(), fresh.size(), stream_);
+        host_list_.download(host.data(), host.size(), stream_);
+        stream_.synchronize();
+      } else {
+        std::copy_n(fresh_readback_.data(), c.fresh, fresh.begin());
+        std::copy_n(host_readback_.data(), c.on_host, host.begin());
+      }
     }
     // visible_: resident, then fresh (in the order of place_blocks' fresh slots),
     // then the blocks to swap in.
-    std::vector<BlockKey> fresh(c.fresh);
-    std::vector<HostEntry> host(c.on_host);
-    fresh_list_.download(fresh.data(), fresh.size(), stream_);
-    host_list_.download(host.data(), host.size(), stream_);
-    stream_.synchronize();
     // In key order, as the CPU lists them: the same blocks get the same slots
     // and host indices on both backends.
     std::sort(fresh.begin(), fresh.end());
@@ -512,8 +708,9 @@ class CudaBackend final : public Backend {
       swap_in_.push_back({h.key, host_index(h.value)});
     }
     if (!tail.empty()) {
-      SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(visible_.data() + c.resident, tail.data(), tail.size() * sizeof(VisibleEntry),
-                                          cudaMemcpyHostToDevice, stream_));
+      stage_.begin(UploadStage::room(tail.size() * sizeof(VisibleEntry)));
+      stage_.copy(visible_.data() + c.resident, tail.data(), tail.size(), stream_);
+      stage_.end(stream_);
     }
     resident_count_ = c.resident;
     visible_count_ = c.resident + c.fresh + c.on_host;
@@ -528,18 +725,37 @@ class CudaBackend final : public Backend {
 
   std::vector<HostBlockRef> swap_in_list() override { return swap_in_; }
 
+  // Asynchronous: integrate() (next on the stream, and what the pipeline calls
+  // next) waits for it and checks the map updates; any other call settles it first.
   void place_blocks(std::span<const uint32_t> fresh_slots, std::span<const uint32_t> swap_slots,
                     std::span<const TsdfBlock> swap_data, std::span<const uint8_t> swap_dirty,
                     uint32_t frame) override {
     const DeviceScope scope(device_);
     const uint32_t n = static_cast<uint32_t>(fresh_slots.size() + swap_slots.size());
     if (n == 0) return;
+    prefetch_valid_ = false;
     std::vector<uint32_t> slots(fresh_slots.begin(), fresh_slots.end());
     slots.insert(slots.end(), swap_slots.begin(), swap_slots.end());
     for (uint32_t s : slots) high_water_ = std::max(high_water_, s + 1);
-    place_slots_.upload(slots, stream_);
-    swap_dirty_.upload(swap_dirty.data(), swap_dirty.size(), stream_);
-    swap_data_.upload(swap_data.data(), swap_data.size(), stream_);
+    grow(place_slots_, n);
+    grow(swap_dirty_, swap_dirty.size());
+    grow(swap_data_, swap_data.size());
+    // Swapped-in voxels go through the stage unless they are a great many
+    // (then the pageable copy, which waits for the stream, is the lesser cost
+    // than as much pinned memory per session).
+    const size_t data_bytes = swap_data.size() * sizeof(TsdfBlock);
+    const bool stage_data = data_bytes <= kStageDataLimit;
+    stage_.begin(UploadStage::room(slots.size() * sizeof(uint32_t)) + UploadStage::room(swap_dirty.size()) +
+                 (stage_data ? UploadStage::room(data_bytes) : 0));
+    stage_.copy(place_slots_.data(), slots.data(), slots.size(), stream_);
+    stage_.copy(swap_dirty_.data(), swap_dirty.data(), swap_dirty.size(), stream_);
+    if (stage_data) {
+      stage_.copy(swap_data_.data(), swap_data.data(), swap_data.size(), stream_);
+    } else {
+      SLAMCAST_CUDA_CHECK(
+          cudaMemcpyAsync(swap_data_.data(), swap_data.data(), data_bytes, cudaMemcpyHostToDevice, stream_));
+    }
+    stage_.end(stream_);
     counters_.fill_zero(stream_);
     const uint32_t first = visible_count_ - n;
     place_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(
@@ -549,8 +765,9 @@ class CudaBackend final : public Backend {
     fill_blocks_kernel<<<n, kThreads, 0, stream_>>>(place_slots_.data(), static_cast<uint32_t>(fresh_slots.size()), n,
                                                     swap_data_.data(), pool_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    const CollectCounters c = read_counters();
-    if (c.failed) throw_error(ErrorCode::kInternal, "fusion: a block map update failed although room was reserved");
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->placement_failed, &counters_.data()->failed,
+                                        sizeof(uint32_t), cudaMemcpyDeviceToHost, stream_));
+    placement_pending_ = true;
   }
 
   void discard_visible() override {
@@ -560,62 +777,79 @@ class CudaBackend final : public Backend {
 
   void integrate(const Pose& pose) override {
     const DeviceScope scope(device_);
-    if (visible_count_ == 0) return;
-    IntegrationInputs in;
-    in.depth = depth_view();
-    in.color = has_color_ ? color_.data() : nullptr;
-    in.intrinsics = intrinsics_;
-    in.world_to_camera = pose.inverse();
-    in.volume = volume_;
-    integrate_kernel<<<visible_count_, kBlockVoxels, 0, stream_>>>(visible_.data(), in, pool_.data(), dirty_.data());
-    SLAMCAST_CUDA_CHECK_LAUNCH();
-    // Finished here, so that the stage timings of process() measure it.
+    prefetch_valid_ = false;
+    if (visible_count_ > 0) {
+      IntegrationInputs in;
+      in.depth = depth_view();
+      in.color = has_color_ ? color_.data() : nullptr;
+      in.intrinsics = intrinsics_;
+      in.world_to_camera = pose.inverse();
+      in.volume = volume_;
+      integrate_kernel<<<visible_count_, kBlockVoxels, 0, stream_>>>(visible_.data(), in, pool_.data(),
+                                                                     dirty_.data());
+      SLAMCAST_CUDA_CHECK_LAUNCH();
+    }
+    // Finished here, so that the stage timings of process() measure it; the
+    // same wait finishes the placement before it.
     stream_.synchronize();
+    settle(true);
   }
 
   // --- swapping -------------------------------------------------------------
 
+  // Selected, listed and their voxels written to pinned host memory (for the
+  // read_blocks() that follows) on the device, then one readback.
   std::vector<SlotBlock> swap_out_candidates(const ViewFrustum& frustum, uint32_t frame, uint32_t frames) override {
     const DeviceScope scope(device_);
+    settle();
+    prefetch_valid_ = false;
     if (high_water_ == 0) return {};
-    slot_blocks_.resize(std::max<size_t>(slot_blocks_.size(), high_water_));
-    count_.fill_zero(stream_);
-    swap_out_kernel<<<grid_for(high_water_, kThreads), kThreads, 0, stream_>>>(
-        high_water_, slot_key_.data(), last_seen_.data(), dirty_.data(), frustum, volume_.voxel_size, frame, frames,
-        slot_blocks_.data(), count_.data());
+    const uint32_t n = high_water_;
+    swap_out_flags_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(
+        n, slot_key_.data(), last_seen_.data(), frustum, volume_.voxel_size, frame, frames, select_flags_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    uint32_t count = 0;
-    count_.download(&count, 1, stream_);
-    stream_.synchronize();
-    std::vector<SlotBlock> out(count);
-    if (count == 0) return out;
-    slot_blocks_.download(out.data(), count, stream_);
-    stream_.synchronize();
-    // Slot order, as the CPU lists them.
-    std::sort(out.begin(), out.end(), [](const SlotBlock& a, const SlotBlock& b) { return a.slot < b.slot; });
-    return out;
+    size_t bytes = 0;
+    SLAMCAST_CUDA_CHECK(cub::DeviceScan::ExclusiveSum(nullptr, bytes, select_flags_.data(), select_positions_.data(),
+                                                      n, stream_.get()));
+    SLAMCAST_CUDA_CHECK(cub::DeviceScan::ExclusiveSum(cub_scratch(bytes), bytes, select_flags_.data(),
+                                                      select_positions_.data(), n, stream_.get()));
+    scatter_selected_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(
+        n, select_flags_.data(), select_positions_.data(), slot_key_.data(), dirty_.data(), slot_blocks_.data(),
+        selected_count_.data());
+    SLAMCAST_CUDA_CHECK_LAUNCH();
+    return read_selection(n);
   }
 
-  // Rare (only when the pool is full): on the host, from the metadata.
+  // Only when the pool is full: the CPU's order (longest unseen, then highest
+  // slot) by a device sort, then one readback.
   std::vector<SlotBlock> eviction_candidates(uint32_t count, uint32_t frame) override {
     const DeviceScope scope(device_);
-    const Metadata m = download_metadata();
-    std::vector<std::pair<uint32_t, uint32_t>> age;  // (frames since seen, slot)
-    for (uint32_t s = 0; s < high_water_; ++s) {
-      if (BlockKey(m.keys[s]).valid() && m.last_seen[s] != frame) age.emplace_back(frame - m.last_seen[s], s);
-    }
-    count = std::min<uint32_t>(count, static_cast<uint32_t>(age.size()));
-    std::partial_sort(age.begin(), age.begin() + count, age.end(), std::greater<>());
-    std::vector<SlotBlock> out;
-    for (uint32_t i = 0; i < count; ++i) {
-      const uint32_t s = age[i].second;
-      out.push_back({BlockKey(m.keys[s]), s, m.dirty[s] != 0});
-    }
+    settle();
+    prefetch_valid_ = false;
+    const uint32_t n = high_water_;
+    count = std::min(count, n);
+    if (count == 0) return {};
+    selected_count_.fill_zero(stream_);
+    eviction_keys_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(n, slot_key_.data(), last_seen_.data(),
+                                                                          frame, eviction_keys_.data(),
+                                                                          selected_count_.data());
+    SLAMCAST_CUDA_CHECK_LAUNCH();
+    size_t bytes = 0;
+    SLAMCAST_CUDA_CHECK(cub::DeviceRadixSort::SortKeysDescending(nullptr, bytes, eviction_keys_.data(),
+                                                                 eviction_sorted_.data(), n, 0, 64, stream_.get()));
+    SLAMCAST_CUDA_CHECK(cub::DeviceRadixSort::SortKeysDescending(cub_scratch(bytes), bytes, eviction_keys_.data(),
+                                                                 eviction_sorted_.data(), n, 0, 64, stream_.get()));
+    eviction_list_kernel<<<grid_for(count, kThreads), kThreads, 0, stream_>>>(
+        eviction_sorted_.data(), count, selected_count_.data(), slot_key_.data(), dirty_.data(), slot_blocks_.data());
+    SLAMCAST_CUDA_CHECK_LAUNCH();
+    std::vector<SlotBlock> out = read_selection(count);
+    if (out.size() > count) out.resize(count);
     return out;
   }
 
   std::vector<SlotBlock> visible_blocks() override {
     const DeviceScope scope(device_);
+    settle();
     std::vector<SlotBlock> out;
     if (visible_count_ == 0) return out;
     std::vector<VisibleEntry> visible(visible_count_);
@@ -628,6 +862,7 @@ class CudaBackend final : public Backend {
 
   std::vector<SlotBlock> dirty_resident() override {
     const DeviceScope scope(device_);
+    settle();
     const Metadata m = download_metadata();
     std::vector<SlotBlock> out;
     for (uint32_t s = 0; s < high_water_; ++s) {
@@ -638,14 +873,26 @@ class CudaBackend final : public Backend {
 
   void read_blocks(std::span<const uint32_t> slots, TsdfBlock* out) override {
     const DeviceScope scope(device_);
-    for (size_t i = 0; i < slots.size(); i += kStagingBlocks) {
-      const uint32_t n = static_cast<uint32_t>(std::min(kStagingBlocks, slots.size() - i));
-      read_slots_.upload(slots.data() + i, n, stream_);
-      staging_.resize(kStagingBlocks);
-      gather_blocks_kernel<<<n, kThreads, 0, stream_>>>(read_slots_.data(), n, pool_.data(), staging_.data());
+    settle();
+    // The leading blocks that the last selection already wrote to host memory
+    // (the pipeline reads exactly its swap-out list); used once.
+    size_t done = 0;
+    if (prefetch_valid_) {
+      const size_t m = std::min(slots.size(), prefetched_slots_.size());
+      while (done < m && slots[done] == prefetched_slots_[done]) ++done;
+      if (done > 0) std::memcpy(out, prefetch_.data(), done * sizeof(TsdfBlock));
+      prefetch_valid_ = false;
+    }
+    for (size_t i = done; i < slots.size(); i += kReadChunk) {
+      const uint32_t n = static_cast<uint32_t>(std::min(kReadChunk, slots.size() - i));
+      stage_.begin(UploadStage::room(n * sizeof(uint32_t)));
+      stage_.copy(read_slots_.data(), slots.data() + i, n, stream_);
+      stage_.end(stream_);
+      gather_blocks_kernel<<<n, kThreads, 0, stream_>>>(read_slots_.data(), n, pool_.data(),
+                                                        read_chunk_.device_data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
-      staging_.download(out + i, n, stream_);
       stream_.synchronize();
+      std::memcpy(out + i, read_chunk_.data(), n * sizeof(TsdfBlock));
     }
   }
 
@@ -660,28 +907,33 @@ class CudaBackend final : public Backend {
 
   // --- preview --------------------------------------------------------------
 
+  // Its own buffers: a preview (any thread, with the storage lock) may run
+  // while the owner thread tracks (without it).
   void raycast_image(const Pose& pose, const Intrinsics& k, RaycastImage& out) override {
     const DeviceScope scope(device_);
-    build_ranges(pose, k, nullptr, high_water_);
+    settle();
+    preview_ranges_.build(stream_, pose, k, volume_, nullptr, high_water_, slot_key_.data());
     const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
-    DeviceBuffer<float> depth(n);
-    DeviceBuffer<Vec3f> points(n), normals(n);
-    DeviceBuffer<Rgb8> color(n);
-    color.fill_zero(stream_);
+    grow(preview_depth_, n);
+    grow(preview_points_, n);
+    grow(preview_normals_, n);
+    grow(preview_color_, n);
+    SLAMCAST_CUDA_CHECK(cudaMemsetAsync(preview_color_.data(), 0, n * sizeof(Rgb8), stream_));
     cast_rays_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
-        model_view(), pose, k, range_near_.data(), range_far_.data(), tiles_x_, depth.data(), points.data(),
-        color.data());
+        model_view(), pose, k, preview_ranges_.near_z.data(), preview_ranges_.far_z.data(), preview_ranges_.tiles_x,
+        preview_depth_.data(), preview_points_.data(), preview_color_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
     preview_normals_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
-        points.data(), depth.data(), k.width, k.height, pose, 8.0f * volume_.voxel_size, normals.data());
+        preview_points_.data(), preview_depth_.data(), k.width, k.height, pose, 8.0f * volume_.voxel_size,
+        preview_normals_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
     out.intrinsics = k;
     out.depth.resize(k.width, k.height, 0.0f);
     out.normal.resize(k.width, k.height, Vec3f{});
     out.color.resize(k.width, k.height, Rgb8{});
-    depth.download(out.depth.data(), n, stream_);
-    normals.download(out.normal.data(), n, stream_);
-    color.download(out.color.data(), n, stream_);
+    preview_depth_.download(out.depth.data(), n, stream_);
+    preview_normals_.download(out.normal.data(), n, stream_);
+    preview_color_.download(out.color.data(), n, stream_);
     stream_.synchronize();
   }
 
@@ -690,6 +942,31 @@ class CudaBackend final : public Backend {
     std::vector<uint64_t> keys;
     std::vector<uint32_t> last_seen;
     std::vector<uint8_t> dirty;
+  };
+
+  // Tile depth ranges of blocks for raycasting.
+  struct TileRanges {
+    int tiles_x = 0, tiles_y = 0;
+    DeviceBuffer<float> near_z, far_z;
+
+    // The listed entries (or every slot below `count` that holds a block).
+    void build(cudaStream_t stream, const Pose& pose, const Intrinsics& k, const VolumeParams& volume,
+               const VisibleEntry* entries, uint32_t count, const uint64_t* slot_key) {
+      tiles_x = (k.width + kRangeTile - 1) / kRangeTile;
+      tiles_y = (k.height + kRangeTile - 1) / kRangeTile;
+      const size_t tiles = static_cast<size_t>(tiles_x) * static_cast<size_t>(tiles_y);
+      grow(near_z, tiles);
+      grow(far_z, tiles);
+      // Near: bytes 0x7f, i.e. 3.4e38 (larger than any depth; memset cannot write
+      // +inf); far: 0. A tile no block covers keeps near > far and casts no ray.
+      SLAMCAST_CUDA_CHECK(cudaMemsetAsync(near_z.data(), 0x7f, tiles * sizeof(float), stream));
+      SLAMCAST_CUDA_CHECK(cudaMemsetAsync(far_z.data(), 0, tiles * sizeof(float), stream));
+      if (count > 0) {
+        footprint_kernel<<<grid_for(count, kThreads), kThreads, 0, stream>>>(
+            entries, count, slot_key, pose.inverse(), k, volume, tiles_x, tiles_y, near_z.data(), far_z.data());
+        SLAMCAST_CUDA_CHECK_LAUNCH();
+      }
+    }
   };
 
   static hashing::TableOptions candidate_options(uint32_t list_capacity) {
@@ -711,10 +988,56 @@ class CudaBackend final : public Backend {
   }
 
   CollectCounters read_counters() {
-    SLAMCAST_CUDA_CHECK(
-        cudaMemcpyAsync(host_counters_, counters_.data(), sizeof(CollectCounters), cudaMemcpyDeviceToHost, stream_));
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->collect, counters_.data(), sizeof(CollectCounters),
+                                        cudaMemcpyDeviceToHost, stream_));
     stream_.synchronize();
-    return *host_counters_;
+    return readback_.data()->collect;
+  }
+
+  // Waits for an asynchronous placement (unless the caller just synchronised
+  // the stream) and checks its map updates.
+  void settle(bool synchronised = false) {
+    if (!placement_pending_) return;
+    if (!synchronised) stream_.synchronize();
+    placement_pending_ = false;
+    if (readback_.data()->placement_failed) {
+      throw_error(ErrorCode::kInternal, "fusion: a block map update failed although room was reserved");
+    }
+  }
+
+  void* cub_scratch(size_t bytes) {
+    grow(cub_scratch_, bytes);
+    return cub_scratch_.data();
+  }
+
+  // The selection pass's blocks (at most `bound`, the first *selected_count_ of
+  // slot_blocks_): their voxels go to pinned memory on the device (the first
+  // kPrefetchBlocks), the count and the first kListReadback entries come back
+  // in one transfer.
+  std::vector<SlotBlock> read_selection(uint32_t bound) {
+    const uint32_t prefetch = std::min<uint32_t>(bound, static_cast<uint32_t>(prefetch_.capacity()));
+    if (prefetch > 0) {
+      prefetch_blocks_kernel<<<std::min<uint32_t>(prefetch, kPrefetchGrid), kThreads, 0, stream_>>>(
+          slot_blocks_.data(), selected_count_.data(), prefetch, pool_.data(), prefetch_.device_data());
+      SLAMCAST_CUDA_CHECK_LAUNCH();
+    }
+    const uint32_t listed = std::min(bound, kListReadback);
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->selected, selected_count_.data(), sizeof(uint32_t),
+                                        cudaMemcpyDeviceToHost, stream_));
+    slot_blocks_.download(slot_readback_.data(), listed, stream_);
+    stream_.synchronize();
+    const uint32_t count = std::min(readback_.data()->selected, bound);
+    std::vector<SlotBlock> out(count);
+    if (count > listed) {
+      slot_blocks_.download(out.data(), count, stream_);
+      stream_.synchronize();
+    } else {
+      std::copy_n(slot_readback_.data(), count, out.begin());
+    }
+    prefetched_slots_.resize(std::min(count, prefetch));
+    for (size_t i = 0; i < prefetched_slots_.size(); ++i) prefetched_slots_[i] = out[i].slot;
+    prefetch_valid_ = true;
+    return out;
   }
 
   Metadata download_metadata() {
@@ -729,14 +1052,18 @@ class CudaBackend final : public Backend {
     return m;
   }
 
+  // No wait: later work on the stream (the only reader of the metadata) runs after it.
   void update_slots(std::span<const uint32_t> slots, bool release) {
     const DeviceScope scope(device_);
     if (slots.empty()) return;
-    update_slots_.upload(slots.data(), slots.size(), stream_);
+    if (release) prefetch_valid_ = false;
+    grow(update_slots_, slots.size());
+    stage_.begin(UploadStage::room(slots.size() * sizeof(uint32_t)));
+    stage_.copy(update_slots_.data(), slots.data(), slots.size(), stream_);
+    stage_.end(stream_);
     release_kernel<<<grid_for(slots.size(), kThreads), kThreads, 0, stream_>>>(
         update_slots_.data(), static_cast<uint32_t>(slots.size()), slot_key_.data(), dirty_.data(), release);
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    stream_.synchronize();
   }
 
   DepthView depth_view() const { return DepthView{depth0_.data(), intrinsics_.width, intrinsics_.height}; }
@@ -767,25 +1094,6 @@ class CudaBackend final : public Backend {
 
   ModelView model_view() { return ModelView{map_.view(), pool_.data(), volume_}; }
 
-  // Tile depth ranges of the listed entries (or every slot below `count`).
-  void build_ranges(const Pose& pose, const Intrinsics& k, const VisibleEntry* entries, uint32_t count) {
-    tiles_x_ = (k.width + kRangeTile - 1) / kRangeTile;
-    tiles_y_ = (k.height + kRangeTile - 1) / kRangeTile;
-    const size_t tiles = static_cast<size_t>(tiles_x_) * static_cast<size_t>(tiles_y_);
-    range_near_.resize(tiles);
-    range_far_.resize(tiles);
-    // Near: bytes 0x7f, i.e. 3.4e38 (larger than any depth; memset cannot write
-    // +inf); far: 0. A tile no block covers keeps near > far and casts no ray.
-    SLAMCAST_CUDA_CHECK(cudaMemsetAsync(range_near_.data(), 0x7f, range_near_.bytes(), stream_));
-    range_far_.fill_zero(stream_);
-    if (count > 0) {
-      footprint_kernel<<<grid_for(count, kThreads), kThreads, 0, stream_>>>(
-          entries, count, slot_key_.data(), pose.inverse(), k, volume_, tiles_x_, tiles_y_, range_near_.data(),
-          range_far_.data());
-      SLAMCAST_CUDA_CHECK_LAUNCH();
-    }
-  }
-
   int device_;
   DeviceScope scope_;
   VolumeParams volume_;
@@ -804,34 +1112,57 @@ class CudaBackend final : public Backend {
   DeviceBuffer<Rgb8> color_;
   PinnedBuffer<float> staging_depth_;
   PinnedBuffer<Rgb8> staging_color_;
+  Event frame_uploaded_;
   bool has_color_ = false;
   DeviceBuffer<float> pyramid_[kPyramidLevels];
   DeviceBuffer<Vec3f> normals_[kPyramidLevels];
   bool pyramid_ready_ = false;
+
+  // Host -> device arrays of the calls under the storage lock.
+  UploadStage stage_;
+  PinnedBuffer<Readback> readback_;
 
   // Allocation.
   CandidateMap candidates_;
   uint32_t candidate_capacity_ = 0;
   DeviceBuffer<BlockKey> candidate_list_, fresh_list_;
   DeviceBuffer<HostEntry> host_list_;
+  PinnedBuffer<BlockKey> fresh_readback_;
+  PinnedBuffer<HostEntry> host_readback_;
   DeviceBuffer<VisibleEntry> visible_;
   uint32_t resident_count_ = 0, visible_count_ = 0;
   std::vector<HostBlockRef> swap_in_;
   DeviceBuffer<CollectCounters> counters_;
-  CollectCounters* host_counters_ = nullptr;
+  bool placement_pending_ = false;
   DeviceBuffer<uint32_t> place_slots_, read_slots_, update_slots_, count_;
   DeviceBuffer<uint8_t> swap_dirty_;
-  DeviceBuffer<TsdfBlock> swap_data_, staging_;
+  DeviceBuffer<TsdfBlock> swap_data_;
+
+  // Swap-out and eviction selection.
+  DeviceBuffer<uint32_t> select_flags_, select_positions_, selected_count_;
+  DeviceBuffer<uint64_t> eviction_keys_, eviction_sorted_;
+  DeviceBuffer<std::byte> cub_scratch_;
   DeviceBuffer<SlotBlock> slot_blocks_;
+  PinnedBuffer<SlotBlock> slot_readback_;
+  // Voxels of the last selection's first blocks, written by the device.
+  PinnedBuffer<TsdfBlock> prefetch_;
+  std::vector<uint32_t> prefetched_slots_;
+  bool prefetch_valid_ = false;
+  PinnedBuffer<TsdfBlock> read_chunk_;
 
   // Tracking.
   DeviceBuffer<Vec3f> ref_points_, ref_normals_;
   DeviceBuffer<float> ref_depth_, hit_depth_;
   DeviceBuffer<double> sums_;
+  PinnedBuffer<double> sums_host_;
   IcpReference reference_;
+  TileRanges tracking_ranges_;
 
-  int tiles_x_ = 0, tiles_y_ = 0;
-  DeviceBuffer<float> range_near_, range_far_;
+  // Preview.
+  TileRanges preview_ranges_;
+  DeviceBuffer<float> preview_depth_;
+  DeviceBuffer<Vec3f> preview_points_, preview_normals_;
+  DeviceBuffer<Rgb8> preview_color_;
 };
 
 }  // namespace
