@@ -4,8 +4,9 @@
 //
 //   fusion_frame_pack [--dataset DIR] [--frames N] [--color-step S] [--level L] OUT
 //
-// Defaults: the first 100 frames of <data>/7scenes-300, colour every 2nd pixel
-// in each direction, zstd level 19. fusion_gpu_bench reads
+// Defaults: the first 100 frames of <data>/7scenes-300, colour every 4th pixel
+// in each direction (colour does not change the timings; the file is 10.8 MB,
+// 22.7 MB with step 2), zstd level 19. fusion_gpu_bench reads
 // <bundle>/data/7scenes-100.scfp when it exists, or any file given as --source.
 
 #include <cmath>
@@ -27,7 +28,7 @@ using namespace slamcast;
 struct Args {
   std::filesystem::path dataset = fusion::bench::data_dir() / "7scenes-300";
   size_t frames = 100;
-  uint32_t color_step = 2;
+  uint32_t color_step = 4;
   int level = 19;
   std::filesystem::path out;
 };

@@ -207,6 +207,63 @@ TEST_F(GpuOracle, TrackingAgrees) {
   EXPECT_NEAR(static_cast<double>(gpu.block_count()), blocks, 0.01 * blocks);
 }
 
+// Frames that move thousands of blocks at once: more swap-outs, swap-ins, new
+// blocks and evictions in one frame than the CUDA backend reads back (or
+// writes to host memory) with a pass's counts, so its second transfers and
+// its block readback run too. The camera turns round for one frame and back.
+TEST_F(GpuOracle, BurstsOfSwapsAndEvictionsMatchTheCpu) {
+  const size_t frames = small_scale() ? 4 : 8;
+  const dataset::SyntheticSequence seq(test::synthetic_options(frames, test::vga()));
+  for (const bool evict : {false, true}) {
+    auto options = [&](Backend backend) {
+      FusionOptions o = options_for(backend, 0.01f);
+      // One view holds ~8300 blocks: swap-out after one frame away, or only
+      // eviction from a pool of about one view.
+      o.swap_out_frames = evict ? 1000 : 1;
+      if (evict) o.pool_blocks = 9000;
+      return o;
+    };
+    FusionPipeline cpu(options(Backend::kCpu)), gpu(options(Backend::kCuda));
+    uint32_t most_out = 0, most_in = 0, most_new = 0;
+    dataset::Frame f;
+    for (size_t i = 0; i < frames; ++i) {
+      seq.render_into(std::min(i, frames - 3), f);
+      Pose pose = *f.ground_truth;
+      if (i == frames - 2) {  // looking back: the same depth, the other half of the room
+        for (int r = 0; r < 3; ++r) {
+          pose.rotation(r, 0) = -pose.rotation(r, 0);
+          pose.rotation(r, 2) = -pose.rotation(r, 2);
+        }
+      }
+      const FrameResult a = cpu.process(f, pose);
+      const FrameResult b = gpu.process(f, pose);
+      EXPECT_EQ(a.integrated, b.integrated) << "frame " << i;
+      EXPECT_EQ(a.visible_blocks, b.visible_blocks) << "frame " << i;
+      EXPECT_EQ(a.new_blocks, b.new_blocks) << "frame " << i;
+      EXPECT_EQ(a.swapped_out, b.swapped_out) << "frame " << i;
+      EXPECT_EQ(a.swapped_in, b.swapped_in) << "frame " << i;
+      EXPECT_EQ(cpu.stats().host_blocks, gpu.stats().host_blocks) << "frame " << i;
+      // The same blocks queued: the dirty flags of the swap-out lists agree.
+      EXPECT_EQ(cpu.stream_set_size(), gpu.stream_set_size()) << "frame " << i;
+      most_out = std::max(most_out, a.swapped_out);
+      most_in = std::max(most_in, a.swapped_in);
+      most_new = std::max(most_new, a.new_blocks);
+    }
+    std::printf("%s: at most %u swapped out, %u swapped in, %u new in one frame; %zu on the host\n",
+                evict ? "eviction" : "swap-out", most_out, most_in, most_new, gpu.stats().host_blocks);
+    // The scene must keep the bursts above the backend's readback sizes (2048).
+    EXPECT_GT(most_new, 4096u);
+    EXPECT_GT(most_in, 4096u);
+    if (evict) {
+      EXPECT_GT(gpu.stats().host_blocks, 4096u);
+    } else {
+      EXPECT_GT(most_out, 4096u);
+    }
+    EXPECT_EQ(cpu.block_count(), gpu.block_count());
+    expect_same_model(cpu, gpu);
+  }
+}
+
 TEST_F(GpuOracle, ResetRemovesTheSameBlocks) {
   const dataset::SyntheticSequence seq(test::synthetic_options(10, test::qvga()));
   FusionPipeline cpu(options_for(Backend::kCpu, 0.02f)), gpu(options_for(Backend::kCuda, 0.02f));
