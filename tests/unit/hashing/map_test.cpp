@@ -117,11 +117,10 @@ TEST_P(MapTest, RandomBatchesMatchUnorderedMap) {
 
 // Churn in a map that may not grow (see SetTest.ErasedSlotsAreReclaimed):
 // values of keys stored throughout survive every rebuild, churned keys keep
-// the value of their last assignment.
+// the value of their last assignment; in the paper's layout a churned key may
+// get kFull, reported per key, and is then absent everywhere.
 TEST_P(MapTest, ErasedSlotsAreReclaimedKeepingValues) {
-  if (GetParam().layout == Layout::kPaper) {
-    GTEST_SKIP() << "the paper layout frees emptied excess entries only when it may grow";
-  }
+  const bool paper = GetParam().layout == Layout::kPaper;
   HashMap<uint64_t, uint32_t> map(options_for(GetParam(), 2048, /*grow=*/false));
   const size_t capacity = map.capacity();
   const std::vector<uint64_t> resident = distinct_keys(300, 31);
@@ -137,14 +136,24 @@ TEST_P(MapTest, ErasedSlotsAreReclaimedKeepingValues) {
       first[i] = static_cast<uint32_t>(round * 100000 + i);
       second[i] = first[i] ^ 0x5555u;
     }
-    for (Status st : map.insert_or_assign(part, first)) ASSERT_EQ(st, Status::kInserted) << "round " << round;
-    for (Status st : map.assign(part, second)) ASSERT_EQ(st, Status::kAssigned);
-    const FindResult<uint32_t> found = map.find(part);
-    for (size_t i = 0; i < part.size(); ++i) {
-      ASSERT_EQ(found.status[i], Status::kFound);
-      ASSERT_EQ(found.values[i], second[i]);
+    const std::vector<Status> inserted = map.insert_or_assign(part, first);
+    for (Status st : inserted) {
+      if (paper) {
+        ASSERT_TRUE(st == Status::kInserted || st == Status::kFull) << "round " << round << ": " << to_string(st);
+      } else {
+        ASSERT_EQ(st, Status::kInserted) << "round " << round;
+      }
     }
-    for (Status st : map.erase(part)) ASSERT_EQ(st, Status::kErased);
+    const std::vector<Status> assigned = map.assign(part, second);
+    const FindResult<uint32_t> found = map.find(part);
+    const std::vector<Status> erased = map.erase(part);
+    for (size_t i = 0; i < part.size(); ++i) {
+      const bool in = inserted[i] == Status::kInserted;
+      ASSERT_EQ(assigned[i], in ? Status::kAssigned : Status::kNotFound) << "round " << round << " key " << i;
+      ASSERT_EQ(found.status[i], in ? Status::kFound : Status::kNotFound) << "round " << round << " key " << i;
+      if (in) ASSERT_EQ(found.values[i], second[i]);
+      ASSERT_EQ(erased[i], in ? Status::kErased : Status::kNotFound) << "round " << round << " key " << i;
+    }
     ASSERT_EQ(map.capacity(), capacity);
     const ValidationReport report = map.validate();
     ASSERT_TRUE(report.ok) << "round " << round << ": " << report.message;

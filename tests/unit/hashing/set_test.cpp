@@ -160,11 +160,11 @@ TEST_P(SetTest, ExhaustionIsReportedNotHidden) {
 // Keys keep entering and leaving a table that may not grow: with lock-free
 // insertion every key takes a fresh slot, so the host calls must rebuild the
 // table at its size (never report kFull, never grow); with locked insertion
-// erased slots are reused.
+// erased slots are reused. The paper's layout keeps erased excess entries
+// linked until it may grow, so there the churn may meet kFull: it must be
+// reported per key, and every key that was inserted must stay exact.
 TEST_P(SetTest, ErasedSlotsAreReclaimed) {
-  if (GetParam().layout == Layout::kPaper) {
-    GTEST_SKIP() << "the paper layout frees emptied excess entries only when it may grow";
-  }
+  const bool paper = GetParam().layout == Layout::kPaper;
   HashSet<uint64_t> set(options_for(GetParam(), 4096, /*grow=*/false));
   const size_t capacity = set.capacity();
   const std::vector<uint64_t> resident = distinct_keys(500, 21);
@@ -173,13 +173,29 @@ TEST_P(SetTest, ErasedSlotsAreReclaimed) {
   const std::vector<uint64_t> churn = distinct_keys(rounds * 2000, 22);
   for (size_t round = 0; round < rounds; ++round) {
     const std::span<const uint64_t> part(churn.data() + round * 2000, 2000);
+    std::vector<Status> inserted;
     if (!on_gpu(GetParam()) && round % 3 == 2) {
-      for (uint64_t k : part) ASSERT_EQ(set.insert_one(k), Status::kInserted) << "round " << round;
+      for (uint64_t k : part) inserted.push_back(set.insert_one(k));
     } else {
-      for (Status st : set.insert(part)) ASSERT_EQ(st, Status::kInserted) << "round " << round;
+      inserted = set.insert(part);
     }
-    ASSERT_EQ(set.size(), resident.size() + part.size());
-    for (Status st : set.erase(part)) ASSERT_EQ(st, Status::kErased);
+    size_t stored = 0;
+    for (Status st : inserted) {
+      if (paper) {
+        ASSERT_TRUE(st == Status::kInserted || st == Status::kFull) << "round " << round << ": " << to_string(st);
+      } else {
+        ASSERT_EQ(st, Status::kInserted) << "round " << round;
+      }
+      stored += st == Status::kInserted;
+    }
+    ASSERT_EQ(set.size(), resident.size() + stored);
+    const std::vector<Status> found = set.find(part);
+    const std::vector<Status> erased = set.erase(part);
+    for (size_t i = 0; i < part.size(); ++i) {
+      const bool in = inserted[i] == Status::kInserted;
+      ASSERT_EQ(found[i], in ? Status::kFound : Status::kNotFound) << "round " << round << " key " << i;
+      ASSERT_EQ(erased[i], in ? Status::kErased : Status::kNotFound) << "round " << round << " key " << i;
+    }
     ASSERT_EQ(set.capacity(), capacity);
     ASSERT_EQ(set.size(), resident.size());
     const ValidationReport report = set.validate();
