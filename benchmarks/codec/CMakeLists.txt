@@ -1,4 +1,5 @@
-# Block sources shared by the codec and meshing benchmarks (7-Scenes fusion needs OpenCV).
+# Block sources shared by the codec and meshing benchmarks (7-Scenes through libs/fusion needs
+# the dataset readers, hence OpenCV).
 add_library(slamcast_bench_blocks STATIC block_source.cpp)
 target_include_directories(slamcast_bench_blocks PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(slamcast_bench_blocks PUBLIC slamcast::mc slamcast::codec)
@@ -6,8 +7,7 @@ target_compile_options(slamcast_bench_blocks PRIVATE ${SLAMCAST_WARNINGS})
 target_compile_definitions(slamcast_bench_blocks PRIVATE SLAMCAST_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 if(SLAMCAST_HAVE_OPENCV)
   target_compile_definitions(slamcast_bench_blocks PRIVATE SLAMCAST_BENCH_HAVE_OPENCV=1)
-  target_include_directories(slamcast_bench_blocks SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
-  target_link_libraries(slamcast_bench_blocks PRIVATE ${OpenCV_LIBS})
+  target_link_libraries(slamcast_bench_blocks PRIVATE slamcast::dataset slamcast::fusion)
 endif()
 
 find_package(draco CONFIG QUIET)

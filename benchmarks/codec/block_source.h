@@ -2,8 +2,8 @@
 // Block sources for the codec and meshing benchmarks (and for training the mc-compact priors):
 // a TSDF block model from
 //   synthetic          the analytic room of slamcast/mc/sdf_sampler.h;
-//   7scenes:DIR        RGB-D frames of a 7-Scenes folder fused with a plain projective TSDF
-//                      integration (a stand-in until libs/fusion exists; needs OpenCV);
+//   7scenes:DIR        RGB-D frames of a 7-Scenes folder fused with their poses by libs/fusion
+//                      (the reconstruction service's pipeline, CPU backend; needs OpenCV);
 //   batches:FILE       TSDF block batches back to back (e.g. recorded by the reconstruction
 //                      service, or written by --save).
 // A fused model is cached as a batch file, so repeated runs do not fuse again.
@@ -25,7 +25,7 @@ struct BlockModel {
 
 struct SourceOptions {
   float voxel_size = 0.005f;
-  float truncation_voxels = 4.0f;  // truncation distance in voxels
+  float truncation = 0.06f;        // metres, the reconstruction service's default
   int frame_step = 1;              // 7-Scenes: use every n-th frame
   int max_frames = 300;
   std::filesystem::path cache_dir;  // where fused models are cached (empty: no cache)
