@@ -6,6 +6,13 @@
 #   scripts/gpu-bundle.sh            # here
 #   gpu-bundle/run-all.sh            # there (carry: ["gpu-bundle"]); logs go to $OUT
 #
+# The services' GPU binaries bring gRPC, Protobuf and OpenCV along, which makes the
+# folder larger than the device tool carries (64 MiB). Then, or with --pack, it is
+# also packed as .device/gpu-bundle.tar.xz (git-ignored); carry that and run
+#   tar xJf .device/gpu-bundle.tar.xz && gpu-bundle/run-all.sh
+# (the device machine has xz but no zstd command). --filter REGEX bundles only the
+# GPU binaries whose names match.
+#
 # run-all.sh options: --tests-only, --bench-only, --sanitize (compute-sanitizer
 # racecheck + memcheck over the tests), --filter REGEX (binary names).
 # Logs (and files benchmarks write to $SLAMCAST_LOG_DIR) come back as
@@ -14,11 +21,21 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="/usr/local/cuda/bin:$PATH"
 
+pack=0 only='.'
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --pack) pack=1 ;;
+    --filter) only="$2"; shift ;;
+    *) echo "gpu-bundle: unknown option $1 (--pack, --filter REGEX)" >&2; exit 2 ;;
+  esac
+  shift
+done
+
 cmake --preset cuda >/dev/null
 list=build/cuda/gpu-targets.txt
 [ -f "$list" ] || { echo "gpu-bundle: $list missing" >&2; exit 1; }
-mapfile -t binaries < <(grep -v '^$' "$list")
-[ ${#binaries[@]} -gt 0 ] || { echo "gpu-bundle: no GPU targets are defined" >&2; exit 1; }
+mapfile -t binaries < <(grep -v '^$' "$list" | while read -r b; do [[ "$(basename "$b")" =~ $only ]] && echo "$b"; done)
+[ ${#binaries[@]} -gt 0 ] || { echo "gpu-bundle: no GPU targets match '$only'" >&2; exit 1; }
 targets=()
 for b in "${binaries[@]}"; do targets+=("$(basename "$b")"); done
 cmake --build --preset cuda -j "$(nproc)" --target "${targets[@]}"
@@ -96,3 +113,10 @@ exit $failed
 RUN
 chmod +x gpu-bundle/run-all.sh
 du -sh gpu-bundle
+bytes=$(du -sb gpu-bundle | cut -f1)
+if [ $pack -eq 1 ] || [ "$bytes" -gt $((60 * 1024 * 1024)) ]; then
+  mkdir -p .device
+  tar cf - gpu-bundle | xz -6 -T0 > .device/gpu-bundle.tar.xz
+  echo "gpu-bundle: packed as .device/gpu-bundle.tar.xz ($(du -h .device/gpu-bundle.tar.xz | cut -f1)):" \
+    "carry .device, run: tar xJf .device/gpu-bundle.tar.xz && gpu-bundle/run-all.sh"
+fi
