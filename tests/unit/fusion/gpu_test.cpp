@@ -264,6 +264,39 @@ TEST_F(GpuOracle, BurstsOfSwapsAndEvictionsMatchTheCpu) {
   }
 }
 
+// A frame with more blocks than the pool holds is refused, and leaves nothing
+// behind: the next frames (half the image) get the same blocks as on the CPU.
+TEST_F(GpuOracle, ARefusedFrameLeavesNoTrace) {
+  const dataset::SyntheticSequence seq(test::synthetic_options(1, test::vga()));
+  auto options = [](Backend backend) {
+    FusionOptions o = options_for(backend, 0.01f);
+    o.pool_blocks = 6000;  // the whole view needs ~8300 blocks, its left half ~4300
+    return o;
+  };
+  FusionPipeline cpu(options(Backend::kCpu)), gpu(options(Backend::kCuda));
+  dataset::Frame f;
+  for (int i = 0; i < 3; ++i) {
+    seq.render_into(0, f);
+    if (i > 0) {
+      for (int y = 0; y < f.intrinsics.height; ++y) {
+        for (int x = f.intrinsics.width / 2; x < f.intrinsics.width; ++x) f.depth(x, y) = 0.0f;
+      }
+    }
+    const FrameResult a = cpu.process(f, f.ground_truth);
+    const FrameResult b = gpu.process(f, f.ground_truth);
+    EXPECT_EQ(a.integrated, i > 0) << "frame " << i;
+    EXPECT_EQ(a.integrated, b.integrated) << "frame " << i;
+    EXPECT_EQ(a.pool_exhausted, b.pool_exhausted) << "frame " << i;
+    if (a.integrated) {
+      EXPECT_EQ(a.visible_blocks, b.visible_blocks) << "frame " << i;
+      EXPECT_EQ(a.new_blocks, b.new_blocks) << "frame " << i;
+    }
+  }
+  EXPECT_EQ(cpu.block_count(), gpu.block_count());
+  EXPECT_EQ(cpu.visible_blocks(), gpu.visible_blocks());
+  expect_same_model(cpu, gpu);
+}
+
 TEST_F(GpuOracle, ResetRemovesTheSameBlocks) {
   const dataset::SyntheticSequence seq(test::synthetic_options(10, test::qvga()));
   FusionPipeline cpu(options_for(Backend::kCpu, 0.02f)), gpu(options_for(Backend::kCuda, 0.02f));

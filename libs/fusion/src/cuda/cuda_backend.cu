@@ -651,8 +651,15 @@ class CudaBackend final : public Backend {
         SLAMCAST_CUDA_CHECK_LAUNCH();
       }
       stream_.synchronize();
-      // The map (not the list) ran out of room: erased slots may be what fills it.
-      if (c.candidates <= candidate_capacity_ && candidates_.reclaim_erased()) continue;
+      if (c.candidates > candidate_capacity_) {
+        // The list ran out: the keys past its end are in the map but in no
+        // list, so the kernel above cannot remove them, and left there they
+        // would keep their blocks out of every later frame's list.
+        candidates_.clear();
+      } else if (candidates_.reclaim_erased()) {
+        // The map (not the list) ran out of room: erased slots may be what fills it.
+        continue;
+      }
       if (candidate_capacity_ >= capacity_) {
         swap_in_.clear();
         resident_count_ = 0;
