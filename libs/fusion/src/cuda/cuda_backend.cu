@@ -58,8 +58,9 @@ constexpr uint32_t kPrefetchBlocks = 1024;
 constexpr uint32_t kPrefetchGrid = 256;
 // Blocks per transfer of read_blocks() (bounded pinned memory: 3 MiB).
 constexpr size_t kReadChunk = 512;
-// Swapped-in voxels of one frame up to this go through pinned memory.
-constexpr size_t kStageDataLimit = size_t{32} << 20;
+// Swapped-in voxels of one frame up to this (~1400 blocks) go through pinned
+// memory; it bounds the staging memory per session (two buffers of it).
+constexpr size_t kStageDataLimit = size_t{8} << 20;
 
 struct VisibleEntry {
   BlockKey key;
