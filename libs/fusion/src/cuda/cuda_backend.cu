@@ -850,9 +850,7 @@ class CudaBackend final : public Backend {
     eviction_list_kernel<<<grid_for(count, kThreads), kThreads, 0, stream_>>>(
         eviction_sorted_.data(), count, selected_count_.data(), slot_key_.data(), dirty_.data(), slot_blocks_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    std::vector<SlotBlock> out = read_selection(count);
-    if (out.size() > count) out.resize(count);
-    return out;
+    return read_selection(count);
   }
 
   std::vector<SlotBlock> visible_blocks() override {
