@@ -79,38 +79,50 @@ bool ExploreStream::offer(v1::ExploreResponse&& message) {
 
 void ExploreStream::on_message(v1::ExploreRequest& request) {
   const auto received = Clock::now();
-  std::lock_guard lock(mutex_);
-  if (!greeted_) {
-    if (request.message_case() != v1::ExploreRequest::kHello) {
-      throw Error(ErrorCode::kInvalidArgument, "the first message of an Explore call must be an ExploreHello");
+  std::shared_ptr<Scene> scene;
+  std::string name;
+  {
+    std::lock_guard lock(mutex_);
+    if (!greeted_) {
+      if (request.message_case() != v1::ExploreRequest::kHello) {
+        throw Error(ErrorCode::kInvalidArgument, "the first message of an Explore call must be an ExploreHello");
+      }
+      greeted_ = true;
+      // Creating a session fills its set with the whole model: not in a reaction.
+      reads_held_ = true;
+      pause_reads();
+      auto self = std::static_pointer_cast<ExploreStream>(shared_from_this());
+      service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
+      return;
     }
-    greeted_ = true;
-    // Creating a session fills its set with the whole model: not in a reaction.
-    reads_held_ = true;
-    pause_reads();
-    auto self = std::static_pointer_cast<ExploreStream>(shared_from_this());
-    service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
-    return;
+    if (metrics_.explore_in) metrics_.explore_in->Increment(static_cast<double>(request.ByteSizeLong()));
+    if (request.message_case() == v1::ExploreRequest::kBlockRequest) {
+      handle(*request.mutable_block_request(), received);
+      return;
+    }
+    scene = scene_;
+    name = name_;
   }
-  if (metrics_.explore_in) metrics_.explore_in->Increment(static_cast<double>(request.ByteSizeLong()));
+  if (!scene) return;  // reads resume only once the welcome is out
+  // The relay is called without mutex_: it delivers to the capture source, whose reactions
+  // deliver to viewers (texture images); holding our lock across that would invert the order.
   auto self = std::static_pointer_cast<ExploreStream>(shared_from_this());
   try {
     switch (request.message_case()) {
-      case v1::ExploreRequest::kBlockRequest: handle(*request.mutable_block_request(), received); return;
       case v1::ExploreRequest::kPose: {
         const auto& pose = request.pose();
         if (!pose.has_pose()) throw Error(ErrorCode::kInvalidArgument, "ViewerPose without pose");
         to_pose(pose.pose(), "pose.pose");
         if (pose.has_intrinsics()) to_intrinsics(pose.intrinsics(), "pose.intrinsics");
-        scene_->relay().viewer_pose(peer_id_, pose);
+        scene->relay().viewer_pose(peer_id_, pose);
         return;
       }
       case v1::ExploreRequest::kTextureRequest:
-        scene_->relay().request_texture(self, name_, request.texture_request().request_id());
+        scene->relay().request_texture(self, name, request.texture_request().request_id());
         return;
       case v1::ExploreRequest::kReset:
         check_region(request.reset().region());
-        scene_->relay().request_reset(self, name_, request.reset());
+        scene->relay().request_reset(self, name, request.reset());
         return;
       case v1::ExploreRequest::kHello: throw Error(ErrorCode::kInvalidArgument, "a second ExploreHello in one call");
       default: throw Error(ErrorCode::kInvalidArgument, "an empty ExploreRequest");

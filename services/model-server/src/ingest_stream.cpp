@@ -106,27 +106,34 @@ void IngestStream::on_writable() {
 
 void IngestStream::on_message(v1::IngestRequest& request) {
   const auto received = Clock::now();
-  std::lock_guard lock(mutex_);
-  if (!greeted_) {
-    if (request.message_case() != v1::IngestRequest::kHello) {
-      throw Error(ErrorCode::kInvalidArgument, "the first message of an Ingest call must be an IngestHello");
+  std::shared_ptr<Scene> scene;
+  {
+    std::lock_guard lock(mutex_);
+    if (!greeted_) {
+      if (request.message_case() != v1::IngestRequest::kHello) {
+        throw Error(ErrorCode::kInvalidArgument, "the first message of an Ingest call must be an IngestHello");
+      }
+      greeted_ = true;
+      // Creating a scene writes its directory: not in a reaction.
+      reads_held_ = true;
+      pause_reads();
+      auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
+      service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
+      return;
     }
-    greeted_ = true;
-    // Creating a scene writes its directory: not in a reaction.
-    reads_held_ = true;
-    pause_reads();
-    auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
-    service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
-    return;
+    if (metrics_.ingest_in) metrics_.ingest_in->Increment(static_cast<double>(request.ByteSizeLong()));
+    switch (request.message_case()) {
+      case v1::IngestRequest::kBlocks:
+      case v1::IngestRequest::kRemoval:
+      case v1::IngestRequest::kEnd: sequenced(request, received); return;
+      default: break;
+    }
+    scene = scene_;
   }
-  if (metrics_.ingest_in) metrics_.ingest_in->Increment(static_cast<double>(request.ByteSizeLong()));
-  switch (request.message_case()) {
-    case v1::IngestRequest::kBlocks:
-    case v1::IngestRequest::kRemoval:
-    case v1::IngestRequest::kEnd: sequenced(request, received); return;
-    default: break;
-  }
-  // Unsequenced messages: a bad one is answered with an Error and the call goes on.
+  if (!scene) return;  // reads resume only once the welcome is out
+  // Unsequenced messages: a bad one is answered with an Error and the call goes on. The relay
+  // is called without mutex_: it delivers texture images to viewers, whose reactions deliver
+  // texture and reset requests to this stream the other way round.
   try {
     switch (request.message_case()) {
       case v1::IngestRequest::kCamera: {
@@ -134,15 +141,14 @@ void IngestStream::on_message(v1::IngestRequest& request) {
         if (!camera.has_pose()) throw Error(ErrorCode::kInvalidArgument, "CameraUpdate without pose");
         to_pose(camera.pose(), "camera.pose");
         if (camera.has_intrinsics()) to_intrinsics(camera.intrinsics(), "camera.intrinsics");
-        scene_->relay().update_camera(camera);
+        scene->relay().update_camera(camera);
         return;
       }
       case v1::IngestRequest::kTexture: {
         auto& image = *request.mutable_texture();
         const uint64_t id = image.request_id();
-        if (!scene_->relay().deliver_texture(image)) {
-          send_locked(error_response(ErrorCode::kNotFound,
-                                     "no viewer waits for texture request " + std::to_string(id), id));
+        if (!scene->relay().deliver_texture(image)) {
+          deliver(error_response(ErrorCode::kNotFound, "no viewer waits for texture request " + std::to_string(id), id));
         }
         return;
       }
@@ -150,7 +156,7 @@ void IngestStream::on_message(v1::IngestRequest& request) {
       default: throw Error(ErrorCode::kInvalidArgument, "an empty IngestRequest");
     }
   } catch (const Error& e) {
-    send_locked(error_response(e.code(), e.what(), 0));
+    deliver(error_response(e.code(), e.what(), 0));
   }
 }
 

@@ -5,6 +5,11 @@
 // in a small overflow queue when the call's outbound queue is full and send them from
 // on_writable(). Their mutexes are recursive because a send may run a reaction of the same
 // stream on the calling thread; nothing else is locked while they call into gRPC.
+//
+// Lock order: a stream's mutex_, then the session's and scene's locks, the relay's, and last
+// the rpc::ServerBidiStream's own (send, closed). A stream never calls into another stream
+// with its mutex_ held: the relay's deliveries go from viewers to the source and back (texture
+// and reset requests one way, images and errors the other), so that would deadlock.
 
 #include <atomic>
 #include <deque>
