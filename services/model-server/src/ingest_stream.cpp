@@ -301,11 +301,22 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
     applied = sequence;
     service_.metrics.ingest_lag.Observe(std::chrono::duration<double>(Clock::now() - received).count());
     // Group commit: one sync when the strand has no more work queued (or much is unsynced).
+    // The queued work may be jobs that apply nothing (a snapshot cut, another call's hello):
+    // a commit job behind them syncs what is still unsynced then, or the last sequence would
+    // wait for a message that may never come (EndOfScene is the last one).
     if (storage == nullptr) {
       durable = applied;
     } else if (scene.queued_jobs() == 0 || storage->unsynced_bytes() > kSyncBytes) {
       storage->sync();
       for (auto& [source, value] : scene.durable_sequences()) value = scene.applied_sequences()[source];
+    } else {
+      bool post = false;
+      {
+        std::lock_guard lock(mutex_);
+        post = !commit_pending_;
+        commit_pending_ = true;
+      }
+      if (post) scene.post([self = std::static_pointer_cast<IngestStream>(shared_from_this())] { self->commit(); });
     }
     acknowledge(durable);
   } catch (...) {
@@ -313,6 +324,28 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
   }
 }
 
+void IngestStream::commit() {
+  Scene& scene = *scene_;
+  SceneStorage* storage = scene.storage();
+  const uint64_t applied = scene.applied_sequences()[source_id_];
+  const uint64_t& durable = scene.durable_sequences()[source_id_];
+  try {
+    if (storage != nullptr && durable < applied) {
+      storage->sync();
+      for (auto& [source, value] : scene.durable_sequences()) value = scene.applied_sequences()[source];
+    }
+    acknowledge(durable);
+  } catch (...) {
+    fail(rpc::to_status(std::current_exception()));
+  }
+  bool finish_now = false;
+  {
+    std::lock_guard lock(mutex_);
+    commit_pending_ = false;
+    finish_now = half_closed_ && in_flight_ == 0;
+  }
+  if (finish_now) finish(grpc::Status::OK);
+}
 
 void IngestStream::job_done() {
   bool resume = false;
@@ -324,7 +357,7 @@ void IngestStream::job_done() {
       reads_held_ = false;
       resume = true;
     }
-    finish_now = half_closed_ && in_flight_ == 0;
+    finish_now = half_closed_ && in_flight_ == 0 && !commit_pending_;
   }
   if (finish_now) finish(grpc::Status::OK);
   if (resume) resume_reads();
@@ -337,7 +370,8 @@ void IngestStream::on_reads_done() {
     return;
   }
   half_closed_ = true;
-  if (in_flight_ == 0) finish(grpc::Status::OK);
+  // Done once every message is applied and its acknowledgement is out.
+  if (in_flight_ == 0 && !commit_pending_) finish(grpc::Status::OK);
 }
 
 void IngestStream::on_done() {

@@ -111,6 +111,8 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   void sequenced(v1::IngestRequest& request, Clock::time_point received);
   // On the strand.
   void apply(v1::IngestRequest& request, Clock::time_point received);
+  // On the strand, after jobs that were queued when a sequence was applied without a sync.
+  void commit();
   void job_done();
   void send_locked(v1::IngestResponse&& message);
 
@@ -128,6 +130,7 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   std::deque<v1::IngestResponse> overflow_;
   uint64_t pending_ack_ = 0;
   uint64_t sent_ack_ = 0;
+  bool commit_pending_ = false;  // a commit() job is on the strand
 };
 
 }  // namespace slamcast::model_server

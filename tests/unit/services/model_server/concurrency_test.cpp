@@ -1,5 +1,5 @@
 // Races between the model server's streams: traffic between a viewer and the capture source in
-// both directions at once.
+// both directions at once, and acknowledgements when the scene's strand holds other work.
 
 #include <gtest/gtest.h>
 
@@ -105,6 +105,41 @@ TEST(ModelServerConcurrencyTest, TextureTrafficBothWaysAtOnceDoesNotDeadlock) {
   EXPECT_TRUE(answer->has_blocks());
   viewer->writes_done();
   EXPECT_TRUE(viewer->wait().ok());
+  source->writes_done();
+  EXPECT_TRUE(source->wait().ok());
+}
+
+// Group commit: a sequence applied while more work waits on the strand is synced later. When
+// that work applies nothing (a snapshot cut, another call's hello), the sequence must still be
+// synced and acknowledged: it may be the source's last message (EndOfScene).
+TEST(ModelServerConcurrencyTest, TheLastSequenceIsAcknowledgedWhenOtherStrandWorkFollowsIt) {
+  TempDir dir;
+  model_server::ModelServer server(test_config(dir.path()));
+  server.start();
+  const auto batches = record_batches(make_model(32), 200);
+  ASSERT_GE(batches.size(), 2u);
+  auto source = std::make_shared<IngestClient>();
+  source->open(channel_to(server.port()), "strand");
+  ASSERT_TRUE(source->welcome());
+  source->send_blocks(1, batches[0], codec::CodecId::kTsdfShuffleZstd);
+  ASSERT_TRUE(source->wait_ack(1));
+  const auto scene = server.scenes().find("strand");
+  ASSERT_TRUE(scene);
+
+  // Hold the strand, queue sequence 2 and then a job that applies nothing behind it.
+  std::promise<void> started, release;
+  auto released = release.get_future().share();
+  scene->post([&started, released] {
+    started.set_value();
+    released.wait();
+  });
+  started.get_future().wait();
+  source->send_end(2);
+  ASSERT_TRUE(eventually([&] { return scene->queued_jobs() == 1; }));
+  scene->post([] {});
+  release.set_value();
+
+  EXPECT_TRUE(source->wait_ack(2, 10s)) << "acknowledged: " << source->acked();
   source->writes_done();
   EXPECT_TRUE(source->wait().ok());
 }
