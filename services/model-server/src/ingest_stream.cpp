@@ -66,6 +66,12 @@ void IngestStream::send_locked(v1::IngestResponse&& message) {
 
 void IngestStream::deliver(v1::IngestResponse&& message) {
   std::lock_guard lock(mutex_);
+  if (!ready_) {
+    // Viewers' requests reach the source once the strand claimed it, which is just before the
+    // welcome is sent: they follow the welcome.
+    before_welcome_.push_back(std::move(message));
+    return;
+  }
   send_locked(std::move(message));
 }
 
@@ -199,6 +205,8 @@ void IngestStream::hello(const v1::IngestHello& hello) {
         self->metrics_ = metrics;
         self->ready_ = true;
         self->send_locked(std::move(response));
+        for (auto& early : self->before_welcome_) self->send_locked(std::move(early));
+        self->before_welcome_.clear();
         self->reads_held_ = false;
         self->resume_reads();
       } catch (...) {

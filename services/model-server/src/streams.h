@@ -128,6 +128,7 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   int in_flight_ = 0;
   bool half_closed_ = false;
   std::deque<v1::IngestResponse> overflow_;
+  std::deque<v1::IngestResponse> before_welcome_;  // delivered between claim_source and the welcome
   uint64_t pending_ack_ = 0;
   uint64_t sent_ack_ = 0;
   bool commit_pending_ = false;  // a commit() job is on the strand
