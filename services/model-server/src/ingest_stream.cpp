@@ -66,6 +66,12 @@ void IngestStream::send_locked(v1::IngestResponse&& message) {
 
 void IngestStream::deliver(v1::IngestResponse&& message) {
   std::lock_guard lock(mutex_);
+  if (!ready_) {
+    // Viewers' requests reach the source once the strand claimed it, which is just before the
+    // welcome is sent: they follow the welcome.
+    before_welcome_.push_back(std::move(message));
+    return;
+  }
   send_locked(std::move(message));
 }
 
@@ -106,27 +112,34 @@ void IngestStream::on_writable() {
 
 void IngestStream::on_message(v1::IngestRequest& request) {
   const auto received = Clock::now();
-  std::lock_guard lock(mutex_);
-  if (!greeted_) {
-    if (request.message_case() != v1::IngestRequest::kHello) {
-      throw Error(ErrorCode::kInvalidArgument, "the first message of an Ingest call must be an IngestHello");
+  std::shared_ptr<Scene> scene;
+  {
+    std::lock_guard lock(mutex_);
+    if (!greeted_) {
+      if (request.message_case() != v1::IngestRequest::kHello) {
+        throw Error(ErrorCode::kInvalidArgument, "the first message of an Ingest call must be an IngestHello");
+      }
+      greeted_ = true;
+      // Creating a scene writes its directory: not in a reaction.
+      reads_held_ = true;
+      pause_reads();
+      auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
+      service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
+      return;
     }
-    greeted_ = true;
-    // Creating a scene writes its directory: not in a reaction.
-    reads_held_ = true;
-    pause_reads();
-    auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
-    service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
-    return;
+    if (metrics_.ingest_in) metrics_.ingest_in->Increment(static_cast<double>(request.ByteSizeLong()));
+    switch (request.message_case()) {
+      case v1::IngestRequest::kBlocks:
+      case v1::IngestRequest::kRemoval:
+      case v1::IngestRequest::kEnd: sequenced(request, received); return;
+      default: break;
+    }
+    scene = scene_;
   }
-  if (metrics_.ingest_in) metrics_.ingest_in->Increment(static_cast<double>(request.ByteSizeLong()));
-  switch (request.message_case()) {
-    case v1::IngestRequest::kBlocks:
-    case v1::IngestRequest::kRemoval:
-    case v1::IngestRequest::kEnd: sequenced(request, received); return;
-    default: break;
-  }
-  // Unsequenced messages: a bad one is answered with an Error and the call goes on.
+  if (!scene) return;  // reads resume only once the welcome is out
+  // Unsequenced messages: a bad one is answered with an Error and the call goes on. The relay
+  // is called without mutex_: it delivers texture images to viewers, whose reactions deliver
+  // texture and reset requests to this stream the other way round.
   try {
     switch (request.message_case()) {
       case v1::IngestRequest::kCamera: {
@@ -134,15 +147,14 @@ void IngestStream::on_message(v1::IngestRequest& request) {
         if (!camera.has_pose()) throw Error(ErrorCode::kInvalidArgument, "CameraUpdate without pose");
         to_pose(camera.pose(), "camera.pose");
         if (camera.has_intrinsics()) to_intrinsics(camera.intrinsics(), "camera.intrinsics");
-        scene_->relay().update_camera(camera);
+        scene->relay().update_camera(camera);
         return;
       }
       case v1::IngestRequest::kTexture: {
         auto& image = *request.mutable_texture();
         const uint64_t id = image.request_id();
-        if (!scene_->relay().deliver_texture(image)) {
-          send_locked(error_response(ErrorCode::kNotFound,
-                                     "no viewer waits for texture request " + std::to_string(id), id));
+        if (!scene->relay().deliver_texture(image)) {
+          deliver(error_response(ErrorCode::kNotFound, "no viewer waits for texture request " + std::to_string(id), id));
         }
         return;
       }
@@ -150,7 +162,7 @@ void IngestStream::on_message(v1::IngestRequest& request) {
       default: throw Error(ErrorCode::kInvalidArgument, "an empty IngestRequest");
     }
   } catch (const Error& e) {
-    send_locked(error_response(e.code(), e.what(), 0));
+    deliver(error_response(e.code(), e.what(), 0));
   }
 }
 
@@ -193,6 +205,8 @@ void IngestStream::hello(const v1::IngestHello& hello) {
         self->metrics_ = metrics;
         self->ready_ = true;
         self->send_locked(std::move(response));
+        for (auto& early : self->before_welcome_) self->send_locked(std::move(early));
+        self->before_welcome_.clear();
         self->reads_held_ = false;
         self->resume_reads();
       } catch (...) {
@@ -295,11 +309,22 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
     applied = sequence;
     service_.metrics.ingest_lag.Observe(std::chrono::duration<double>(Clock::now() - received).count());
     // Group commit: one sync when the strand has no more work queued (or much is unsynced).
+    // The queued work may be jobs that apply nothing (a snapshot cut, another call's hello):
+    // a commit job behind them syncs what is still unsynced then, or the last sequence would
+    // wait for a message that may never come (EndOfScene is the last one).
     if (storage == nullptr) {
       durable = applied;
     } else if (scene.queued_jobs() == 0 || storage->unsynced_bytes() > kSyncBytes) {
       storage->sync();
       for (auto& [source, value] : scene.durable_sequences()) value = scene.applied_sequences()[source];
+    } else {
+      bool post = false;
+      {
+        std::lock_guard lock(mutex_);
+        post = !commit_pending_;
+        commit_pending_ = true;
+      }
+      if (post) scene.post([self = std::static_pointer_cast<IngestStream>(shared_from_this())] { self->commit(); });
     }
     acknowledge(durable);
   } catch (...) {
@@ -307,6 +332,28 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
   }
 }
 
+void IngestStream::commit() {
+  Scene& scene = *scene_;
+  SceneStorage* storage = scene.storage();
+  const uint64_t applied = scene.applied_sequences()[source_id_];
+  const uint64_t& durable = scene.durable_sequences()[source_id_];
+  try {
+    if (storage != nullptr && durable < applied) {
+      storage->sync();
+      for (auto& [source, value] : scene.durable_sequences()) value = scene.applied_sequences()[source];
+    }
+    acknowledge(durable);
+  } catch (...) {
+    fail(rpc::to_status(std::current_exception()));
+  }
+  bool finish_now = false;
+  {
+    std::lock_guard lock(mutex_);
+    commit_pending_ = false;
+    finish_now = half_closed_ && in_flight_ == 0;
+  }
+  if (finish_now) finish(grpc::Status::OK);
+}
 
 void IngestStream::job_done() {
   bool resume = false;
@@ -318,7 +365,7 @@ void IngestStream::job_done() {
       reads_held_ = false;
       resume = true;
     }
-    finish_now = half_closed_ && in_flight_ == 0;
+    finish_now = half_closed_ && in_flight_ == 0 && !commit_pending_;
   }
   if (finish_now) finish(grpc::Status::OK);
   if (resume) resume_reads();
@@ -331,7 +378,8 @@ void IngestStream::on_reads_done() {
     return;
   }
   half_closed_ = true;
-  if (in_flight_ == 0) finish(grpc::Status::OK);
+  // Done once every message is applied and its acknowledgement is out.
+  if (in_flight_ == 0 && !commit_pending_) finish(grpc::Status::OK);
 }
 
 void IngestStream::on_done() {

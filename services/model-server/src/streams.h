@@ -5,6 +5,11 @@
 // in a small overflow queue when the call's outbound queue is full and send them from
 // on_writable(). Their mutexes are recursive because a send may run a reaction of the same
 // stream on the calling thread; nothing else is locked while they call into gRPC.
+//
+// Lock order: a stream's mutex_, then the session's and scene's locks, the relay's, and last
+// the rpc::ServerBidiStream's own (send, closed). A stream never calls into another stream
+// with its mutex_ held: the relay's deliveries go from viewers to the source and back (texture
+// and reset requests one way, images and errors the other), so that would deadlock.
 
 #include <atomic>
 #include <deque>
@@ -106,6 +111,8 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   void sequenced(v1::IngestRequest& request, Clock::time_point received);
   // On the strand.
   void apply(v1::IngestRequest& request, Clock::time_point received);
+  // On the strand, after jobs that were queued when a sequence was applied without a sync.
+  void commit();
   void job_done();
   void send_locked(v1::IngestResponse&& message);
 
@@ -121,8 +128,10 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   int in_flight_ = 0;
   bool half_closed_ = false;
   std::deque<v1::IngestResponse> overflow_;
+  std::deque<v1::IngestResponse> before_welcome_;  // delivered between claim_source and the welcome
   uint64_t pending_ack_ = 0;
   uint64_t sent_ack_ = 0;
+  bool commit_pending_ = false;  // a commit() job is on the strand
 };
 
 }  // namespace slamcast::model_server
