@@ -83,7 +83,7 @@ class ListScenesStream : public rpc::ServerBidiStream<grpc::ByteBuffer, grpc::By
       outstanding_ = replicas.size();
     }
     for (const std::string& replica : replicas) {
-      auto call = std::make_shared<Call>(relayed_->backends->channel(replica));
+      auto call = std::make_shared<Call>(settings_->backend_calls, relayed_->backends->channel(replica));
       call->request = buffer_of(request_);
       if (!token_.empty()) call->context.AddMetadata("authorization", "Bearer " + token_);
       call->context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
@@ -96,7 +96,9 @@ class ListScenesStream : public rpc::ServerBidiStream<grpc::ByteBuffer, grpc::By
 
  private:
   struct Call {
-    explicit Call(std::shared_ptr<grpc::Channel> channel) : stub(std::move(channel)) {}
+    Call(std::shared_ptr<LiveCalls> calls, std::shared_ptr<grpc::Channel> channel)
+        : live(std::move(calls)), stub(std::move(channel)) {}
+    LiveCalls::Token live;  // first: goes last
     grpc::GenericStub stub;
     grpc::ClientContext context;
     grpc::ByteBuffer request;

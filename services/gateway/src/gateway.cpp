@@ -172,7 +172,11 @@ Gateway::Gateway(GatewayOptions options, rpc::Metrics& metrics) {
   impl_ = std::make_unique<Impl>(std::move(options), metrics);
 }
 
-Gateway::~Gateway() = default;
+Gateway::~Gateway() {
+  if (!impl_->settings.backend_calls->wait_idle(std::chrono::seconds(10))) {
+    spdlog::warn("gateway: {} backend calls still open at shutdown", impl_->settings.backend_calls->count());
+  }
+}
 
 void Gateway::add_to(rpc::ServerRunner& server) {
   server.add_service(&impl_->explore_service, v1::Explore::service_full_name());
@@ -203,5 +207,7 @@ void Gateway::report_health(rpc::ServerRunner& server) {
 }
 
 size_t Gateway::open_streams() const { return impl_->streams.open(); }
+
+size_t Gateway::backend_calls() const { return impl_->settings.backend_calls->count(); }
 
 }  // namespace slamcast::gateway

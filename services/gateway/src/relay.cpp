@@ -13,6 +13,29 @@ namespace slamcast::gateway {
 using rpc::SendResult;
 
 // ---------------------------------------------------------------------------------------------
+// LiveCalls
+
+LiveCalls::Token::Token(std::shared_ptr<LiveCalls> owner) : owner_(std::move(owner)) {
+  std::lock_guard lock(owner_->mutex_);
+  ++owner_->count_;
+}
+
+LiveCalls::Token::~Token() {
+  std::lock_guard lock(owner_->mutex_);
+  if (--owner_->count_ == 0) owner_->idle_.notify_all();
+}
+
+size_t LiveCalls::count() const {
+  std::lock_guard lock(mutex_);
+  return count_;
+}
+
+bool LiveCalls::wait_idle(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(mutex_);
+  return idle_.wait_for(lock, timeout, [&] { return count_ == 0; });
+}
+
+// ---------------------------------------------------------------------------------------------
 // BackendCall
 
 void BackendCall::open(const std::string& method) {
@@ -112,7 +135,7 @@ void RelayStream::open_backend(grpc::ByteBuffer& hello) {
     throw;
   }
   auto self = std::static_pointer_cast<RelayStream>(shared_from_this());
-  auto call = std::make_shared<BackendCall>(settings_->queue, self, service_->backends->channel(address));
+  auto call = std::make_shared<BackendCall>(*settings_, self, service_->backends->channel(address));
   grpc::ClientContext& backend_context = call->context();
   if (!token_.empty()) backend_context.AddMetadata("authorization", "Bearer " + token_);
   if (context()->deadline() != std::chrono::system_clock::time_point::max()) {

@@ -5,6 +5,8 @@
 // message in hand and pauses reading from the sender until the queue drained to half.
 
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -38,6 +40,34 @@ struct RelayedService {
   prometheus::Counter* backend_errors;
 };
 
+// The gateway's calls to backends that are alive. A call goes on a gRPC thread, after its last
+// reaction; if it held the process's last channel then, gRPC 1.51 aborts (the callback queue is
+// shut down from one of its own callbacks). So the gateway waits for its calls to be gone before
+// it drops its connections.
+class LiveCalls {
+ public:
+  // The first base (or member) of a call: it goes after the call's channel and context.
+  class Token {
+   public:
+    explicit Token(std::shared_ptr<LiveCalls> owner);
+    ~Token();
+    Token(const Token&) = delete;
+    Token& operator=(const Token&) = delete;
+
+   private:
+    std::shared_ptr<LiveCalls> owner_;
+  };
+
+  size_t count() const;
+  // False when calls are still alive after `timeout`.
+  bool wait_idle(std::chrono::milliseconds timeout);
+
+ private:
+  mutable std::mutex mutex_;
+  std::condition_variable idle_;
+  size_t count_ = 0;
+};
+
 // Shared by every stream of a gateway.
 struct RelaySettings {
   std::shared_ptr<const rpc::TokenSecret> secret;
@@ -45,14 +75,18 @@ struct RelaySettings {
   prometheus::Counter* auth_failures[7];
   double max_requests_per_second = 0;
   rpc::QueueLimits queue;
+  std::shared_ptr<LiveCalls> backend_calls = std::make_shared<LiveCalls>();
 };
 
 class RelayStream;
 
-class BackendCall : public rpc::ClientBidiStream<grpc::ByteBuffer, grpc::ByteBuffer> {
+class BackendCall : private LiveCalls::Token, public rpc::ClientBidiStream<grpc::ByteBuffer, grpc::ByteBuffer> {
  public:
-  BackendCall(rpc::QueueLimits limits, std::weak_ptr<RelayStream> relay, std::shared_ptr<grpc::Channel> channel)
-      : ClientBidiStream(limits), relay_(std::move(relay)), stub_(std::move(channel)) {}
+  BackendCall(const RelaySettings& settings, std::weak_ptr<RelayStream> relay, std::shared_ptr<grpc::Channel> channel)
+      : Token(settings.backend_calls),
+        ClientBidiStream(settings.queue),
+        relay_(std::move(relay)),
+        stub_(std::move(channel)) {}
 
   void open(const std::string& method);
   // Cancels on the gateway's behalf (client gone, limit, drain): not a backend error.

@@ -362,6 +362,8 @@ TEST(GatewayRelay, ClientCancelReachesTheBackend) {
   EXPECT_TRUE(eventually([&] { return backend.stats.cancelled.load() == 1 && backend.stats.done.load() == 1; }))
       << backend.stats.cancelled.load() << " " << backend.stats.done.load() << " " << gateway.gateway().open_streams();
   EXPECT_TRUE(eventually([&] { return gateway.gateway().open_streams() == 0; }));
+  // The backend call goes with its client stream (the gateway's destructor waits for that).
+  EXPECT_TRUE(eventually([&] { return gateway.gateway().backend_calls() == 0; }));
   EXPECT_EQ(gateway.metric("slamcast_gateway_backend_errors_total", "service=\"explore\""), 0);
 }
 
@@ -689,6 +691,12 @@ TEST(GatewayServer, DrainEndsViewerStreamsAtOnce) {
   EXPECT_TRUE(camera.finish().ok());
   drain.join();
   EXPECT_TRUE(eventually([&] { return backend.stats.done.load() == 2; }));
+  // Every call to a backend ended with its stream, so the gateway's connections can close on
+  // this thread (not as the last reference held by a call on a gRPC thread).
+  EXPECT_TRUE(eventually([&] { return gateway->gateway().backend_calls() == 0; }));
+  const auto destroyed = std::chrono::steady_clock::now();
+  gateway.reset();
+  EXPECT_LT(std::chrono::steady_clock::now() - destroyed, 5s);
 }
 
 grpc::health::v1::HealthCheckResponse::ServingStatus health(const std::string& address, const std::string& service) {

@@ -72,6 +72,9 @@ class Gateway {
 
   // Client streams open now (both services).
   size_t open_streams() const;
+  // Calls to backends alive now (relayed streams, ListScenes fan-out). They end soon after their
+  // client streams; the destructor waits for them (up to 10 s) before it closes the connections.
+  size_t backend_calls() const;
 
  private:
   struct Impl;
