@@ -343,6 +343,56 @@ TEST_F(StreamTest, ProducerThreadsRacingWithTheEnd) {
   }
 }
 
+TEST_F(StreamTest, ReadsPausedAndResumedElsewhereRacingWithTheEnd) {
+  // A service thread pauses and resumes reads (flow control from a pool) while the client
+  // half-closes or cancels: the read that resume_reads() starts outside a reaction and the
+  // Finish of the ending call must not cross (Finish exactly once, after the last StartRead),
+  // and every call ends and is destroyed.
+  start_server({32, 0});
+  for (int round = 0; round < 40; ++round) {
+    const int done_before = service_->stats.done.load();
+    auto client = open();
+    ASSERT_EQ(client->send(command(Chunk::HOLD)), SendResult::kQueued);
+    ASSERT_TRUE(eventually([&] { return service_->streams.open() == 1; }));
+    std::shared_ptr<PipeStream> server_stream;
+    service_->streams.for_each([&](PipeStream& s) {
+      if (!s.closed()) server_stream = std::static_pointer_cast<PipeStream>(s.shared_from_this());
+    });
+    ASSERT_TRUE(server_stream);
+    std::atomic<bool> stop{false};
+    std::thread toggler([&] {
+      while (!stop.load()) {
+        server_stream->pause_reads();
+        std::this_thread::yield();
+        server_stream->resume_reads();
+      }
+      server_stream->resume_reads();
+    });
+    for (int i = 0; i < 50; ++i) {
+      if (client->send(command(Chunk::NONE, 0, 0, static_cast<uint64_t>(i))) != SendResult::kQueued) break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(round % 4));
+    const bool cancel = round % 2 == 0;
+    if (cancel) {
+      client->cancel();
+    } else {
+      client->writes_done();
+    }
+    // The toggler stops once the server side is over, so a half-close is always read.
+    ASSERT_TRUE(eventually([&] { return server_stream->closed(); })) << "round " << round;
+    stop = true;
+    toggler.join();
+    const auto status = client->wait_for(10s);
+    ASSERT_TRUE(status.has_value()) << "round " << round;
+    if (!cancel) {
+      EXPECT_TRUE(status->ok()) << status->error_message();
+    }
+    server_stream.reset();
+    ASSERT_TRUE(eventually([&] { return service_->stats.done.load() == done_before + 1; })) << "round " << round;
+    ASSERT_TRUE(eventually([&] { return service_->stats.alive.load() == 0; })) << "round " << round;
+  }
+}
+
 // A client whose hook fails ends its own call with the hook's status.
 class FailingClient : public rpc::ClientBidiStream<Chunk, Chunk> {
  protected:
