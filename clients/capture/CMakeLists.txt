@@ -2,7 +2,7 @@
 # slamcast-capture is its CLI.
 slamcast_library(capture_player
   SOURCES src/player.cpp
-  DEPS slamcast::rpc slamcast::protos slamcast::dataset slamcast::frame_codec
+  DEPS slamcast::rpc slamcast::protos slamcast::proto_convert slamcast::dataset slamcast::frame_codec
   PRIVATE_DEPS spdlog::spdlog)
 
 add_executable(slamcast-capture main.cpp)

@@ -20,3 +20,9 @@ slamcast_library(rpc
   PRIVATE_DEPS
     gRPC::grpc++_reflection
     OpenSSL::Crypto)
+
+# Checked slamcast.v1 <-> core type conversions (poses, intrinsics, regions) of every service
+# and client; apart from slamcast::rpc so that users of the conversions need no gRPC server code.
+slamcast_library(proto_convert
+  SOURCES src/proto_convert.cpp
+  DEPS slamcast::core slamcast::protos)

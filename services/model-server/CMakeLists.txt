@@ -25,6 +25,7 @@ slamcast_library(model_server
     slamcast::codec
     slamcast::rpc
     slamcast::protos
+    slamcast::proto_convert
   PRIVATE_DEPS
     ZLIB::ZLIB
     spdlog::spdlog)

@@ -18,6 +18,7 @@ slamcast_library(reconstruction
     slamcast::codec
     slamcast::rpc
     slamcast::protos
+    slamcast::proto_convert
   PRIVATE_DEPS
     slamcast::frame_codec
     spdlog::spdlog)

@@ -14,6 +14,7 @@
 #include "slamcast/core/error.h"
 #include "slamcast/dataset/dataset.h"
 #include "slamcast/dataset/image_io.h"
+#include "slamcast/rpc/proto_convert.h"
 #include "slamcast/rpc/stream.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 
@@ -23,22 +24,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 constexpr size_t kMaxRejections = 16;
 constexpr auto kProgressInterval = std::chrono::milliseconds(50);
-
-void to_proto(const Intrinsics& k, v1::Intrinsics& out) {
-  out.set_width(static_cast<uint32_t>(k.width));
-  out.set_height(static_cast<uint32_t>(k.height));
-  out.set_fx(k.fx);
-  out.set_fy(k.fy);
-  out.set_cx(k.cx);
-  out.set_cy(k.cy);
-}
-
-void to_proto(const Pose& pose, v1::Pose& out) {
-  for (float v : pose.rotation.m) out.add_rotation(v);
-  out.mutable_translation()->set_x(pose.translation.x);
-  out.mutable_translation()->set_y(pose.translation.y);
-  out.mutable_translation()->set_z(pose.translation.z);
-}
 
 std::string read_file(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
@@ -91,7 +76,7 @@ class DatasetFeed final : public FrameFeed {
 
   v1::CaptureHello hello() const override {
     v1::CaptureHello hello;
-    to_proto(data_.intrinsics(), *hello.mutable_depth_intrinsics());
+    rpc::to_proto(data_.intrinsics(), *hello.mutable_depth_intrinsics());
     const auto& conversion = data_.index().depth_conversion;
     hello.set_depth_scale(conversion.scale);
     if (conversion.min_depth > 0) hello.set_depth_min(conversion.min_depth);
@@ -134,7 +119,7 @@ class DatasetFeed final : public FrameFeed {
         set_colour(dataset::read_color_image(entry.color), options_, out);
       }
     }
-    if (with_pose && entry.ground_truth) to_proto(*entry.ground_truth, *out.mutable_pose());
+    if (with_pose && entry.ground_truth) rpc::to_proto(*entry.ground_truth, *out.mutable_pose());
     return out;
   }
 
@@ -155,7 +140,7 @@ class SyntheticFeed final : public FrameFeed {
 
   v1::CaptureHello hello() const override {
     v1::CaptureHello hello;
-    to_proto(sequence_.intrinsics(), *hello.mutable_depth_intrinsics());
+    rpc::to_proto(sequence_.intrinsics(), *hello.mutable_depth_intrinsics());
     hello.set_depth_scale(kDepthScale);
     return hello;
   }
@@ -169,7 +154,7 @@ class SyntheticFeed final : public FrameFeed {
     out.set_timestamp(rendered.timestamp);
     set_depth_zstd(conversion.to_raw(rendered.depth), out);
     if (options_.send_colour && rendered.has_color()) set_colour(rendered.color, options_, out);
-    if (with_pose && rendered.ground_truth) to_proto(*rendered.ground_truth, *out.mutable_pose());
+    if (with_pose && rendered.ground_truth) rpc::to_proto(*rendered.ground_truth, *out.mutable_pose());
     return out;
   }
 

@@ -7,11 +7,10 @@
 
 #include "slamcast/codec/frame_codec.h"
 #include "slamcast/core/error.h"
+#include "slamcast/rpc/proto_convert.h"
 
 namespace slamcast::reconstruction {
 namespace {
-
-constexpr uint32_t kMaxImageSide = 4096;
 
 [[noreturn]] void bad(const std::string& field, const std::string& why) {
   throw Error(ErrorCode::kInvalidArgument, field + ": " + why);
@@ -44,65 +43,11 @@ void resample_color(const codec::ColourImage& image, const Intrinsics& from, con
 
 }  // namespace
 
-Pose to_pose(const v1::Pose& pose, const char* field) {
-  if (pose.rotation_size() != 9) bad(field, "rotation needs exactly 9 values");
-  Pose out;
-  for (int i = 0; i < 9; ++i) {
-    if (!std::isfinite(pose.rotation(i))) bad(field, "rotation is not finite");
-    out.rotation.m[i] = pose.rotation(i);
-  }
-  const Mat3f product = out.rotation * out.rotation.transposed();
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) {
-      if (std::fabs(product(r, c) - (r == c ? 1.0f : 0.0f)) > 1e-3f) bad(field, "rotation is not orthonormal");
-    }
-  }
-  const Mat3f& m = out.rotation;
-  const float det = m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0)) +
-                    m(0, 2) * (m(1, 0) * m(2, 1) - m(1, 1) * m(2, 0));
-  if (det < 0) bad(field, "rotation is a reflection");
-  const auto& t = pose.translation();
-  if (!std::isfinite(t.x()) || !std::isfinite(t.y()) || !std::isfinite(t.z())) bad(field, "translation is not finite");
-  out.translation = {t.x(), t.y(), t.z()};
-  return out;
-}
-
-void to_proto(const Pose& pose, v1::Pose& out) {
-  out.clear_rotation();
-  for (float value : pose.rotation.m) out.add_rotation(value);
-  out.mutable_translation()->set_x(pose.translation.x);
-  out.mutable_translation()->set_y(pose.translation.y);
-  out.mutable_translation()->set_z(pose.translation.z);
-}
-
-Intrinsics to_intrinsics(const v1::Intrinsics& intrinsics, const char* field) {
-  if (intrinsics.width() == 0 || intrinsics.height() == 0 || intrinsics.width() > kMaxImageSide ||
-      intrinsics.height() > kMaxImageSide) {
-    bad(field, "width and height must be 1.." + std::to_string(kMaxImageSide));
-  }
-  Intrinsics out{static_cast<int32_t>(intrinsics.width()), static_cast<int32_t>(intrinsics.height()), intrinsics.fx(),
-                 intrinsics.fy(), intrinsics.cx(), intrinsics.cy()};
-  if (!std::isfinite(out.fx) || !std::isfinite(out.fy) || !std::isfinite(out.cx) || !std::isfinite(out.cy) ||
-      out.fx == 0 || out.fy == 0) {
-    bad(field, "focal lengths must be finite and non-zero, the principal point finite");
-  }
-  return out;
-}
-
-void to_proto(const Intrinsics& intrinsics, v1::Intrinsics& out) {
-  out.set_width(static_cast<uint32_t>(intrinsics.width));
-  out.set_height(static_cast<uint32_t>(intrinsics.height));
-  out.set_fx(intrinsics.fx);
-  out.set_fy(intrinsics.fy);
-  out.set_cx(intrinsics.cx);
-  out.set_cy(intrinsics.cy);
-}
-
 CaptureCamera camera_from_hello(const v1::CaptureHello& hello, float default_min, float default_max) {
   if (!hello.has_depth_intrinsics()) bad("hello.depth_intrinsics", "required");
   CaptureCamera camera;
-  camera.depth = to_intrinsics(hello.depth_intrinsics(), "hello.depth_intrinsics");
-  camera.color = hello.has_color_intrinsics() ? to_intrinsics(hello.color_intrinsics(), "hello.color_intrinsics")
+  camera.depth = rpc::to_intrinsics(hello.depth_intrinsics(), "hello.depth_intrinsics");
+  camera.color = hello.has_color_intrinsics() ? rpc::to_intrinsics(hello.color_intrinsics(), "hello.color_intrinsics")
                                               : camera.depth;
   if (!std::isfinite(hello.depth_scale()) || hello.depth_scale() <= 0) bad("hello.depth_scale", "must be > 0");
   camera.depth_scale = hello.depth_scale();
@@ -141,7 +86,7 @@ void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, datas
   }
 
   std::optional<Pose> pose;
-  if (frame.has_pose()) pose = to_pose(frame.pose(), "frame.pose");
+  if (frame.has_pose()) pose = rpc::to_pose(frame.pose(), "frame.pose");
 
   codec::ColourImage colour;
   if (frame.has_color()) {

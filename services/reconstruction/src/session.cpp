@@ -8,6 +8,7 @@
 #include "capture_stream.h"
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/core/timer.h"
+#include "slamcast/rpc/proto_convert.h"
 #include "slamcast/rpc/status.h"
 
 namespace slamcast::reconstruction {
@@ -250,8 +251,8 @@ void CaptureSession::fuse(QueuedFrame& queued) {
 
   // The camera goes to the viewers; its colour image answers texture requests.
   v1::CameraUpdate camera;
-  to_proto(result.pose, *camera.mutable_pose());
-  to_proto(params_.camera.depth, *camera.mutable_intrinsics());
+  rpc::to_proto(result.pose, *camera.mutable_pose());
+  rpc::to_proto(params_.camera.depth, *camera.mutable_intrinsics());
   camera.set_tracking(tracking);
   camera.set_timestamp(frame.timestamp);
   uplink_->send_camera(camera);
@@ -271,8 +272,8 @@ void CaptureSession::fuse(QueuedFrame& queued) {
       if (queued.frame.has_color()) {
         v1::TextureImage texture;
         *texture.mutable_image() = std::move(*queued.frame.mutable_color());
-        to_proto(params_.camera.color, *texture.mutable_intrinsics());
-        to_proto(result.pose, *texture.mutable_pose());
+        rpc::to_proto(params_.camera.color, *texture.mutable_intrinsics());
+        rpc::to_proto(result.pose, *texture.mutable_pose());
         texture.set_timestamp(frame.timestamp);
         latest_texture_ = std::move(texture);
       }
@@ -317,7 +318,7 @@ v1::CaptureResponse CaptureSession::frame_ack(uint64_t sequence, v1::FrameResult
   ack->set_sequence(sequence);
   ack->set_result(result);
   ack->set_tracking(tracking_);
-  if (last_pose_valid_) to_proto(last_pose_, *ack->mutable_pose());
+  if (last_pose_valid_) rpc::to_proto(last_pose_, *ack->mutable_pose());
   ack->set_frames_received(received_);
   ack->set_frames_fused(fused_);
   ack->set_frames_dropped(dropped_);

@@ -27,3 +27,8 @@ target_compile_definitions(rpc_tests PRIVATE
   RPC_TEST_SERVER="$<TARGET_FILE:rpc_test_server>"
   SLAMCAST_TOKEN_TOOL="$<TARGET_FILE:slamcast-token>")
 add_dependencies(rpc_tests rpc_test_server slamcast-token)
+
+slamcast_test(proto_convert_tests
+  SOURCES proto_convert_test.cpp
+  DEPS slamcast::proto_convert
+  LABELS unit)

@@ -6,6 +6,7 @@
 #include "slamcast/codec/frame_codec.h"
 #include "slamcast/core/error.h"
 #include "slamcast/reconstruction/frame_decoder.h"
+#include "slamcast/rpc/proto_convert.h"
 
 namespace slamcast::reconstruction {
 namespace {
@@ -15,7 +16,7 @@ constexpr int H = 48;
 
 v1::CaptureHello hello() {
   v1::CaptureHello h;
-  to_proto(Intrinsics{W, H, 50.0f, 50.0f, 31.5f, 23.5f}, *h.mutable_depth_intrinsics());
+  rpc::to_proto(Intrinsics{W, H, 50.0f, 50.0f, 31.5f, 23.5f}, *h.mutable_depth_intrinsics());
   h.set_depth_scale(1000.0f);
   return h;
 }
@@ -93,7 +94,7 @@ TEST(FrameDecoder, ColourOnTheDepthGridAndPose) {
   set_colour(f, W, H, codec::ColourCodec::kRaw);
   Pose pose;
   pose.translation = {1, 2, 3};
-  to_proto(pose, *f.mutable_pose());
+  rpc::to_proto(pose, *f.mutable_pose());
   dataset::Frame out;
   decode_frame(f, camera, out);
   ASSERT_TRUE(out.has_color());
@@ -109,7 +110,7 @@ TEST(FrameDecoder, ColourOnTheDepthGridAndPose) {
 TEST(FrameDecoder, ColourOfAnotherCameraIsResampled) {
   v1::CaptureHello h = hello();
   // A colour camera of twice the resolution with the same field of view.
-  to_proto(Intrinsics{2 * W, 2 * H, 100.0f, 100.0f, 63.5f, 47.5f}, *h.mutable_color_intrinsics());
+  rpc::to_proto(Intrinsics{2 * W, 2 * H, 100.0f, 100.0f, 63.5f, 47.5f}, *h.mutable_color_intrinsics());
   const CaptureCamera camera = camera_from_hello(h, 0.1f, 4.0f);
   v1::RgbdFrame f = frame(codec::DepthCodec::kZstd);
   set_colour(f, 2 * W, 2 * H, codec::ColourCodec::kRaw);
@@ -148,7 +149,7 @@ TEST(FrameDecoder, BadFrames) {
   f = frame(codec::DepthCodec::kZstd);
   Pose mirrored;
   mirrored.rotation.m[0] = -1.0f;
-  to_proto(mirrored, *f.mutable_pose());
+  rpc::to_proto(mirrored, *f.mutable_pose());
   expect_invalid(f, camera, "reflection");
 }
 

@@ -2,6 +2,7 @@
 // From Capture messages to what fusion consumes: the camera of a capture hello, and RgbdFrames
 // decoded into dataset::Frame (depth in metres, colour RGB8 on the depth image's grid).
 // Everything a client sends is checked; a problem is Error(kInvalidArgument) naming the field.
+// Poses and intrinsics convert with slamcast/rpc/proto_convert.h.
 
 #include <optional>
 
@@ -22,11 +23,6 @@ struct CaptureCamera {
 
 // The camera of a hello; depth range 0 takes the defaults given.
 CaptureCamera camera_from_hello(const v1::CaptureHello& hello, float default_min, float default_max);
-
-Pose to_pose(const v1::Pose& pose, const char* field);
-void to_proto(const Pose& pose, v1::Pose& out);
-Intrinsics to_intrinsics(const v1::Intrinsics& intrinsics, const char* field);
-void to_proto(const Intrinsics& intrinsics, v1::Intrinsics& out);
 
 // Decodes depth (png16 or zstd16) and colour (jpeg or raw; resampled onto the depth grid when
 // the colour camera differs) into `out` (buffers reused). out.ground_truth is the frame's pose
