@@ -3,6 +3,7 @@
 # is its thin main.
 slamcast_library(reconstruction
   SOURCES
+    src/block_region.cpp
     src/capture_stream.cpp
     src/config.cpp
     src/frame_decoder.cpp

@@ -98,6 +98,9 @@ class Backend {
   virtual void release_slots(std::span<const uint32_t> slots) = 0;
   // The visible blocks were deleted (scene reset).
   virtual void forget_visible() = 0;
+  // Some of them were (a reset of a region): the visible list becomes `kept`, resident
+  // blocks of the list in its order.
+  virtual void keep_visible(std::span<const SlotBlock> kept) = 0;
 
   // Preview: the resident blocks in view bound the rays.
   virtual void raycast_image(const Pose& pose, const Intrinsics& intrinsics, RaycastImage& out) = 0;

@@ -258,24 +258,36 @@ class FusionPipeline::Impl {
     return stream_set_.size();
   }
 
-  std::vector<BlockKey> reset_visible() {
+  // `selected` empty: every visible block.
+  std::vector<BlockKey> reset_visible(const std::function<bool(BlockKey)>& selected) {
     std::lock_guard lock(storage_mutex_);
     const std::vector<SlotBlock> visible = backend_->visible_blocks();
     std::vector<BlockKey> keys;
     std::vector<uint32_t> slots;
+    std::vector<SlotBlock> kept;
     for (const SlotBlock& b : visible) {
+      if (selected && !selected(b.key)) {
+        kept.push_back(b);
+        continue;
+      }
       keys.push_back(b.key);
       slots.push_back(b.slot);
     }
+    if (keys.empty() && !visible.empty()) return keys;  // none selected: nothing changes
     map_.erase(keys);
     // Backends insert through views, which never reuse erased slots: give them back.
     map_.reclaim_erased();
     stream_set_.erase(keys);
     backend_->release_slots(slots);
-    backend_->forget_visible();
     free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
-    // The next frame has no model in view to track against.
-    reference_reset_ = true;
+    if (kept.empty()) {
+      backend_->forget_visible();
+      // The next frame has no model in view to track against.
+      reference_reset_ = true;
+    } else {
+      // Tracking goes on against the blocks in view that stay.
+      backend_->keep_visible(kept);
+    }
     std::sort(keys.begin(), keys.end());
     return keys;
   }
@@ -556,7 +568,10 @@ Package FusionPipeline::extract_package(size_t max_blocks) {
 }
 size_t FusionPipeline::extract_package(size_t max_blocks, Package& out) { return impl_->extract_package(max_blocks, out); }
 size_t FusionPipeline::finish() { return impl_->finish(); }
-std::vector<BlockKey> FusionPipeline::reset_visible() { return impl_->reset_visible(); }
+std::vector<BlockKey> FusionPipeline::reset_visible() { return impl_->reset_visible({}); }
+std::vector<BlockKey> FusionPipeline::reset_visible(const std::function<bool(BlockKey)>& selected) {
+  return impl_->reset_visible(selected);
+}
 std::vector<BlockKey> FusionPipeline::visible_blocks() const { return impl_->visible_blocks(); }
 size_t FusionPipeline::block_count() const { return impl_->block_count(); }
 std::vector<BlockRecord> FusionPipeline::blocks() const {

@@ -8,6 +8,7 @@
 #include "capture_stream.h"
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/core/timer.h"
+#include "slamcast/reconstruction/block_region.h"
 #include "slamcast/rpc/proto_convert.h"
 #include "slamcast/rpc/status.h"
 
@@ -471,12 +472,25 @@ void CaptureSession::on_reset_request(const v1::ResetRequest& request) {
 }
 
 void CaptureSession::run_reset(const v1::ResetRequest& request) {
+  std::optional<BlockRegion> region;
+  try {
+    region.emplace(request.region(), params_.fusion.voxel_size);
+  } catch (const Error& e) {
+    // The model server checks regions before it forwards them; answer an unusable one with an
+    // empty removal so that the viewer's reset ends (with 0 blocks) instead of timing out.
+    spdlog::warn("session {}: reset {} has a bad region, nothing removed: {}", params_.id, request.reset_id(), e.what());
+  }
   size_t removed = 0;
   {
     // Ordered with package extraction: a package taken before the reset goes out before the
     // removal, one taken after it cannot hold the deleted blocks.
     std::lock_guard order(order_mutex_);
-    const std::vector<BlockKey> keys = pipeline_->reset_visible();
+    std::vector<BlockKey> keys;
+    if (region && region->everything()) {
+      keys = pipeline_->reset_visible();
+    } else if (region) {
+      keys = pipeline_->reset_visible([&](BlockKey key) { return region->contains(key); });
+    }
     removed = keys.size();
     uplink_->send_removal(request.reset_id(), keys);
   }

@@ -223,6 +223,29 @@ TEST_F(GpuOracle, ResetRemovesTheSameBlocks) {
   expect_same_model(cpu, gpu);
 }
 
+TEST_F(GpuOracle, RegionResetRemovesTheSameBlocks) {
+  const dataset::SyntheticSequence seq(test::synthetic_options(10, test::qvga()));
+  FusionPipeline cpu(options_for(Backend::kCpu, 0.02f)), gpu(options_for(Backend::kCuda, 0.02f));
+  dataset::Frame f;
+  for (size_t i = 0; i < seq.size(); ++i) {
+    seq.render_into(i, f);
+    cpu.process(f, f.ground_truth);
+    gpu.process(f, f.ground_truth);
+  }
+  const auto even_x = [](BlockKey k) { return k.x() % 2 == 0; };
+  const std::vector<BlockKey> a = cpu.reset_visible(even_x), b = gpu.reset_visible(even_x);
+  EXPECT_FALSE(a.empty());
+  EXPECT_EQ(a, b);
+  EXPECT_EQ(cpu.visible_blocks(), gpu.visible_blocks());
+  EXPECT_FALSE(cpu.visible_blocks().empty());
+  EXPECT_EQ(cpu.block_count(), gpu.block_count());
+  expect_same_model(cpu, gpu);
+  seq.render_into(0, f);
+  cpu.process(f, f.ground_truth);
+  gpu.process(f, f.ground_truth);
+  expect_same_model(cpu, gpu);
+}
+
 // A pool far smaller than the scene: eviction to host storage and swap-in keep
 // every block, as on the CPU; a frame that cannot fit at all is refused.
 TEST_F(GpuOracle, ASmallPoolLosesNothing) {

@@ -253,6 +253,70 @@ TEST(Reset, RemovesExactlyTheVisibleBlocks) {
   EXPECT_GT(r.new_blocks, 0u);
 }
 
+// A region reset deletes the visible blocks the predicate picks and nothing else; picking none
+// changes nothing, tracking included.
+TEST(Reset, RegionRemovesOnlyTheSelectedVisibleBlocks) {
+  const dataset::SyntheticSequence seq(test::synthetic_options(40, test::qvga()));
+  FusionOptions o = test::cpu_options(0.02f);
+  o.swap_out_frames = 3;
+  FusionPipeline pipeline(o);
+  for (size_t i = 0; i < seq.size(); i += 2) {
+    const dataset::Frame f = seq.render(i);
+    pipeline.process(f, f.ground_truth);
+  }
+  const std::vector<BlockKey> visible = pipeline.visible_blocks();
+  ASSERT_GT(visible.size(), 10u);
+  const std::vector<BlockRecord> before = pipeline.blocks();
+
+  EXPECT_TRUE(pipeline.reset_visible([](BlockKey) { return false; }).empty());
+  EXPECT_EQ(pipeline.visible_blocks(), visible);
+  EXPECT_EQ(pipeline.block_count(), before.size());
+
+  // Half of the visible blocks by x; invisible blocks on that side stay.
+  std::vector<int> xs;
+  for (const BlockKey& k : visible) xs.push_back(k.x());
+  std::nth_element(xs.begin(), xs.begin() + xs.size() / 2, xs.end());
+  const int split = xs[xs.size() / 2];
+  const auto low_x = [split](BlockKey k) { return k.x() < split; };
+  std::vector<BlockKey> expected_removed;
+  for (const BlockKey& k : visible) {
+    if (low_x(k)) expected_removed.push_back(k);
+  }
+  ASSERT_FALSE(expected_removed.empty());
+  ASSERT_LT(expected_removed.size(), visible.size());
+  size_t invisible_low = 0;
+  const std::set<BlockKey> in_view(visible.begin(), visible.end());
+  for (const BlockRecord& b : before) invisible_low += low_x(b.key) && !in_view.count(b.key) ? 1 : 0;
+
+  const std::vector<BlockKey> removed = pipeline.reset_visible(low_x);
+  EXPECT_EQ(removed, expected_removed);
+  const std::set<BlockKey> gone(removed.begin(), removed.end());
+  const std::vector<BlockRecord> after = pipeline.blocks();
+  ASSERT_EQ(after.size(), before.size() - removed.size());
+  size_t a = 0, kept_low = 0;
+  for (const BlockRecord& b : before) {
+    if (gone.count(b.key)) continue;
+    ASSERT_EQ(after[a].key, b.key);
+    EXPECT_TRUE(after[a].block == b.block);
+    kept_low += low_x(b.key) ? 1 : 0;
+    ++a;
+  }
+  EXPECT_EQ(kept_low, invisible_low);
+  for (const BlockKey& k : pipeline.extract_package(1u << 20).keys) EXPECT_FALSE(gone.count(k));
+  std::vector<BlockKey> survivors;
+  for (const BlockKey& k : visible) {
+    if (!low_x(k)) survivors.push_back(k);
+  }
+  EXPECT_EQ(pipeline.visible_blocks(), survivors);
+  // The same frame again, without its pose: tracked against the blocks that stayed, and
+  // the deleted blocks are built again (give or take the band's edges at the tracked pose).
+  const dataset::Frame f = seq.render(seq.size() - 2);
+  const FrameResult r = pipeline.process(f);
+  EXPECT_EQ(r.tracking, TrackingState::kTracked);
+  EXPECT_TRUE(r.integrated);
+  EXPECT_NEAR(static_cast<double>(r.new_blocks), static_cast<double>(removed.size()), 0.05 * removed.size() + 2);
+}
+
 TEST(Raycast, SeesTheFusedSurfaceWhereTheCameraSawIt) {
   const float voxel = 0.01f;
   const dataset::SyntheticSequence seq(test::synthetic_options(40, test::qvga()));

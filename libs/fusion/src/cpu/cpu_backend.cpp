@@ -423,6 +423,11 @@ class CpuBackend final : public Backend {
     visible_.clear();
     swap_in_.clear();
   }
+  void keep_visible(std::span<const SlotBlock> kept) override {
+    visible_.clear();
+    for (const SlotBlock& b : kept) visible_.push_back({b.key, b.slot});
+    swap_in_.clear();
+  }
 
   // --- preview --------------------------------------------------------------
 

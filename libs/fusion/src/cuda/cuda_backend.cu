@@ -658,6 +658,17 @@ class CudaBackend final : public Backend {
     resident_count_ = 0;
   }
 
+  void keep_visible(std::span<const SlotBlock> kept) override {
+    const DeviceScope scope(device_);
+    std::vector<VisibleEntry> entries;
+    entries.reserve(kept.size());
+    for (const SlotBlock& b : kept) entries.push_back({b.key, b.slot});
+    visible_.upload(entries, stream_);
+    stream_.synchronize();  // `entries` is pageable host memory
+    swap_in_.clear();
+    visible_count_ = resident_count_ = static_cast<uint32_t>(entries.size());
+  }
+
   // --- preview --------------------------------------------------------------
 
   void raycast_image(const Pose& pose, const Intrinsics& k, RaycastImage& out) override {

@@ -1,10 +1,10 @@
-# reconstruction_unit_tests: placement policy and frame decoding (pure, label unit).
+# reconstruction_unit_tests: placement policy, frame decoding and reset regions (pure, label unit).
 # reconstruction_tests: the service on loopback with a real model server in-process;
 # reconstruction_process_tests: the model server as a child process that is killed and
 # restarted, the capture CLI and the service binary (label integration).
 # reconstruction_gpu_tests: the same on CUDA sessions (label gpu, run on the device).
 slamcast_test(reconstruction_unit_tests
-  SOURCES placement_test.cpp frame_decoder_test.cpp
+  SOURCES placement_test.cpp frame_decoder_test.cpp block_region_test.cpp
   DEPS slamcast::reconstruction slamcast::frame_codec
   LABELS unit)
 

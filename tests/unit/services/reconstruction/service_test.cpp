@@ -4,10 +4,14 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <condition_variable>
+#include <mutex>
 #include <thread>
 
 #include "fixture.h"
 #include "slamcast/rpc/client.h"
+#include "slamcast/rpc/proto_convert.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 
 namespace slamcast::test {
@@ -262,6 +266,104 @@ TEST_F(ReconstructionTest, ResetsAndTexturesReachTheCapture) {
   EXPECT_GT(result.resets[0].removed_blocks(), 0u);
   EXPECT_GE(result.resets[0].removed_blocks(), done->reset_done().removed_blocks());
   EXPECT_EQ(result.resets[0].region().box().max().x(), 10.0f);
+  viewer->cancel();
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  expect_same_model(*report);
+}
+
+// Holds frame `hold` back until release(), so that resets find the pipeline between frames.
+class HeldFeed final : public capture::FrameFeed {
+ public:
+  HeldFeed(std::unique_ptr<capture::FrameFeed> feed, size_t hold) : feed_(std::move(feed)), hold_(hold) {}
+  size_t size() const override { return feed_->size(); }
+  v1::CaptureHello hello() const override { return feed_->hello(); }
+  bool has_poses() const override { return feed_->has_poses(); }
+  v1::RgbdFrame frame(size_t i, bool with_pose) const override {
+    if (i >= hold_) {
+      std::unique_lock lock(mutex_);
+      released_cv_.wait(lock, [&] { return released_; });
+    }
+    return feed_->frame(i, with_pose);
+  }
+  void release() {
+    std::lock_guard lock(mutex_);
+    released_ = true;
+    released_cv_.notify_all();
+  }
+
+ private:
+  std::unique_ptr<capture::FrameFeed> feed_;
+  size_t hold_;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable released_cv_;
+  bool released_ = false;
+};
+
+v1::ExploreRequest box_reset(uint64_t id, Vec3f min, Vec3f max) {
+  v1::ExploreRequest request;
+  request.mutable_reset()->set_request_id(id);
+  auto* box = request.mutable_reset()->mutable_region()->mutable_box();
+  rpc::to_proto(min, *box->mutable_min());
+  rpc::to_proto(max, *box->mutable_max());
+  return request;
+}
+
+// A reset of a region deletes only the visible blocks inside it: a box beside the scene
+// deletes none, half of the view some, the whole world the rest; afterwards the model server
+// still ends with exactly the reconstruction's model.
+TEST_F(ReconstructionTest, RegionResetsDeleteOnlyTheBlocksInside) {
+  start_reconstruction();
+  constexpr size_t kHold = 30;
+  HeldFeed feed(seven_scenes_feed(40), kHold);
+  capture::PlayResult result;
+  std::thread player([&] { result = capture::play(feed, channel_, fast_play("regions")); });
+  const auto fused = [&] {
+    const std::string text = http_get("127.0.0.1", reconstruction_->metrics_port(), "/metrics").body;
+    return prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"fused\"").value_or(0);
+  };
+  const bool paused = eventually([&] { return fused() == static_cast<double>(kHold); }, 40s);
+  auto viewer = std::make_shared<Viewer>();
+  std::vector<uint32_t> server_removed;
+  if (paused && eventually([&] { return model_server_->scenes().find("regions") != nullptr; }, 20s)) {
+    viewer->open(channel_to(model_server_->port()), "regions");
+    if (viewer->welcome()) {
+      // Split the view by the world axis most across the viewing direction, through the camera.
+      const v1::Pose pose = feed.frame(kHold - 1, true).pose();
+      const float forward[3] = {pose.rotation(2), pose.rotation(5), pose.rotation(8)};
+      const float centre[3] = {pose.translation().x(), pose.translation().y(), pose.translation().z()};
+      int axis = 0;
+      for (int a = 1; a < 3; ++a) axis = std::fabs(forward[a]) < std::fabs(forward[axis]) ? a : axis;
+      float half_max[3] = {1000, 1000, 1000};
+      half_max[axis] = centre[axis];
+      const Vec3f far_min{500, 500, 500}, world_min{-1000, -1000, -1000}, world_max{1000, 1000, 1000};
+      const std::vector<v1::ExploreRequest> resets = {
+          box_reset(1, far_min, far_min + Vec3f{1, 1, 1}), box_reset(2, world_min, {half_max[0], half_max[1], half_max[2]}),
+          box_reset(3, world_min, world_max), box_reset(4, world_min, world_max)};
+      for (const v1::ExploreRequest& reset : resets) {
+        viewer->send(reset);
+        const uint64_t id = reset.reset().request_id();
+        const auto done = viewer->wait_other(
+            [id](const v1::ExploreResponse& m) { return m.has_reset_done() && m.reset_done().request_id() == id; }, 20s);
+        if (!done) break;
+        server_removed.push_back(done->reset_done().removed_blocks());
+      }
+    }
+  }
+  feed.release();
+  player.join();
+  ASSERT_TRUE(paused) << "the session never fused " << kHold << " frames";
+  ASSERT_EQ(server_removed.size(), 4u) << "a reset was not answered";
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_EQ(result.resets.size(), 4u);
+  EXPECT_EQ(result.resets[0].removed_blocks(), 0u) << "nothing is in view 500 m away";
+  EXPECT_GT(result.resets[1].removed_blocks(), 0u);
+  EXPECT_GT(result.resets[2].removed_blocks(), 0u) << "the first half-space reset took every visible block";
+  EXPECT_EQ(result.resets[3].removed_blocks(), 0u) << "the visible blocks are gone already";
+  for (size_t i = 0; i < 4; ++i) {
+    if (i > 0) EXPECT_GT(result.resets[i].reset_id(), result.resets[i - 1].reset_id());
+    EXPECT_LE(server_removed[i], result.resets[i].removed_blocks());
+  }
   viewer->cancel();
   const auto report = reports_.wait(result.accepted.session_id());
   ASSERT_TRUE(report);

@@ -141,8 +141,13 @@ class FusionPipeline {
   size_t finish();
 
   // Deletes the blocks visible in the last processed frame (pool, host storage
-  // and stream set) and returns their keys.
+  // and stream set) and returns their keys, sorted.
   std::vector<BlockKey> reset_visible();
+  // The same for the visible blocks `selected` picks (a scene reset of a region;
+  // every one when `selected` is empty). The others stay visible: the next frame
+  // tracks against them (after a reset of every visible block it starts over at
+  // the last pose).
+  std::vector<BlockKey> reset_visible(const std::function<bool(BlockKey)>& selected);
 
   // Keys of the blocks visible in the last processed frame, sorted.
   std::vector<BlockKey> visible_blocks() const;
