@@ -28,6 +28,9 @@ void ReconstructionConfig::validate() const {
   if (pool_blocks < 1024) bad("--pool-blocks must be >= 1024");
   if (max_unacked_bytes == 0) bad("--max-unacked-bytes must be > 0");
   if (model_server.empty()) bad("--model-server is required");
+  if (!model_server_tls_server_name.empty() && !model_server_tls && model_server_tls_ca.empty()) {
+    bad("--model-server-tls-server-name needs --model-server-tls or --model-server-tls-ca");
+  }
 }
 
 void add_flags(rpc::CommandLine& cli, ReconstructionConfig& config) {
@@ -38,6 +41,14 @@ void add_flags(rpc::CommandLine& cli, ReconstructionConfig& config) {
                  "the replica the consistent-hash ring gives it (the gateway's choice for its viewers)")
       ->capture_default_str();
   cli.add_duration_option("--resolve-interval", config.resolve_interval, "How often dns:/// names are resolved again");
+  app.add_flag("--model-server-tls", config.model_server_tls, "Connect to the model servers with TLS");
+  app.add_option("--model-server-tls-ca", config.model_server_tls_ca,
+                 "PEM roots that sign the model servers' certificates (implies --model-server-tls; default: the "
+                 "system's roots)");
+  app.add_option("--model-server-tls-server-name", config.model_server_tls_server_name,
+                 "Name checked against the model servers' certificates instead of the address's host");
+  app.add_option("--model-server-token-file", config.model_server_token_file,
+                 "File holding the bearer token sent to the model servers (slamcast-token)");
   app.add_option("--device,--backend", config.device,
                  "Fusion backend of new sessions: auto (CUDA on the least-loaded GPU when one is present, else the "
                  "CPU), cpu or cuda")

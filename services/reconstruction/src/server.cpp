@@ -1,6 +1,8 @@
 #include "slamcast/reconstruction/server.h"
 
 #include <condition_variable>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <optional>
 #include <random>
@@ -24,6 +26,12 @@ namespace {
 
 constexpr auto kHousekeepingInterval = std::chrono::milliseconds(250);
 constexpr size_t kMaxDeviceName = 256;
+
+std::string read_setting_file(const std::string& path, const char* flag) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(ErrorCode::kInvalidArgument, std::string(flag) + ": cannot read " + path);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
 
 std::string new_session_id() {
   // 128 bits from the OS generator.
@@ -56,8 +64,7 @@ class CaptureService final : public v1::Capture::CallbackService {
 
 struct ReconstructionServer::Impl final : SessionHost {
   explicit Impl(ReconstructionConfig c)
-      : cfg(std::move(c)), metrics(registry), channels(channel_options()), service(*this) {
-    cfg.validate();
+      : cfg(std::move(c)), metrics(registry), channels(channel_options(cfg)), service(*this) {
     model_servers = std::make_unique<rpc::BackendDirectory>(rpc::parse_backend_spec(cfg.model_server),
                                                             cfg.resolve_interval);
     if (cfg.device != "cpu") {
@@ -71,9 +78,26 @@ struct ReconstructionServer::Impl final : SessionHost {
     }
   }
 
-  static rpc::ChannelOptions channel_options() {
+  // Validates the settings first: the channels are the first thing built from them.
+  static rpc::ChannelOptions channel_options(const ReconstructionConfig& config) {
+    config.validate();
     rpc::ChannelOptions options;
     options.max_reconnect_backoff = std::chrono::seconds(2);
+    options.tls = config.model_server_tls || !config.model_server_tls_ca.empty();
+    options.tls_ca_file = config.model_server_tls_ca;
+    options.tls_server_name = config.model_server_tls_server_name;
+    // Read now, so that a missing file stops the service at start rather than its first capture.
+    if (!options.tls_ca_file.empty()) read_setting_file(options.tls_ca_file, "--model-server-tls-ca");
+    if (!config.model_server_token_file.empty()) {
+      options.bearer_token = read_setting_file(config.model_server_token_file, "--model-server-token-file");
+      // A token is one line; what editors and `echo` add around it is not part of it.
+      const auto first = options.bearer_token.find_first_not_of(" \t\r\n");
+      const auto last = options.bearer_token.find_last_not_of(" \t\r\n");
+      options.bearer_token = first == std::string::npos ? "" : options.bearer_token.substr(first, last - first + 1);
+      if (options.bearer_token.empty()) {
+        throw Error(ErrorCode::kInvalidArgument, "--model-server-token-file " + config.model_server_token_file + " is empty");
+      }
+    }
     return options;
   }
 

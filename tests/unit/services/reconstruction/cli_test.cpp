@@ -1,6 +1,6 @@
 // The binaries: slamcast-capture plays the synthetic scene and a dataset folder, reports
 // failures with a non-zero exit; slamcast-reconstruction serves as a child process and drains
-// on SIGTERM.
+// on SIGTERM, and reaches a TLS model server with its token.
 
 #include <gtest/gtest.h>
 
@@ -81,6 +81,51 @@ TEST_F(CaptureCli, ReconstructionBinaryServesAndDrains) {
   ASSERT_EQ(help.exit_code, 0);
   for (const char* text : {"--model-server", "SLAMCAST_MODEL_SERVER", "--device", "SLAMCAST_DEVICE", "--voxel-size",
                            "--package-blocks", "--package-rate", "--max-sessions", "--frame-queue", "50053", "9103"}) {
+    EXPECT_NE(help.out.find(text), std::string::npos) << text;
+  }
+}
+
+// The TLS uplink flags, given through the environment as a chart or compose file would: the
+// binary reaches a TLS model server with its token; a bad token file stops it at start.
+TEST_F(CaptureCli, ReconstructionBinaryUplinkOverTls) {
+  TempDir dir;
+  const Certificate certificate = make_self_signed_certificate();
+  const std::string cert = dir.write("tls.crt", certificate.cert_pem);
+  const std::string key = dir.write("tls.key", certificate.key_pem);
+  const std::string token = dir.write("token", "ingest-token\n");
+  model_server::ServerConfig tls = test_config();
+  tls.flags.server.tls_cert_file = cert;
+  tls.flags.server.tls_key_file = key;
+  model_server::ModelServer secure(tls);
+  secure.start();
+
+  const std::vector<std::string> argv = {SLAMCAST_RECONSTRUCTION_BINARY, "--listen", "127.0.0.1:0", "--metrics-listen",
+                                         "", "--device", "cpu", "--voxel-size", "0.01", "--log-level", "warn"};
+  const std::vector<std::string> env = {"SLAMCAST_MODEL_SERVER=127.0.0.1:" + std::to_string(secure.port()),
+                                        "SLAMCAST_MODEL_SERVER_TLS_CA=" + cert,
+                                        "SLAMCAST_MODEL_SERVER_TLS_SERVER_NAME=localhost",
+                                        "SLAMCAST_MODEL_SERVER_TOKEN_FILE=" + token};
+  Subprocess server(argv, env);
+  const auto listening = server.wait_for_line("listening on ");
+  ASSERT_TRUE(listening) << server.output();
+  const std::string address = listening->substr(listening->find_last_of(' ') + 1);
+  const CommandResult run = run_command({SLAMCAST_CAPTURE_BINARY, "--synthetic", "--frames", "6", "--target", address,
+                                         "--scene", "tls-child", "--rate", "0", "--quiet"});
+  EXPECT_EQ(run.exit_code, 0) << run.out;
+  auto scene = secure.scenes().find("tls-child");
+  ASSERT_TRUE(scene);
+  scene->drain();
+  EXPECT_GT(scene->tsdf_keys().size(), 0u);
+  server.signal(SIGTERM);
+  EXPECT_EQ(server.wait(std::chrono::seconds(20)), 0);
+
+  std::vector<std::string> missing_token = env;
+  missing_token.back() = "SLAMCAST_MODEL_SERVER_TOKEN_FILE=" + dir.path() + "/none";
+  const CommandResult refused = run_command(argv, missing_token);
+  EXPECT_EQ(refused.exit_code, 1);
+  const auto help = run_command({SLAMCAST_RECONSTRUCTION_BINARY, "--help"});
+  for (const char* text : {"--model-server-tls", "--model-server-tls-ca", "--model-server-tls-server-name",
+                           "--model-server-token-file", "SLAMCAST_MODEL_SERVER_TOKEN_FILE"}) {
     EXPECT_NE(help.out.find(text), std::string::npos) << text;
   }
 }

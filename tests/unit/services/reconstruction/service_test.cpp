@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 #include <condition_variable>
 #include <mutex>
 #include <thread>
@@ -12,6 +13,7 @@
 #include "fixture.h"
 #include "slamcast/rpc/client.h"
 #include "slamcast/rpc/proto_convert.h"
+#include "slamcast/rpc/server.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 
 namespace slamcast::test {
@@ -384,6 +386,141 @@ TEST_F(ReconstructionTest, MetricsCountFramesBytesAndSessions) {
   EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_sessions", "device=\"cpu\""), 0.0);
   EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_stage_seconds_count", "stage=\"integrate\""), 20.0);
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_ack_latency_seconds_count").value_or(0), 0.0);
+}
+
+// ---- TLS and the bearer token on the Ingest uplink ------------------------------------------
+
+struct TlsFiles {
+  TempDir dir;
+  std::string cert, key, token;
+  TlsFiles() {
+    const Certificate certificate = make_self_signed_certificate();  // localhost and 127.0.0.1
+    cert = dir.write("model-server.crt", certificate.cert_pem);
+    key = dir.write("model-server.key", certificate.key_pem);
+    token = dir.write("token", "  ingest-token-1\n");
+  }
+};
+
+// Over TLS (a real handshake against the model server's certificate) with a token, the model
+// server still ends with exactly the reconstruction's model.
+TEST_F(ReconstructionTest, TlsUplinkDeliversTheWholeModel) {
+  TlsFiles files;
+  model_server_.reset();
+  model_server::ServerConfig tls = test_config();
+  tls.flags.server.tls_cert_file = files.cert;
+  tls.flags.server.tls_key_file = files.key;
+  model_server_ = std::make_unique<model_server::ModelServer>(tls);
+  model_server_->start();
+
+  reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
+  config.model_server_tls_ca = files.cert;
+  config.model_server_tls_server_name = "localhost";
+  config.model_server_token_file = files.token;
+  start_reconstruction(std::move(config));
+  const auto feed = seven_scenes_feed(30);
+  const capture::PlayResult result = capture::play(*feed, channel_, fast_play("secure"));
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_TRUE(result.complete);
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  expect_same_model(*report);
+  EXPECT_EQ(report->reconnects, 0u);
+}
+
+// Records what arrives at it (method, bearer token) and refuses every call.
+class RecordingServer final : public grpc::CallbackGenericService {
+ public:
+  grpc::ServerGenericBidiReactor* CreateReactor(grpc::GenericCallbackServerContext* context) override {
+    {
+      std::lock_guard lock(mutex_);
+      const auto& metadata = context->client_metadata();
+      const auto it = metadata.find("authorization");
+      calls_.push_back({context->method(), it == metadata.end() ? "" : std::string(it->second.data(), it->second.size())});
+    }
+    return new Refusal;
+  }
+  std::vector<std::pair<std::string, std::string>> calls() {
+    std::lock_guard lock(mutex_);
+    return calls_;
+  }
+
+ private:
+  struct Refusal final : grpc::ServerGenericBidiReactor {
+    Refusal() { Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "recording only")); }
+    void OnDone() override { delete this; }
+  };
+  std::mutex mutex_;
+  std::vector<std::pair<std::string, std::string>> calls_;
+};
+
+TEST_F(ReconstructionTest, TlsUplinkSendsTheTokenAndChecksTheCertificate) {
+  TlsFiles files;
+  RecordingServer recorder;
+  rpc::ServerOptions options;
+  options.listen = "127.0.0.1:0";
+  options.announce = false;
+  options.tls_cert_file = files.cert;
+  options.tls_key_file = files.key;
+  rpc::ServerRunner server(options);
+  server.add_generic_service(&recorder);
+  server.start();
+
+  const auto capture_once = [&](reconstruction::ReconstructionConfig config, const std::string& scene) {
+    config.welcome_timeout = std::chrono::milliseconds(200);
+    start_reconstruction(std::move(config));
+    auto play = fast_play(scene);
+    play.complete_timeout = std::chrono::seconds(1);
+    const auto feed = seven_scenes_feed(2);
+    std::thread player([&] { capture::play(*feed, channel_, play); });
+    std::this_thread::sleep_for(1500ms);  // hello, frames, a few connection attempts
+    reconstruction_.reset();              // stops the session that cannot deliver
+    player.join();
+  };
+
+  // Trusted certificate: calls arrive with the token.
+  reconstruction::ReconstructionConfig trusted = reconstruction_config(server.port(), reports_);
+  trusted.model_server_tls_ca = files.cert;
+  trusted.model_server_token_file = files.token;
+  capture_once(trusted, "tokens");
+  const auto calls = recorder.calls();
+  ASSERT_FALSE(calls.empty()) << "no Ingest call reached the TLS server";
+  for (const auto& [method, authorization] : calls) {
+    EXPECT_EQ(method, "/slamcast.v1.Ingest/Stream");
+    EXPECT_EQ(authorization, "Bearer ingest-token-1");
+  }
+
+  // Another CA, or plaintext: the handshake fails, no call arrives.
+  TlsFiles other;
+  reconstruction::ReconstructionConfig untrusted = reconstruction_config(server.port(), reports_);
+  untrusted.model_server_tls_ca = other.cert;
+  capture_once(untrusted, "untrusted");
+  reconstruction::ReconstructionConfig plaintext = reconstruction_config(server.port(), reports_);
+  capture_once(plaintext, "plaintext");
+  EXPECT_EQ(recorder.calls().size(), calls.size());
+  server.shutdown();
+}
+
+TEST_F(ReconstructionTest, UplinkSettingsAreCheckedAtStart) {
+  TlsFiles files;
+  const auto expect_invalid = [&](const std::function<void(reconstruction::ReconstructionConfig&)>& change,
+                                  const std::string& words) {
+    reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
+    change(config);
+    try {
+      reconstruction::ReconstructionServer server(config);
+      FAIL() << "accepted; expected '" << words << "'";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+      EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
+    }
+  };
+  expect_invalid([&](auto& c) { c.model_server_token_file = files.dir.path() + "/missing"; },
+                 "--model-server-token-file: cannot read");
+  const std::string blank = files.dir.write("blank", " \n");
+  expect_invalid([&](auto& c) { c.model_server_token_file = blank; }, "is empty");
+  expect_invalid([&](auto& c) { c.model_server_tls_ca = files.dir.path() + "/missing.pem"; },
+                 "--model-server-tls-ca: cannot read");
+  expect_invalid([&](auto& c) { c.model_server_tls_server_name = "model-server"; }, "needs --model-server-tls");
 }
 
 }  // namespace

@@ -19,6 +19,14 @@ struct ReconstructionConfig {
   // consistent-hash ring gives it, the same one the gateway picks for its viewers.
   std::string model_server = "127.0.0.1:50052";
   std::chrono::milliseconds resolve_interval{std::chrono::seconds(10)};
+  // The Ingest connections to the model servers: TLS (implied by a CA file) with the roots of
+  // model_server_tls_ca or the system's, the name checked against the servers' certificates
+  // instead of the address's host (resolved dns:/// replicas are IPs), and a file holding the
+  // bearer token sent on every call (the role a gateway would check).
+  bool model_server_tls = false;
+  std::string model_server_tls_ca;
+  std::string model_server_tls_server_name;
+  std::string model_server_token_file;
   // "auto" (CUDA when a GPU is present, else the CPU backend), "cpu" or "cuda".
   std::string device = "auto";
   // Defaults of a capture session (a hello may choose its own).
