@@ -163,22 +163,24 @@ void ExploreStream::hello(const v1::ExploreHello& hello) {
     if (metrics.explore_in) metrics.explore_in->Increment(static_cast<double>(hello.ByteSizeLong()));
 
     const auto now = Clock::now();
+    auto self = std::static_pointer_cast<ExploreStream>(shared_from_this());
     std::shared_ptr<Session> session;
-    bool resumed = false;
+    std::shared_ptr<ExploreStream> previous;
     if (!hello.session_id().empty()) {
       session = scene->find_session(hello.session_id());
-      if (session && session->expired(now, service_.config.session_ttl)) {
+      if (session && session->retire_if_expired(now, service_.config.session_ttl)) {
         scene->remove_session(session->id());
         session.reset();
       }
-      resumed = session != nullptr;
+      // Housekeeping may have retired it since it was found: then it starts fresh too.
+      if (session && !session->attach(self, previous)) session.reset();
     }
-    if (!session) session = scene->create_session(service_.ids.session_id(), service_.ids.next());
-
-    auto self = std::static_pointer_cast<ExploreStream>(shared_from_this());
-    if (auto previous = session->attach(self)) {
-      previous->finish(grpc::Status(grpc::StatusCode::ABORTED, "the session was resumed by another call"));
+    const bool resumed = session != nullptr;
+    while (!session) {
+      session = scene->create_session(service_.ids.session_id(), service_.ids.next());
+      if (!session->attach(self, previous)) session.reset();  // only with a TTL shorter than the fill
     }
+    if (previous) previous->finish(grpc::Status(grpc::StatusCode::ABORTED, "the session was resumed by another call"));
     if (resumed) {
       // Batches the client did not confirm may have been lost with the old connection.
       std::lock_guard take(session->take_mutex());

@@ -113,7 +113,7 @@ void ModelServer::Impl::housekeeping(Clock::time_point now) {
   const auto all = scenes.all();
   for (const auto& scene : all) {
     for (const auto& session : scene->sessions()) {
-      if (session->expired(now, config.session_ttl)) {
+      if (session->retire_if_expired(now, config.session_ttl)) {
         scene->remove_session(session->id());
         continue;
       }

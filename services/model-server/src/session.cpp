@@ -16,7 +16,9 @@ hashing::TableOptions set_options(size_t expected_blocks) {
 }  // namespace
 
 Session::Session(std::string id, uint64_t peer_id, uint64_t base_version, size_t expected_blocks)
-    : id_(std::move(id)), peer_id_(peer_id), base_version_(base_version), pending_(set_options(expected_blocks)) {}
+    : id_(std::move(id)), peer_id_(peer_id), base_version_(base_version), pending_(set_options(expected_blocks)) {
+  attachment_.detached_at = Clock::now();
+}
 
 void Session::shrink_pending() {
   // A drained set keeps its slots until rehashed; give most of them back once it is mostly
@@ -64,12 +66,14 @@ size_t Session::unacknowledged_keys() const {
   return unacknowledged_keys_;
 }
 
-std::shared_ptr<ExploreStream> Session::attach(const std::shared_ptr<ExploreStream>& stream) {
+bool Session::attach(const std::shared_ptr<ExploreStream>& stream, std::shared_ptr<ExploreStream>& previous) {
   std::lock_guard lock(mutex_);
-  std::shared_ptr<ExploreStream> previous = attachment_.attached ? attachment_.stream.lock() : nullptr;
+  previous.reset();
+  if (attachment_.retired) return false;
+  if (attachment_.attached) previous = attachment_.stream.lock();
   attachment_.stream = stream;
   attachment_.attached = true;
-  return previous;
+  return true;
 }
 
 bool Session::detach(const ExploreStream* stream, Clock::time_point now) {
@@ -95,7 +99,14 @@ bool Session::attached() const {
 
 bool Session::expired(Clock::time_point now, Clock::duration ttl) const {
   std::lock_guard lock(mutex_);
-  return !attachment_.attached && now - attachment_.detached_at > ttl;
+  return attachment_.retired || (!attachment_.attached && now - attachment_.detached_at > ttl);
+}
+
+bool Session::retire_if_expired(Clock::time_point now, Clock::duration ttl) {
+  std::lock_guard lock(mutex_);
+  if (attachment_.attached || now - attachment_.detached_at <= ttl) return false;
+  attachment_.retired = true;
+  return true;
 }
 
 }  // namespace slamcast::model_server

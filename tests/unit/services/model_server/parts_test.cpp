@@ -77,6 +77,33 @@ TEST(SessionTest, UnacknowledgedBatchesGoBackOnResumption) {
   EXPECT_LE(session.unacknowledged_keys(), Session::kMaxUnacknowledgedKeys);
 }
 
+TEST(SessionTest, ExpiryIsDecidedOnceAgainstAttaching) {
+  using model_server::Clock;
+  using model_server::ExploreStream;
+  const auto ttl = std::chrono::minutes(10);
+  // A new session is not expired while its first call attaches (filling its set takes a while
+  // for a large model, and housekeeping used to remove it in between: it then never heard of a
+  // change again).
+  Session fresh("f", 1, 0, 100);
+  EXPECT_FALSE(fresh.expired(Clock::now(), ttl));
+  EXPECT_FALSE(fresh.retire_if_expired(Clock::now(), ttl));
+
+  // Housekeeping and a resuming call race: the one that decides first wins, never both.
+  Session session("s", 2, 0, 100);
+  std::shared_ptr<ExploreStream> previous;
+  ASSERT_TRUE(session.attach(nullptr, previous));
+  const auto left = Clock::now();
+  ASSERT_TRUE(session.detach(nullptr, left));
+  EXPECT_FALSE(session.retire_if_expired(left + ttl / 2, ttl));
+  ASSERT_TRUE(session.attach(nullptr, previous));  // resumed in time: attached sessions never expire
+  EXPECT_FALSE(session.retire_if_expired(left + 2 * ttl, ttl));
+  ASSERT_TRUE(session.detach(nullptr, left));
+  EXPECT_TRUE(session.retire_if_expired(left + 2 * ttl, ttl));
+  EXPECT_FALSE(session.attach(nullptr, previous)) << "a retired session must not be resumed";
+  EXPECT_FALSE(session.attached());
+  EXPECT_TRUE(session.expired(left, ttl));
+}
+
 TEST(SessionTest, AFreshSetIsTheSmallestTableThatHoldsTheModel) {
   // 10 bytes per slot (key + a quarter of a bucket's control word) in power-of-two tables:
   // a full set costs 10 / load bytes per key, under 16 whenever the model fills 5/8 of one.

@@ -54,19 +54,26 @@ class Session {
   std::vector<BlockKey> take_unacknowledged(uint64_t acknowledged);
   size_t unacknowledged_keys() const;
 
-  // The call serving the session now (at most one), and when the last one ended.
+  // The call serving the session now (at most one), and when the last one ended (a new
+  // session counts as detached since its creation until its first call attaches).
   struct Attachment {
     std::weak_ptr<ExploreStream> stream;
     bool attached = false;
     Clock::time_point detached_at{};
+    bool retired = false;  // expired and being removed: never attached again
   };
-  // Attaches `stream`; returns the stream it replaces (still open), if any.
-  std::shared_ptr<ExploreStream> attach(const std::shared_ptr<ExploreStream>& stream);
+  // Attaches `stream` and sets `previous` to the stream it replaces (still open), if any; false
+  // (nothing attached) when the session was retired.
+  bool attach(const std::shared_ptr<ExploreStream>& stream, std::shared_ptr<ExploreStream>& previous);
   // Detaches `stream` if it is the attached one; true when it was.
   bool detach(const ExploreStream* stream, Clock::time_point now);
   std::shared_ptr<ExploreStream> stream() const;
   // Detached for longer than ttl at `now`.
   bool expired(Clock::time_point now, Clock::duration ttl) const;
+  // Retires the session if it is expired at `now` (true): checked and decided at once, so that
+  // a call resuming it at the same time either attaches first (and it is not expired) or is
+  // refused by attach() and starts a fresh session. The caller then removes it from the scene.
+  bool retire_if_expired(Clock::time_point now, Clock::duration ttl);
   bool attached() const;
 
  private:
