@@ -333,6 +333,15 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
 }
 
 void IngestStream::commit() {
+  {
+    std::lock_guard lock(mutex_);
+    if (in_flight_ > 0) {
+      // More of this call's messages wait on the strand: the last of them syncs (or posts a
+      // commit again), as without other work in between.
+      commit_pending_ = false;
+      return;
+    }
+  }
   Scene& scene = *scene_;
   SceneStorage* storage = scene.storage();
   const uint64_t applied = scene.applied_sequences()[source_id_];
