@@ -11,6 +11,13 @@ if(SLAMCAST_HAVE_OPENCV)
   target_compile_definitions(fusion_bench PRIVATE SLAMCAST_BENCH_READERS=1)
 endif()
 
+# fusion_tracking_bench: tracking accuracy against the provided poses and CPU ms
+# of raycast + ICP on 7scenes-300.
+if(SLAMCAST_HAVE_OPENCV)
+  slamcast_benchmark(fusion_tracking_bench SOURCES fusion_tracking_bench.cpp DEPS ${fusion_bench_deps} slamcast::dataset)
+  target_compile_definitions(fusion_tracking_bench PRIVATE SLAMCAST_BENCH_READERS=1)
+endif()
+
 if(SLAMCAST_HAVE_CUDA)
   slamcast_benchmark(fusion_gpu_bench SOURCES fusion_bench.cpp DEPS ${fusion_bench_deps} GPU)
   target_compile_definitions(fusion_gpu_bench PRIVATE FUSION_BENCH_CUDA=1)
