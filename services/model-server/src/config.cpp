@@ -38,6 +38,10 @@ void add_flags(rpc::CommandLine& cli, ServerConfig& config) {
                  "true: encode each MC block version once and share it; false: compress every batch per "
                  "request (the paper's way, mc-zstd)")
       ->default_str(config.compress_once ? "true" : "false");
+  app.add_option("--ingest-token-secret-file", config.ingest_token_secret_file,
+                 "File with the token secret that signs ingest tokens; set, every Ingest call needs "
+                 "'authorization: Bearer <token>' of role ingest for its scene; empty: Ingest is open")
+      ->capture_default_str();
   app.add_option("--worker-threads", config.worker_threads,
                  "Worker threads for conversion, persistence and per-request compression; 0: one per core (at least 2)")
       ->capture_default_str();

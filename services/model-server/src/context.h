@@ -8,6 +8,7 @@
 #include <string>
 
 #include "slamcast/core/thread_pool.h"
+#include "slamcast/rpc/auth.h"
 #include "slamcast/model_server/config.h"
 #include "slamcast/model_server/metrics.h"
 #include "slamcast/model_server/scene_registry.h"
@@ -33,6 +34,8 @@ struct ServiceContext {
   ServerMetrics& metrics;
   ThreadPool& pool;
   IdSource& ids;
+  // Set: Ingest calls must carry an ingest token signed with it.
+  const rpc::TokenSecret* ingest_secret = nullptr;
 };
 
 }  // namespace slamcast::model_server

@@ -124,7 +124,10 @@ void IngestStream::on_message(v1::IngestRequest& request) {
       reads_held_ = true;
       pause_reads();
       auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
-      service_.pool.submit([self, hello = request.hello()] { self->hello(hello); });
+      // The call's metadata is read here, in a reaction.
+      service_.pool.submit([self, hello = request.hello(), token = rpc::bearer_token(*context())] {
+        self->hello(hello, token);
+      });
       return;
     }
     if (metrics_.ingest_in) metrics_.ingest_in->Increment(static_cast<double>(request.ByteSizeLong()));
@@ -166,9 +169,18 @@ void IngestStream::on_message(v1::IngestRequest& request) {
   }
 }
 
-void IngestStream::hello(const v1::IngestHello& hello) {
+void IngestStream::hello(const v1::IngestHello& hello, const std::string& token) {
   try {
     rpc::require_valid_scene_id(hello.scene_id());
+    if (service_.ingest_secret != nullptr) {
+      const rpc::TokenCheck check =
+          rpc::verify_token_for(*service_.ingest_secret, token, hello.scene_id(), {rpc::Role::kIngest});
+      if (!check.ok()) {
+        spdlog::warn("ingest of scene '{}' refused: {}", hello.scene_id(), rpc::to_string(check.error));
+        finish(grpc::Status(rpc::to_grpc_code(check.error), "ingest token: " + std::string(rpc::to_string(check.error))));
+        return;
+      }
+    }
     if (hello.source_id().empty()) throw Error(ErrorCode::kInvalidArgument, "source_id must not be empty");
     check_length(hello.source_id(), kMaxSourceId, "source_id");
     check_length(hello.device_name(), kMaxDeviceName, "device_name");

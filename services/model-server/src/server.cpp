@@ -53,13 +53,19 @@ std::string IdSource::session_id() {
   return id;
 }
 
+std::optional<rpc::TokenSecret> ingest_secret_of(const ServerConfig& config) {
+  if (config.ingest_token_secret_file.empty()) return std::nullopt;
+  return rpc::TokenSecret::from_file(config.ingest_token_secret_file);
+}
+
 struct ModelServer::Impl {
   explicit Impl(ServerConfig c)
       : config(std::move(c)),
+        ingest_secret(ingest_secret_of(config)),
         metrics(registry),
         pool(pool_threads(config.worker_threads)),
         scenes(config, pool, metrics),
-        context{config, scenes, metrics, pool, ids},
+        context{config, scenes, metrics, pool, ids, ingest_secret ? &*ingest_secret : nullptr},
         explore(context),
         ingest(context),
         admin(context) {}
@@ -68,6 +74,7 @@ struct ModelServer::Impl {
   void housekeeping(Clock::time_point now);
 
   ServerConfig config;
+  std::optional<rpc::TokenSecret> ingest_secret;
   rpc::Metrics registry;
   ServerMetrics metrics;
   ThreadPool pool;

@@ -107,7 +107,7 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   void on_done() override;
 
  private:
-  void hello(const v1::IngestHello& hello);
+  void hello(const v1::IngestHello& hello, const std::string& token);
   void sequenced(v1::IngestRequest& request, Clock::time_point received);
   // On the strand.
   void apply(v1::IngestRequest& request, Clock::time_point received);

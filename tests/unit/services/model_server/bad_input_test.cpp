@@ -5,9 +5,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <unistd.h>
 
 #include <grpcpp/generic/generic_stub.h>
 
+#include "slamcast/core/error.h"
+#include "slamcast/rpc/auth.h"
 #include "support.h"
 
 namespace slamcast::test {
@@ -243,6 +248,73 @@ TEST_F(BadInputTest, IngestHellosThatCannotStart) {
     EXPECT_EQ(client->wait().error_code(), c.code);
   }
   expect_unchanged();
+}
+
+// With --ingest-token-secret-file, an Ingest call needs a valid ingest token for its scene:
+// every other token is refused with its code before the scene exists, and a valid one ingests.
+TEST(IngestTokens, OnlyAnIngestTokenForTheSceneIngests) {
+  const std::filesystem::path secret_file =
+      std::filesystem::temp_directory_path() / ("slamcast-ingest-secret-" + std::to_string(::getpid()));
+  const std::string secret_text = rpc::TokenSecret::generate();
+  std::ofstream(secret_file) << secret_text << "\n";
+  const rpc::TokenSecret secret(secret_text);
+  const rpc::TokenSecret other_secret(rpc::TokenSecret::generate());
+
+  model_server::ServerConfig config = test_config();
+  config.ingest_token_secret_file = secret_file.string();
+  model_server::ModelServer server(config);
+  server.start();
+  const auto channel = channel_to(server.port());
+  const auto mint = [](const rpc::TokenSecret& with, const std::string& scene, rpc::Role role,
+                       rpc::Clock::time_point issued = rpc::Clock::now()) {
+    return rpc::mint_token(with, rpc::make_claims(scene, role, std::chrono::hours(1), issued));
+  };
+  struct Case {
+    const char* name;
+    std::string token;
+    grpc::StatusCode code;
+  };
+  for (const Case& c : {Case{"no token", "", grpc::StatusCode::UNAUTHENTICATED},
+                        Case{"not a token", "sc1.garbage", grpc::StatusCode::UNAUTHENTICATED},
+                        Case{"other secret", mint(other_secret, "guarded", rpc::Role::kIngest), grpc::StatusCode::UNAUTHENTICATED},
+                        Case{"expired", mint(secret, "guarded", rpc::Role::kIngest, rpc::Clock::now() - std::chrono::hours(2)),
+                             grpc::StatusCode::UNAUTHENTICATED},
+                        Case{"explore role", mint(secret, "guarded", rpc::Role::kExplore), grpc::StatusCode::PERMISSION_DENIED},
+                        Case{"other scene", mint(secret, "elsewhere", rpc::Role::kIngest), grpc::StatusCode::PERMISSION_DENIED}}) {
+    SCOPED_TRACE(c.name);
+    auto client = std::make_shared<IngestClient>();
+    client->open(channel, "guarded", "capture-1", kVoxel, kTruncation, c.token);
+    const bool welcomed = client->welcome(std::chrono::seconds(5)).has_value();
+    EXPECT_FALSE(welcomed) << "the call was welcomed";
+    if (welcomed) client->cancel();
+    const grpc::Status status = client->wait();
+    EXPECT_EQ(status.error_code(), c.code) << status.error_message();
+    EXPECT_NE(status.error_message().find("ingest token"), std::string::npos) << status.error_message();
+  }
+  v1::SceneInfo info;
+  EXPECT_EQ(get_scene(channel, "guarded", &info).error_code(), grpc::StatusCode::NOT_FOUND);
+
+  const TsdfMap model = make_model(5);
+  const auto batches = record_batches(model, 100);
+  for (const std::string& scene_claim : {std::string("guarded"), std::string("*")}) {
+    SCOPED_TRACE(scene_claim);
+    auto client = std::make_shared<IngestClient>();
+    client->open(channel, "guarded", "capture-1", kVoxel, kTruncation, mint(secret, scene_claim, rpc::Role::kIngest));
+    ASSERT_TRUE(client->welcome());
+    uint64_t sequence = 1;
+    for (const auto& batch : batches) client->send_blocks(sequence++, batch, codec::CodecId::kTsdfShuffleZstd);
+    EXPECT_TRUE(client->wait_ack(sequence - 1));
+    client->cancel();
+    client->wait();
+  }
+  EXPECT_EQ(difference(model, export_tsdf(channel, "guarded")), "");
+  server.shutdown();
+  std::filesystem::remove(secret_file);
+
+  // A secret file that cannot be read, or is too short, stops the server at start.
+  model_server::ServerConfig missing = test_config();
+  missing.ingest_token_secret_file = (std::filesystem::temp_directory_path() / "slamcast-no-such-secret").string();
+  EXPECT_THROW(model_server::ModelServer{missing}, Error);
 }
 
 // Bytes that are no protobuf message at all: the call fails, the server carries on.

@@ -133,7 +133,8 @@ std::shared_ptr<grpc::Channel> channel_to(int port) {
 // ---- IngestClient ----
 
 void IngestClient::open(const std::shared_ptr<grpc::Channel>& channel, const std::string& scene, const std::string& source, float voxel,
-                        float truncation) {
+                        float truncation, const std::string& token) {
+  if (!token.empty()) context().AddMetadata("authorization", "Bearer " + token);
   v1::IngestRequest hello;
   hello.mutable_hello()->set_scene_id(scene);
   hello.mutable_hello()->set_source_id(source);

@@ -59,9 +59,9 @@ std::shared_ptr<grpc::Channel> channel_to(int port);
 class IngestClient : public rpc::ClientBidiStream<v1::IngestRequest, v1::IngestResponse> {
  public:
   IngestClient() : ClientBidiStream(rpc::QueueLimits{1024, 0}) {}
-  // Starts the call and sends the hello.
+  // Starts the call and sends the hello; a non-empty token goes along as its bearer token.
   void open(const std::shared_ptr<grpc::Channel>& channel, const std::string& scene, const std::string& source = "capture-1",
-            float voxel = kVoxel, float truncation = kTruncation);
+            float voxel = kVoxel, float truncation = kTruncation, const std::string& token = "");
   // The welcome, or nullopt when the call ended first (see wait()).
   std::optional<v1::IngestWelcome> welcome(std::chrono::milliseconds timeout = 10s);
   void send_blocks(uint64_t sequence, const std::vector<uint8_t>& batch, codec::CodecId codec,

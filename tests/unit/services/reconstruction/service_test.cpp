@@ -11,6 +11,7 @@
 #include <thread>
 
 #include "fixture.h"
+#include "slamcast/rpc/auth.h"
 #include "slamcast/rpc/client.h"
 #include "slamcast/rpc/proto_convert.h"
 #include "slamcast/rpc/server.h"
@@ -393,29 +394,35 @@ TEST_F(ReconstructionTest, MetricsCountFramesBytesAndSessions) {
 struct TlsFiles {
   TempDir dir;
   std::string cert, key, token;
+  std::string secret, ingest_token;  // a token secret and an ingest token it signed
   TlsFiles() {
     const Certificate certificate = make_self_signed_certificate();  // localhost and 127.0.0.1
     cert = dir.write("model-server.crt", certificate.cert_pem);
     key = dir.write("model-server.key", certificate.key_pem);
     token = dir.write("token", "  ingest-token-1\n");
+    const rpc::TokenSecret signing(rpc::TokenSecret::generate());
+    secret = dir.write("secret", signing.bytes() + "\n");
+    ingest_token = dir.write(
+        "ingest-token", rpc::mint_token(signing, rpc::make_claims("*", rpc::Role::kIngest, std::chrono::hours(1))) + "\n");
   }
 };
 
-// Over TLS (a real handshake against the model server's certificate) with a token, the model
-// server still ends with exactly the reconstruction's model.
+// Over TLS (a real handshake against the model server's certificate) with an ingest token that
+// the model server checks, the model server still ends with exactly the reconstruction's model.
 TEST_F(ReconstructionTest, TlsUplinkDeliversTheWholeModel) {
   TlsFiles files;
   model_server_.reset();
   model_server::ServerConfig tls = test_config();
   tls.flags.server.tls_cert_file = files.cert;
   tls.flags.server.tls_key_file = files.key;
+  tls.ingest_token_secret_file = files.secret;
   model_server_ = std::make_unique<model_server::ModelServer>(tls);
   model_server_->start();
 
   reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
   config.model_server_tls_ca = files.cert;
   config.model_server_tls_server_name = "localhost";
-  config.model_server_token_file = files.token;
+  config.model_server_token_file = files.ingest_token;
   start_reconstruction(std::move(config));
   const auto feed = seven_scenes_feed(30);
   const capture::PlayResult result = capture::play(*feed, channel_, fast_play("secure"));

@@ -26,6 +26,9 @@ struct ServerConfig {
   size_t worker_threads = 0;
   // Outbound queue of each viewer call.
   size_t stream_queue_messages = 64;
+  // Non-empty: every Ingest call needs a bearer token of role ingest for its scene (or "*"),
+  // signed with the secret in this file (slamcast-token mints them); empty: Ingest is open.
+  std::string ingest_token_secret_file;
   size_t stream_queue_bytes = 4 << 20;
 
   static rpc::ServerFlags default_flags();
