@@ -160,7 +160,7 @@ std::vector<uint8_t> read_file(const std::filesystem::path& p) {
 
 TEST(FrameCodec, SevenScenesFramesDecodeAndReencode) {
   const auto dir = data_dir() / "7scenes-300";
-  if (!std::filesystem::exists(dir / "frame-000000.depth.png")) GTEST_SKIP() << "no test data at " << dir;
+  ASSERT_TRUE(std::filesystem::exists(dir / "frame-000000.depth.png")) << "no test data at " << dir << " (the 7-Scenes test data; set SLAMCAST_DATA_DIR, CI has it)";
   const auto png = read_file(dir / "frame-000000.depth.png");
   const DepthImage depth = decode_depth(png, DepthCodec::kPng16);
   EXPECT_EQ(depth.width, 640);

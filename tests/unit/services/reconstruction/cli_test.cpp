@@ -37,7 +37,7 @@ TEST_F(CaptureCli, PlaysTheSyntheticScene) {
 }
 
 TEST_F(CaptureCli, PlaysADatasetSliceWithTracking) {
-  if (!std::filesystem::exists(seven_scenes())) GTEST_SKIP() << "no " << seven_scenes();
+  ASSERT_TRUE(std::filesystem::exists(seven_scenes())) << "no " << seven_scenes() << " (the 7-Scenes test data; set SLAMCAST_DATA_DIR, CI has it)";
   const CommandResult run =
       run_command({SLAMCAST_CAPTURE_BINARY, seven_scenes().string(), "--count", "10", "--target", target_, "--scene",
                    "tracked", "--rate", "0", "--no-poses", "--quiet"});

@@ -12,7 +12,7 @@ namespace slamcast::test {
 namespace {
 
 TEST(ModelServerRestart, KilledMidStreamTheFinalModelIsComplete) {
-  if (!std::filesystem::exists(seven_scenes())) GTEST_SKIP() << "no " << seven_scenes();
+  ASSERT_TRUE(std::filesystem::exists(seven_scenes())) << "no " << seven_scenes() << " (the 7-Scenes test data; set SLAMCAST_DATA_DIR, CI has it)";
   TempDir data;
   ModelServerProcess model_server(data.path(), free_port());
   model_server.start();
@@ -62,7 +62,7 @@ TEST(ModelServerRestart, KilledMidStreamTheFinalModelIsComplete) {
 // The model server is down when the capture starts: the capture is accepted anyway, the
 // packages wait, and everything arrives once it comes up.
 TEST(ModelServerRestart, DownAtTheStartDeliversLater) {
-  if (!std::filesystem::exists(seven_scenes())) GTEST_SKIP() << "no " << seven_scenes();
+  ASSERT_TRUE(std::filesystem::exists(seven_scenes())) << "no " << seven_scenes() << " (the 7-Scenes test data; set SLAMCAST_DATA_DIR, CI has it)";
   TempDir data;
   ModelServerProcess model_server(data.path(), free_port());
   Reports reports;

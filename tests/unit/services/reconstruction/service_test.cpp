@@ -23,7 +23,7 @@ namespace {
 class ReconstructionTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!std::filesystem::exists(seven_scenes())) GTEST_SKIP() << "no " << seven_scenes();
+    ASSERT_TRUE(std::filesystem::exists(seven_scenes())) << "no " << seven_scenes() << " (the 7-Scenes test data; set SLAMCAST_DATA_DIR, CI has it)";
     model_server_ = std::make_unique<model_server::ModelServer>(test_config());
     model_server_->start();
   }
