@@ -3,6 +3,7 @@
 # is its thin main.
 slamcast_library(reconstruction
   SOURCES
+    src/block_region.cpp
     src/capture_stream.cpp
     src/config.cpp
     src/frame_decoder.cpp
@@ -18,6 +19,7 @@ slamcast_library(reconstruction
     slamcast::codec
     slamcast::rpc
     slamcast::protos
+    slamcast::proto_convert
   PRIVATE_DEPS
     slamcast::frame_codec
     spdlog::spdlog)

@@ -8,6 +8,8 @@
 #include "capture_stream.h"
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/core/timer.h"
+#include "slamcast/reconstruction/block_region.h"
+#include "slamcast/rpc/proto_convert.h"
 #include "slamcast/rpc/status.h"
 
 namespace slamcast::reconstruction {
@@ -250,8 +252,8 @@ void CaptureSession::fuse(QueuedFrame& queued) {
 
   // The camera goes to the viewers; its colour image answers texture requests.
   v1::CameraUpdate camera;
-  to_proto(result.pose, *camera.mutable_pose());
-  to_proto(params_.camera.depth, *camera.mutable_intrinsics());
+  rpc::to_proto(result.pose, *camera.mutable_pose());
+  rpc::to_proto(params_.camera.depth, *camera.mutable_intrinsics());
   camera.set_tracking(tracking);
   camera.set_timestamp(frame.timestamp);
   uplink_->send_camera(camera);
@@ -271,8 +273,8 @@ void CaptureSession::fuse(QueuedFrame& queued) {
       if (queued.frame.has_color()) {
         v1::TextureImage texture;
         *texture.mutable_image() = std::move(*queued.frame.mutable_color());
-        to_proto(params_.camera.color, *texture.mutable_intrinsics());
-        to_proto(result.pose, *texture.mutable_pose());
+        rpc::to_proto(params_.camera.color, *texture.mutable_intrinsics());
+        rpc::to_proto(result.pose, *texture.mutable_pose());
         texture.set_timestamp(frame.timestamp);
         latest_texture_ = std::move(texture);
       }
@@ -317,7 +319,7 @@ v1::CaptureResponse CaptureSession::frame_ack(uint64_t sequence, v1::FrameResult
   ack->set_sequence(sequence);
   ack->set_result(result);
   ack->set_tracking(tracking_);
-  if (last_pose_valid_) to_proto(last_pose_, *ack->mutable_pose());
+  if (last_pose_valid_) rpc::to_proto(last_pose_, *ack->mutable_pose());
   ack->set_frames_received(received_);
   ack->set_frames_fused(fused_);
   ack->set_frames_dropped(dropped_);
@@ -470,12 +472,25 @@ void CaptureSession::on_reset_request(const v1::ResetRequest& request) {
 }
 
 void CaptureSession::run_reset(const v1::ResetRequest& request) {
+  std::optional<BlockRegion> region;
+  try {
+    region.emplace(request.region(), params_.fusion.voxel_size);
+  } catch (const Error& e) {
+    // The model server checks regions before it forwards them; answer an unusable one with an
+    // empty removal so that the viewer's reset ends (with 0 blocks) instead of timing out.
+    spdlog::warn("session {}: reset {} has a bad region, nothing removed: {}", params_.id, request.reset_id(), e.what());
+  }
   size_t removed = 0;
   {
     // Ordered with package extraction: a package taken before the reset goes out before the
     // removal, one taken after it cannot hold the deleted blocks.
     std::lock_guard order(order_mutex_);
-    const std::vector<BlockKey> keys = pipeline_->reset_visible();
+    std::vector<BlockKey> keys;
+    if (region && region->everything()) {
+      keys = pipeline_->reset_visible();
+    } else if (region) {
+      keys = pipeline_->reset_visible([&](BlockKey key) { return region->contains(key); });
+    }
     removed = keys.size();
     uplink_->send_removal(request.reset_id(), keys);
   }

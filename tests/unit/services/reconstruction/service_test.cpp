@@ -4,10 +4,17 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <functional>
+#include <condition_variable>
+#include <mutex>
 #include <thread>
 
 #include "fixture.h"
+#include "slamcast/rpc/auth.h"
 #include "slamcast/rpc/client.h"
+#include "slamcast/rpc/proto_convert.h"
+#include "slamcast/rpc/server.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 
 namespace slamcast::test {
@@ -16,7 +23,7 @@ namespace {
 class ReconstructionTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!std::filesystem::exists(seven_scenes())) GTEST_SKIP() << "no " << seven_scenes();
+    ASSERT_TRUE(std::filesystem::exists(seven_scenes())) << "no " << seven_scenes() << " (the 7-Scenes test data; set SLAMCAST_DATA_DIR, CI has it)";
     model_server_ = std::make_unique<model_server::ModelServer>(test_config());
     model_server_->start();
   }
@@ -268,6 +275,104 @@ TEST_F(ReconstructionTest, ResetsAndTexturesReachTheCapture) {
   expect_same_model(*report);
 }
 
+// Holds frame `hold` back until release(), so that resets find the pipeline between frames.
+class HeldFeed final : public capture::FrameFeed {
+ public:
+  HeldFeed(std::unique_ptr<capture::FrameFeed> feed, size_t hold) : feed_(std::move(feed)), hold_(hold) {}
+  size_t size() const override { return feed_->size(); }
+  v1::CaptureHello hello() const override { return feed_->hello(); }
+  bool has_poses() const override { return feed_->has_poses(); }
+  v1::RgbdFrame frame(size_t i, bool with_pose) const override {
+    if (i >= hold_) {
+      std::unique_lock lock(mutex_);
+      released_cv_.wait(lock, [&] { return released_; });
+    }
+    return feed_->frame(i, with_pose);
+  }
+  void release() {
+    std::lock_guard lock(mutex_);
+    released_ = true;
+    released_cv_.notify_all();
+  }
+
+ private:
+  std::unique_ptr<capture::FrameFeed> feed_;
+  size_t hold_;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable released_cv_;
+  bool released_ = false;
+};
+
+v1::ExploreRequest box_reset(uint64_t id, Vec3f min, Vec3f max) {
+  v1::ExploreRequest request;
+  request.mutable_reset()->set_request_id(id);
+  auto* box = request.mutable_reset()->mutable_region()->mutable_box();
+  rpc::to_proto(min, *box->mutable_min());
+  rpc::to_proto(max, *box->mutable_max());
+  return request;
+}
+
+// A reset of a region deletes only the visible blocks inside it: a box beside the scene
+// deletes none, half of the view some, the whole world the rest; afterwards the model server
+// still ends with exactly the reconstruction's model.
+TEST_F(ReconstructionTest, RegionResetsDeleteOnlyTheBlocksInside) {
+  start_reconstruction();
+  constexpr size_t kHold = 30;
+  HeldFeed feed(seven_scenes_feed(40), kHold);
+  capture::PlayResult result;
+  std::thread player([&] { result = capture::play(feed, channel_, fast_play("regions")); });
+  const auto fused = [&] {
+    const std::string text = http_get("127.0.0.1", reconstruction_->metrics_port(), "/metrics").body;
+    return prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"fused\"").value_or(0);
+  };
+  const bool paused = eventually([&] { return fused() == static_cast<double>(kHold); }, 40s);
+  auto viewer = std::make_shared<Viewer>();
+  std::vector<uint32_t> server_removed;
+  if (paused && eventually([&] { return model_server_->scenes().find("regions") != nullptr; }, 20s)) {
+    viewer->open(channel_to(model_server_->port()), "regions");
+    if (viewer->welcome()) {
+      // Split the view by the world axis most across the viewing direction, through the camera.
+      const v1::Pose pose = feed.frame(kHold - 1, true).pose();
+      const float forward[3] = {pose.rotation(2), pose.rotation(5), pose.rotation(8)};
+      const float centre[3] = {pose.translation().x(), pose.translation().y(), pose.translation().z()};
+      int axis = 0;
+      for (int a = 1; a < 3; ++a) axis = std::fabs(forward[a]) < std::fabs(forward[axis]) ? a : axis;
+      float half_max[3] = {1000, 1000, 1000};
+      half_max[axis] = centre[axis];
+      const Vec3f far_min{500, 500, 500}, world_min{-1000, -1000, -1000}, world_max{1000, 1000, 1000};
+      const std::vector<v1::ExploreRequest> resets = {
+          box_reset(1, far_min, far_min + Vec3f{1, 1, 1}), box_reset(2, world_min, {half_max[0], half_max[1], half_max[2]}),
+          box_reset(3, world_min, world_max), box_reset(4, world_min, world_max)};
+      for (const v1::ExploreRequest& reset : resets) {
+        viewer->send(reset);
+        const uint64_t id = reset.reset().request_id();
+        const auto done = viewer->wait_other(
+            [id](const v1::ExploreResponse& m) { return m.has_reset_done() && m.reset_done().request_id() == id; }, 20s);
+        if (!done) break;
+        server_removed.push_back(done->reset_done().removed_blocks());
+      }
+    }
+  }
+  feed.release();
+  player.join();
+  ASSERT_TRUE(paused) << "the session never fused " << kHold << " frames";
+  ASSERT_EQ(server_removed.size(), 4u) << "a reset was not answered";
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_EQ(result.resets.size(), 4u);
+  EXPECT_EQ(result.resets[0].removed_blocks(), 0u) << "nothing is in view 500 m away";
+  EXPECT_GT(result.resets[1].removed_blocks(), 0u);
+  EXPECT_GT(result.resets[2].removed_blocks(), 0u) << "the first half-space reset took every visible block";
+  EXPECT_EQ(result.resets[3].removed_blocks(), 0u) << "the visible blocks are gone already";
+  for (size_t i = 0; i < 4; ++i) {
+    if (i > 0) EXPECT_GT(result.resets[i].reset_id(), result.resets[i - 1].reset_id());
+    EXPECT_LE(server_removed[i], result.resets[i].removed_blocks());
+  }
+  viewer->cancel();
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  expect_same_model(*report);
+}
+
 TEST_F(ReconstructionTest, MetricsCountFramesBytesAndSessions) {
   start_reconstruction();
   const auto feed = seven_scenes_feed(20, 5);
@@ -282,6 +387,147 @@ TEST_F(ReconstructionTest, MetricsCountFramesBytesAndSessions) {
   EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_sessions", "device=\"cpu\""), 0.0);
   EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_stage_seconds_count", "stage=\"integrate\""), 20.0);
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_ack_latency_seconds_count").value_or(0), 0.0);
+}
+
+// ---- TLS and the bearer token on the Ingest uplink ------------------------------------------
+
+struct TlsFiles {
+  TempDir dir;
+  std::string cert, key, token;
+  std::string secret, ingest_token;  // a token secret and an ingest token it signed
+  TlsFiles() {
+    const Certificate certificate = make_self_signed_certificate();  // localhost and 127.0.0.1
+    cert = dir.write("model-server.crt", certificate.cert_pem);
+    key = dir.write("model-server.key", certificate.key_pem);
+    token = dir.write("token", "  ingest-token-1\n");
+    const rpc::TokenSecret signing(rpc::TokenSecret::generate());
+    secret = dir.write("secret", signing.bytes() + "\n");
+    ingest_token = dir.write(
+        "ingest-token", rpc::mint_token(signing, rpc::make_claims("*", rpc::Role::kIngest, std::chrono::hours(1))) + "\n");
+  }
+};
+
+// Over TLS (a real handshake against the model server's certificate) with an ingest token that
+// the model server checks, the model server still ends with exactly the reconstruction's model.
+TEST_F(ReconstructionTest, TlsUplinkDeliversTheWholeModel) {
+  TlsFiles files;
+  model_server_.reset();
+  model_server::ServerConfig tls = test_config();
+  tls.flags.server.tls_cert_file = files.cert;
+  tls.flags.server.tls_key_file = files.key;
+  tls.ingest_token_secret_file = files.secret;
+  model_server_ = std::make_unique<model_server::ModelServer>(tls);
+  model_server_->start();
+
+  reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
+  config.model_server_tls_ca = files.cert;
+  config.model_server_tls_server_name = "localhost";
+  config.model_server_token_file = files.ingest_token;
+  start_reconstruction(std::move(config));
+  const auto feed = seven_scenes_feed(30);
+  const capture::PlayResult result = capture::play(*feed, channel_, fast_play("secure"));
+  ASSERT_TRUE(result.status.ok()) << result.status.error_message();
+  ASSERT_TRUE(result.complete);
+  const auto report = reports_.wait(result.accepted.session_id());
+  ASSERT_TRUE(report);
+  expect_same_model(*report);
+  EXPECT_EQ(report->reconnects, 0u);
+}
+
+// Records what arrives at it (method, bearer token) and refuses every call.
+class RecordingServer final : public grpc::CallbackGenericService {
+ public:
+  grpc::ServerGenericBidiReactor* CreateReactor(grpc::GenericCallbackServerContext* context) override {
+    {
+      std::lock_guard lock(mutex_);
+      const auto& metadata = context->client_metadata();
+      const auto it = metadata.find("authorization");
+      calls_.push_back({context->method(), it == metadata.end() ? "" : std::string(it->second.data(), it->second.size())});
+    }
+    return new Refusal;
+  }
+  std::vector<std::pair<std::string, std::string>> calls() {
+    std::lock_guard lock(mutex_);
+    return calls_;
+  }
+
+ private:
+  struct Refusal final : grpc::ServerGenericBidiReactor {
+    Refusal() { Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "recording only")); }
+    void OnDone() override { delete this; }
+  };
+  std::mutex mutex_;
+  std::vector<std::pair<std::string, std::string>> calls_;
+};
+
+TEST_F(ReconstructionTest, TlsUplinkSendsTheTokenAndChecksTheCertificate) {
+  TlsFiles files;
+  RecordingServer recorder;
+  rpc::ServerOptions options;
+  options.listen = "127.0.0.1:0";
+  options.announce = false;
+  options.tls_cert_file = files.cert;
+  options.tls_key_file = files.key;
+  rpc::ServerRunner server(options);
+  server.add_generic_service(&recorder);
+  server.start();
+
+  const auto capture_once = [&](reconstruction::ReconstructionConfig config, const std::string& scene) {
+    config.welcome_timeout = std::chrono::milliseconds(200);
+    start_reconstruction(std::move(config));
+    auto play = fast_play(scene);
+    play.complete_timeout = std::chrono::seconds(1);
+    const auto feed = seven_scenes_feed(2);
+    std::thread player([&] { capture::play(*feed, channel_, play); });
+    std::this_thread::sleep_for(1500ms);  // hello, frames, a few connection attempts
+    reconstruction_.reset();              // stops the session that cannot deliver
+    player.join();
+  };
+
+  // Trusted certificate: calls arrive with the token.
+  reconstruction::ReconstructionConfig trusted = reconstruction_config(server.port(), reports_);
+  trusted.model_server_tls_ca = files.cert;
+  trusted.model_server_token_file = files.token;
+  capture_once(trusted, "tokens");
+  const auto calls = recorder.calls();
+  ASSERT_FALSE(calls.empty()) << "no Ingest call reached the TLS server";
+  for (const auto& [method, authorization] : calls) {
+    EXPECT_EQ(method, "/slamcast.v1.Ingest/Stream");
+    EXPECT_EQ(authorization, "Bearer ingest-token-1");
+  }
+
+  // Another CA, or plaintext: the handshake fails, no call arrives.
+  TlsFiles other;
+  reconstruction::ReconstructionConfig untrusted = reconstruction_config(server.port(), reports_);
+  untrusted.model_server_tls_ca = other.cert;
+  capture_once(untrusted, "untrusted");
+  reconstruction::ReconstructionConfig plaintext = reconstruction_config(server.port(), reports_);
+  capture_once(plaintext, "plaintext");
+  EXPECT_EQ(recorder.calls().size(), calls.size());
+  server.shutdown();
+}
+
+TEST_F(ReconstructionTest, UplinkSettingsAreCheckedAtStart) {
+  TlsFiles files;
+  const auto expect_invalid = [&](const std::function<void(reconstruction::ReconstructionConfig&)>& change,
+                                  const std::string& words) {
+    reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
+    change(config);
+    try {
+      reconstruction::ReconstructionServer server(config);
+      FAIL() << "accepted; expected '" << words << "'";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+      EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
+    }
+  };
+  expect_invalid([&](auto& c) { c.model_server_token_file = files.dir.path() + "/missing"; },
+                 "--model-server-token-file: cannot read");
+  const std::string blank = files.dir.write("blank", " \n");
+  expect_invalid([&](auto& c) { c.model_server_token_file = blank; }, "is empty");
+  expect_invalid([&](auto& c) { c.model_server_tls_ca = files.dir.path() + "/missing.pem"; },
+                 "--model-server-tls-ca: cannot read");
+  expect_invalid([&](auto& c) { c.model_server_tls_server_name = "model-server"; }, "needs --model-server-tls");
 }
 
 }  // namespace
