@@ -9,6 +9,7 @@ slamcast_library(rpc
     src/scene_id.cpp
     src/server.cpp
     src/status.cpp
+    src/tls.cpp
   DEPS
     slamcast::core
     gRPC::grpc++

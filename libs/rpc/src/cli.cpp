@@ -9,6 +9,7 @@
 #include <spdlog/spdlog.h>
 
 #include "slamcast/core/error.h"
+#include "slamcast/rpc/tls.h"
 
 namespace slamcast::rpc {
 namespace {
@@ -53,6 +54,19 @@ void CommandLine::add_server_flags(ServerFlags& flags) {
   app_.add_option("--tls-cert", server.tls_cert_file, "PEM certificate chain; with --tls-key the server speaks TLS")
       ->check(CLI::ExistingFile);
   app_.add_option("--tls-key", server.tls_key_file, "PEM private key of --tls-cert")->check(CLI::ExistingFile);
+  app_.add_option("--tls-client-ca", server.tls_client_ca_file,
+                  "PEM roots of client certificates (mutual TLS, needs --tls-cert): only clients presenting a "
+                  "certificate they signed get through; empty: no client certificate asked for")
+      ->check(CLI::Validator(
+          [](std::string& path) -> std::string {
+            try {
+              read_pem_certificates(path, "");
+              return {};
+            } catch (const Error& e) {
+              return e.what();  // CLI11 puts the flag's name before it
+            }
+          },
+          "FILE"));
   add_duration_option("--drain-timeout", server.drain_timeout,
                       "On SIGTERM/SIGINT: how long running calls may take to finish");
   app_.add_option("--max-message-bytes", server.max_message_bytes, "Largest gRPC message received or sent")

@@ -2,8 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <fstream>
-#include <iterator>
 #include <vector>
 
 #include <grpcpp/create_channel.h>
@@ -12,6 +10,7 @@
 #include <grpcpp/support/client_interceptor.h>
 
 #include "slamcast/core/error.h"
+#include "slamcast/rpc/tls.h"
 
 namespace slamcast::rpc {
 namespace {
@@ -46,44 +45,58 @@ class BearerTokenInterceptorFactory : public grpc::experimental::ClientIntercept
   std::string header_;
 };
 
-std::string read_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(ErrorCode::kInvalidArgument, "cannot read TLS CA file '" + path + "'");
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-}
-
 int ms(std::chrono::milliseconds d) { return static_cast<int>(d.count()); }
+
+std::shared_ptr<grpc::ChannelCredentials> make_credentials(const ChannelOptions& options) {
+  if (options.tls_cert_file.empty() != options.tls_key_file.empty()) {
+    throw Error(ErrorCode::kInvalidArgument, "a client certificate needs both its certificate file and its key file");
+  }
+  if (!options.tls) {
+    if (!options.tls_cert_file.empty()) throw Error(ErrorCode::kInvalidArgument, "a client certificate needs TLS");
+    return grpc::InsecureChannelCredentials();
+  }
+  grpc::SslCredentialsOptions ssl;
+  if (!options.tls_ca_file.empty()) ssl.pem_root_certs = read_pem_certificates(options.tls_ca_file, "TLS CA file");
+  if (!options.tls_cert_file.empty()) {
+    PemKeyPair own = read_pem_key_pair(options.tls_cert_file, "TLS client certificate", options.tls_key_file,
+                                       "TLS client key");
+    ssl.pem_cert_chain = std::move(own.certificate_chain);
+    ssl.pem_private_key = std::move(own.private_key);
+  }
+  return grpc::SslCredentials(ssl);
+}
 
 }  // namespace
 
-std::shared_ptr<grpc::Channel> make_channel(const ChannelOptions& options) {
-  if (options.target.empty()) throw Error(ErrorCode::kInvalidArgument, "no server address given");
-  std::shared_ptr<grpc::ChannelCredentials> credentials = grpc::InsecureChannelCredentials();
-  if (options.tls) {
-    grpc::SslCredentialsOptions ssl;
-    if (!options.tls_ca_file.empty()) ssl.pem_root_certs = read_file(options.tls_ca_file);
-    credentials = grpc::SslCredentials(ssl);
-  }
+ChannelMaker::ChannelMaker(ChannelOptions options)
+    : options_(std::move(options)), credentials_(make_credentials(options_)) {}
+
+std::shared_ptr<grpc::Channel> ChannelMaker::make(const std::string& target) const {
+  if (target.empty()) throw Error(ErrorCode::kInvalidArgument, "no server address given");
   grpc::ChannelArguments args;
-  args.SetMaxReceiveMessageSize(options.max_message_bytes);
-  args.SetMaxSendMessageSize(options.max_message_bytes);
-  args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, ms(options.keepalive_time));
-  args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, ms(options.keepalive_timeout));
+  args.SetMaxReceiveMessageSize(options_.max_message_bytes);
+  args.SetMaxSendMessageSize(options_.max_message_bytes);
+  args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, ms(options_.keepalive_time));
+  args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, ms(options_.keepalive_timeout));
   args.SetInt(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
   args.SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
-  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, ms(options.initial_reconnect_backoff));
-  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, ms(options.min_reconnect_backoff));
-  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, ms(options.max_reconnect_backoff));
-  if (options.own_connection) args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
-  if (options.tls && !options.tls_server_name.empty()) {
-    args.SetSslTargetNameOverride(options.tls_server_name);
+  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, ms(options_.initial_reconnect_backoff));
+  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, ms(options_.min_reconnect_backoff));
+  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, ms(options_.max_reconnect_backoff));
+  if (options_.own_connection) args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+  if (options_.tls && !options_.tls_server_name.empty()) {
+    args.SetSslTargetNameOverride(options_.tls_server_name);
   }
   std::vector<std::unique_ptr<grpc::experimental::ClientInterceptorFactoryInterface>> interceptors;
-  if (!options.bearer_token.empty()) {
-    interceptors.push_back(std::make_unique<BearerTokenInterceptorFactory>(options.bearer_token));
+  if (!options_.bearer_token.empty()) {
+    interceptors.push_back(std::make_unique<BearerTokenInterceptorFactory>(options_.bearer_token));
   }
-  return grpc::experimental::CreateCustomChannelWithInterceptors(options.target, credentials, args,
-                                                                 std::move(interceptors));
+  return grpc::experimental::CreateCustomChannelWithInterceptors(target, credentials_, args, std::move(interceptors));
+}
+
+std::shared_ptr<grpc::Channel> make_channel(const ChannelOptions& options) {
+  if (options.target.empty()) throw Error(ErrorCode::kInvalidArgument, "no server address given");
+  return ChannelMaker(options).make(options.target);
 }
 
 bool wait_connected(grpc::Channel& channel, std::chrono::milliseconds timeout) {

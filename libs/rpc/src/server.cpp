@@ -2,10 +2,7 @@
 
 #include <atomic>
 #include <csignal>
-#include <fstream>
 #include <iostream>
-#include <iterator>
-#include <sstream>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
@@ -14,6 +11,7 @@
 
 #include "slamcast/core/error.h"
 #include "slamcast/rpc/address.h"
+#include "slamcast/rpc/tls.h"
 
 namespace slamcast::rpc {
 namespace {
@@ -24,12 +22,6 @@ std::atomic<int> g_signal{0};
 static_assert(std::atomic<int>::is_always_lock_free);
 
 extern "C" void record_signal(int signo) { g_signal.store(signo); }
-
-std::string read_file(const std::string& path, const char* what) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(ErrorCode::kInvalidArgument, std::string("cannot read ") + what + " '" + path + "'");
-  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-}
 
 void enable_health_and_reflection() {
   static std::once_flag once;
@@ -68,13 +60,22 @@ void ServerRunner::start() {
   if (options_.tls_cert_file.empty() != options_.tls_key_file.empty()) {
     throw Error(ErrorCode::kInvalidArgument, "TLS needs both a certificate file and a key file");
   }
+  if (!options_.tls_client_ca_file.empty() && options_.tls_cert_file.empty()) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "client certificates (--tls-client-ca) need the server's own TLS certificate and key (--tls-cert, "
+                "--tls-key)");
+  }
   if (options_.max_message_bytes <= 0) throw Error(ErrorCode::kInvalidArgument, "max message bytes must be > 0");
 
   std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
   if (!options_.tls_cert_file.empty()) {
+    PemKeyPair own = read_pem_key_pair(options_.tls_cert_file, "--tls-cert", options_.tls_key_file, "--tls-key");
     grpc::SslServerCredentialsOptions ssl;
-    ssl.pem_key_cert_pairs.push_back(
-        {read_file(options_.tls_key_file, "TLS key"), read_file(options_.tls_cert_file, "TLS certificate")});
+    ssl.pem_key_cert_pairs.push_back({std::move(own.private_key), std::move(own.certificate_chain)});
+    if (!options_.tls_client_ca_file.empty()) {
+      ssl.pem_root_certs = read_pem_certificates(options_.tls_client_ca_file, "--tls-client-ca");
+      ssl.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
+    }
     credentials = grpc::SslServerCredentials(ssl);
   }
 
@@ -115,7 +116,10 @@ void ServerRunner::start() {
   if (options_.announce) {
     std::cout << "listening on " << address_ << std::endl;  // endl: tests and scripts wait for it
   }
-  spdlog::info("gRPC server on {} ({})", address_, options_.tls_cert_file.empty() ? "plaintext" : "TLS");
+  const char* security = options_.tls_cert_file.empty()         ? "plaintext"
+                         : options_.tls_client_ca_file.empty() ? "TLS"
+                                                               : "TLS, client certificates required";
+  spdlog::info("gRPC server on {} ({})", address_, security);
 }
 
 void ServerRunner::set_serving(const std::string& service, bool serving) {

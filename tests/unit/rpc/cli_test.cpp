@@ -101,6 +101,7 @@ TEST(Cli, HelpListsEveryFlagWithItsVariable) {
   EXPECT_EQ(*code, 0);
   for (const char* text : {"--listen", "SLAMCAST_LISTEN", "--metrics-listen", "SLAMCAST_METRICS_LISTEN", "--log-level",
                            "SLAMCAST_LOG_LEVEL", "--tls-cert", "SLAMCAST_TLS_CERT", "--tls-key", "SLAMCAST_TLS_KEY",
+                           "--tls-client-ca", "SLAMCAST_TLS_CLIENT_CA",
                            "--drain-timeout", "SLAMCAST_DRAIN_TIMEOUT", "--max-message-bytes",
                            "SLAMCAST_MAX_MESSAGE_BYTES", "--data-dir", "SLAMCAST_DATA_DIR", "A test program."}) {
     EXPECT_NE(help.find(text), std::string::npos) << text << " missing from:\n" << help;
@@ -112,6 +113,7 @@ TEST(Cli, HelpListsEveryFlagWithItsVariable) {
 TEST(Cli, UsageErrorsReturnANonzeroCode) {
   for (const std::vector<std::string>& args : std::vector<std::vector<std::string>>{
            {"--log-level", "loud"}, {"--drain-timeout", "soon"}, {"--no-such-flag"}, {"--tls-cert", "/no/such/file"},
+           {"--tls-client-ca", "/no/such/ca.pem"}, {"--tls-client-ca", "/etc/hostname"},
            {"--max-message-bytes", "-5"}}) {
     CommandLine cli("prog", "test");
     ServerFlags flags;

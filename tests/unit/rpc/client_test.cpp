@@ -4,6 +4,7 @@
 #include "slamcast/core/error.h"
 #include "slamcast/rpc/client.h"
 #include "slamcast/rpc/server.h"
+#include "test_support.h"
 
 namespace slamcast::rpc {
 namespace {
@@ -47,6 +48,47 @@ TEST(Channel, Errors) {
   missing_ca.tls = true;
   missing_ca.tls_ca_file = "/no/such/ca.pem";
   EXPECT_THROW(make_channel(missing_ca), Error);
+}
+
+TEST(Channel, ClientCertificateErrors) {
+  test::TempDir dir;
+  const test::CertificateAuthority ca;
+  const test::Certificate mine = ca.issue("client");
+  ChannelOptions good;
+  good.target = "127.0.0.1:1";
+  good.tls = true;
+  good.tls_cert_file = dir.write("client.crt", mine.cert_pem);
+  good.tls_key_file = dir.write("client.key", mine.key_pem);
+  EXPECT_NE(make_channel(good), nullptr);
+  EXPECT_NO_THROW(ChannelMaker{good});
+
+  const auto error_of = [](const ChannelOptions& options) -> std::string {
+    try {
+      make_channel(options);
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+      return e.what();
+    }
+    return "accepted";
+  };
+  ChannelOptions cert_only = good;
+  cert_only.tls_key_file.clear();
+  EXPECT_NE(error_of(cert_only).find("needs both"), std::string::npos);
+  ChannelOptions without_tls = good;
+  without_tls.tls = false;
+  EXPECT_EQ(error_of(without_tls), "a client certificate needs TLS");
+  ChannelOptions missing = good;
+  missing.tls_cert_file = dir.path() + "/missing.crt";
+  EXPECT_EQ(error_of(missing), "TLS client certificate: cannot read '" + missing.tls_cert_file + "'");
+  ChannelOptions swapped = good;
+  std::swap(swapped.tls_cert_file, swapped.tls_key_file);
+  EXPECT_NE(error_of(swapped).find("holds no PEM certificate"), std::string::npos);
+  ChannelOptions foreign_key = good;
+  foreign_key.tls_key_file = dir.write("other.key", ca.issue("other").key_pem);
+  EXPECT_NE(error_of(foreign_key).find("is not the key of the certificate"), std::string::npos);
+  ChannelOptions not_a_ca = good;
+  not_a_ca.tls_ca_file = good.tls_key_file;
+  EXPECT_NE(error_of(not_a_ca).find("TLS CA file"), std::string::npos);
 }
 
 TEST(Channel, ConnectsAndReconnectsAfterARestart) {

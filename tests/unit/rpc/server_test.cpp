@@ -1,9 +1,10 @@
-// ServerRunner on real loopback ports: announcement, health, reflection, TLS, limits, bind
+// ServerRunner on real loopback ports: announcement, health, reflection, TLS, mutual TLS, limits, bind
 // errors, drain; and a service binary driven through flags, environment and SIGTERM.
 
 #include <gtest/gtest.h>
 
 #include <csignal>
+#include <optional>
 #include <thread>
 
 #include <google/protobuf/descriptor.h>
@@ -211,6 +212,119 @@ TEST(Server, Tls) {
   EXPECT_EQ(ping(*make_channel(untrusted)).error_code(), grpc::StatusCode::UNAVAILABLE);
 }
 
+// Mutual TLS: the server requires a client certificate signed by its client CA. Real
+// handshakes on loopback, each attempt on a connection of its own.
+struct MutualTlsFiles {
+  test::TempDir dir;
+  test::CertificateAuthority server_ca{"server CA"}, client_ca{"client CA"}, other_ca{"other CA"};
+  std::string server_cert, server_key, server_roots, client_roots;
+  MutualTlsFiles() {
+    const test::Certificate server = server_ca.issue("localhost");
+    server_cert = dir.write("server.crt", server.cert_pem);
+    server_key = dir.write("server.key", server.key_pem);
+    server_roots = dir.write("server-ca.crt", server_ca.cert_pem());
+    client_roots = dir.write("client-ca.crt", client_ca.cert_pem());
+  }
+  // TLS options of a client trusting the server, presenting `client` when given.
+  ChannelOptions client(int port, const std::optional<test::Certificate>& client = std::nullopt,
+                        const std::string& name = "client") const {
+    ChannelOptions options;
+    options.target = "127.0.0.1:" + std::to_string(port);
+    options.tls = true;
+    options.tls_ca_file = server_roots;
+    options.tls_server_name = "localhost";
+    options.own_connection = true;
+    if (client) {
+      options.tls_cert_file = dir.write(name + ".crt", client->cert_pem);
+      options.tls_key_file = dir.write(name + ".key", client->key_pem);
+    }
+    return options;
+  }
+};
+
+TEST(Server, MutualTlsAdmitsOnlyClientsOfItsClientCa) {
+  MutualTlsFiles files;
+  test::PipeService service;
+  ServerOptions options = loopback_options();
+  options.tls_cert_file = files.server_cert;
+  options.tls_key_file = files.server_key;
+  options.tls_client_ca_file = files.client_roots;
+  ServerRunner server(options);
+  server.add_service(&service, test::Pipe::service_full_name());
+  server.start();
+  const int port = server.port();
+
+  const test::Certificate trusted = files.client_ca.issue("reconstruction-0");
+  EXPECT_TRUE(ping(*make_channel(files.client(port, trusted, "trusted"))).ok());
+
+  // Refused at the handshake: no certificate, one of another CA, one of the server's own CA
+  // (it signs servers, not clients), no TLS at all.
+  const auto expect_refused = [&](const ChannelOptions& client, const char* what) {
+    const grpc::Status status = ping(*make_channel(client));
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE) << what << ": " << status.error_message();
+  };
+  expect_refused(files.client(port), "no client certificate");
+  expect_refused(files.client(port, files.other_ca.issue("intruder"), "intruder"), "another CA");
+  expect_refused(files.client(port, files.server_ca.issue("server-signed"), "server-signed"), "the server CA");
+  ChannelOptions plaintext;
+  plaintext.target = "127.0.0.1:" + std::to_string(port);
+  plaintext.own_connection = true;
+  expect_refused(plaintext, "plaintext");
+
+  // The server went on serving: a trusted client still gets through, on a new connection too.
+  EXPECT_TRUE(ping(*make_channel(files.client(port, trusted, "trusted-again"))).ok());
+  EXPECT_TRUE(ping(*make_channel(files.client(port, files.client_ca.issue("gateway-1"), "second"))).ok());
+  server.shutdown();
+}
+
+TEST(Server, ClientCertificatesAreOptionalWithoutAClientCa) {
+  // A TLS server without --tls-client-ca accepts a client that presents a certificate anyway.
+  MutualTlsFiles files;
+  test::PipeService service;
+  ServerOptions options = loopback_options();
+  options.tls_cert_file = files.server_cert;
+  options.tls_key_file = files.server_key;
+  ServerRunner server(options);
+  server.add_service(&service, test::Pipe::service_full_name());
+  server.start();
+  EXPECT_TRUE(ping(*make_channel(files.client(server.port()))).ok());
+  EXPECT_TRUE(ping(*make_channel(files.client(server.port(), files.other_ca.issue("any"), "any"))).ok());
+}
+
+TEST(Server, BadMutualTlsOptionsAreInvalidArguments) {
+  MutualTlsFiles files;
+  const auto start_error = [](ServerOptions options) -> std::string {
+    ServerRunner server(std::move(options));
+    try {
+      server.start();
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
+      return e.what();
+    }
+    return "started";
+  };
+  ServerOptions base = loopback_options();
+  base.tls_cert_file = files.server_cert;
+  base.tls_key_file = files.server_key;
+
+  ServerOptions without_tls = loopback_options();
+  without_tls.tls_client_ca_file = files.client_roots;
+  EXPECT_NE(start_error(without_tls).find("need the server's own TLS certificate"), std::string::npos);
+  ServerOptions missing = base;
+  missing.tls_client_ca_file = files.dir.path() + "/missing.pem";
+  EXPECT_EQ(start_error(missing), "--tls-client-ca: cannot read '" + missing.tls_client_ca_file + "'");
+  ServerOptions not_pem = base;
+  not_pem.tls_client_ca_file = files.dir.write("not.pem", "just text\n");
+  EXPECT_EQ(start_error(not_pem), "--tls-client-ca: '" + not_pem.tls_client_ca_file + "' holds no PEM certificate");
+  ServerOptions key_as_ca = base;
+  key_as_ca.tls_client_ca_file = files.server_key;
+  EXPECT_NE(start_error(key_as_ca).find("holds no PEM certificate"), std::string::npos);
+  // The server's own pair is checked as well: a key that is not the certificate's.
+  ServerOptions wrong_key = base;
+  wrong_key.tls_key_file = files.dir.write("other.key", files.other_ca.issue("x").key_pem);
+  EXPECT_NE(start_error(wrong_key).find("is not the key of the certificate"), std::string::npos);
+}
+
 TEST(Server, MessageSizeLimit) {
   test::PipeService service;
   ServerOptions options = loopback_options();
@@ -341,6 +455,46 @@ TEST(ServerProcess, HelpAndUsageErrors) {
   EXPECT_NE(bad.exit_code, 0);
   const test::CommandResult busy = test::run_command({RPC_TEST_SERVER, "--listen", "256.0.0.1:1"});
   EXPECT_EQ(busy.exit_code, 1) << "a bind failure is a clean exit 1";
+}
+
+// --tls-client-ca (here through its variable) is checked before the server starts: a path
+// that does not exist or a file that is no PEM certificate exits non-zero with the reason.
+TEST(ServerProcess, BadClientCaStopsTheServerAtStart) {
+  test::TempDir dir;
+  const test::Certificate cert = test::make_self_signed_certificate();
+  const std::string server_cert = dir.write("server.crt", cert.cert_pem);
+  const std::string server_key = dir.write("server.key", cert.key_pem);
+  const std::string missing = dir.path() + "/no-such-ca.pem";
+  const std::string garbage = dir.write("garbage.pem", "-----BEGIN CERTIFICATE-----\nnot base64\n");
+  for (const auto& [ca, reason] : {std::pair{missing, "cannot read '" + missing + "'"},
+                                   std::pair{garbage, "'" + garbage + "' holds no PEM certificate"}}) {
+    // stderr into the captured stdout; the server must never get to "listening on".
+    const test::CommandResult result = test::run_command(
+        {"/bin/sh", "-c", std::string(RPC_TEST_SERVER) + " 2>&1"},
+        {"SLAMCAST_TLS_CERT=" + server_cert, "SLAMCAST_TLS_KEY=" + server_key, "SLAMCAST_TLS_CLIENT_CA=" + ca});
+    EXPECT_NE(result.exit_code, 0) << result.out;
+    EXPECT_NE(result.out.find("--tls-client-ca"), std::string::npos) << result.out;
+    EXPECT_NE(result.out.find(reason), std::string::npos) << result.out;
+    EXPECT_EQ(result.out.find("listening on"), std::string::npos) << result.out;
+  }
+  // A good client CA (the self-signed certificate signs itself): the server starts and admits
+  // only a client presenting that certificate.
+  test::Subprocess good({RPC_TEST_SERVER}, {"SLAMCAST_LOG_LEVEL=warn", "SLAMCAST_TLS_CERT=" + server_cert,
+                                            "SLAMCAST_TLS_KEY=" + server_key, "SLAMCAST_TLS_CLIENT_CA=" + server_cert});
+  const auto listening = good.wait_for_line("listening on ");
+  ASSERT_TRUE(listening.has_value()) << good.output();
+  ChannelOptions client;
+  client.target = *listening;
+  client.tls = true;
+  client.tls_ca_file = server_cert;
+  client.tls_server_name = "localhost";
+  client.own_connection = true;
+  EXPECT_EQ(ping(*make_channel(client)).error_code(), grpc::StatusCode::UNAVAILABLE);
+  client.tls_cert_file = server_cert;
+  client.tls_key_file = server_key;
+  EXPECT_TRUE(ping(*make_channel(client)).ok());
+  good.signal(SIGTERM);
+  EXPECT_EQ(good.wait(), 0);
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -93,40 +94,83 @@ std::optional<double> prometheus_value(const std::string& text, const std::strin
   return std::nullopt;
 }
 
-Certificate make_self_signed_certificate() {
-  std::unique_ptr<EVP_PKEY, decltype(&EVP_PKEY_free)> key(EVP_EC_gen("P-256"), EVP_PKEY_free);
-  std::unique_ptr<X509, decltype(&X509_free)> cert(X509_new(), X509_free);
+namespace {
+
+using Key = std::unique_ptr<EVP_PKEY, decltype(&EVP_PKEY_free)>;
+using X509Ptr = std::unique_ptr<X509, decltype(&X509_free)>;
+
+template <class Write>
+std::string to_pem(Write write) {
+  std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new(BIO_s_mem()), BIO_free);
+  write(bio.get());
+  char* data = nullptr;
+  const long size = BIO_get_mem_data(bio.get(), &data);
+  return std::string(data, static_cast<size_t>(size));
+}
+
+Key key_from_pem(const std::string& pem) {
+  std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new_mem_buf(pem.data(), static_cast<int>(pem.size())), BIO_free);
+  Key key(PEM_read_bio_PrivateKey(bio.get(), nullptr, nullptr, nullptr), EVP_PKEY_free);
+  if (!key) throw std::runtime_error("cannot read a PEM key");
+  return key;
+}
+
+X509Ptr certificate_from_pem(const std::string& pem) {
+  std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new_mem_buf(pem.data(), static_cast<int>(pem.size())), BIO_free);
+  X509Ptr certificate(PEM_read_bio_X509(bio.get(), nullptr, nullptr, nullptr), X509_free);
+  if (!certificate) throw std::runtime_error("cannot read a PEM certificate");
+  return certificate;
+}
+
+// A certificate for `common_name` signed by `issuer` (self-signed when null), with the names
+// "localhost" and 127.0.0.1.
+Certificate make_certificate(const std::string& common_name, const Certificate* issuer, bool is_ca) {
+  Key key(EVP_EC_gen("P-256"), EVP_PKEY_free);
+  X509Ptr cert(X509_new(), X509_free);
   if (!key || !cert) throw std::runtime_error("OpenSSL allocation failed");
+  static std::atomic<long> serial{1};
   X509_set_version(cert.get(), 2);
-  ASN1_INTEGER_set(X509_get_serialNumber(cert.get()), 1);
+  ASN1_INTEGER_set(X509_get_serialNumber(cert.get()), serial++);
   X509_gmtime_adj(X509_getm_notBefore(cert.get()), -60);
   X509_gmtime_adj(X509_getm_notAfter(cert.get()), 24 * 3600);
   X509_set_pubkey(cert.get(), key.get());
   X509_NAME* name = X509_get_subject_name(cert.get());
-  X509_NAME_add_entry_by_txt(name, "CN", MBSTRING_ASC, reinterpret_cast<const unsigned char*>("localhost"), -1, -1, 0);
-  X509_set_issuer_name(cert.get(), name);
+  X509_NAME_add_entry_by_txt(name, "CN", MBSTRING_ASC, reinterpret_cast<const unsigned char*>(common_name.c_str()), -1,
+                             -1, 0);
+  X509Ptr issuer_cert(nullptr, X509_free);
+  Key issuer_key(nullptr, EVP_PKEY_free);
+  if (issuer != nullptr) {
+    issuer_cert = certificate_from_pem(issuer->cert_pem);
+    issuer_key = key_from_pem(issuer->key_pem);
+  }
+  X509* signer_cert = issuer != nullptr ? issuer_cert.get() : cert.get();
+  EVP_PKEY* signer_key = issuer != nullptr ? issuer_key.get() : key.get();
+  X509_set_issuer_name(cert.get(), X509_get_subject_name(signer_cert));
   X509V3_CTX ctx;
   X509V3_set_ctx_nodb(&ctx);
-  X509V3_set_ctx(&ctx, cert.get(), cert.get(), nullptr, nullptr, 0);
+  X509V3_set_ctx(&ctx, signer_cert, cert.get(), nullptr, nullptr, 0);
   for (const auto& [nid, value] : {std::pair{NID_subject_alt_name, "DNS:localhost,IP:127.0.0.1"},
-                                   std::pair{NID_basic_constraints, "critical,CA:TRUE"}}) {
+                                   std::pair{NID_basic_constraints, is_ca ? "critical,CA:TRUE" : "critical,CA:FALSE"}}) {
     X509_EXTENSION* ext = X509V3_EXT_conf_nid(nullptr, &ctx, nid, value);
     if (ext == nullptr) throw std::runtime_error("X509 extension failed");
     X509_add_ext(cert.get(), ext, -1);
     X509_EXTENSION_free(ext);
   }
-  if (X509_sign(cert.get(), key.get(), EVP_sha256()) == 0) throw std::runtime_error("X509_sign failed");
-  const auto to_pem = [](auto write) {
-    std::unique_ptr<BIO, decltype(&BIO_free)> bio(BIO_new(BIO_s_mem()), BIO_free);
-    write(bio.get());
-    char* data = nullptr;
-    const long size = BIO_get_mem_data(bio.get(), &data);
-    return std::string(data, static_cast<size_t>(size));
-  };
+  if (X509_sign(cert.get(), signer_key, EVP_sha256()) == 0) throw std::runtime_error("X509_sign failed");
   Certificate result;
   result.cert_pem = to_pem([&](BIO* bio) { PEM_write_bio_X509(bio, cert.get()); });
   result.key_pem = to_pem([&](BIO* bio) { PEM_write_bio_PrivateKey(bio, key.get(), nullptr, nullptr, 0, nullptr, nullptr); });
   return result;
+}
+
+}  // namespace
+
+Certificate make_self_signed_certificate() { return make_certificate("localhost", nullptr, true); }
+
+CertificateAuthority::CertificateAuthority(const std::string& name) : own_(make_certificate(name, nullptr, true)) {}
+
+Certificate CertificateAuthority::issue(const std::string& common_name) const {
+  return make_certificate(common_name, &own_, false);
 }
 
 Subprocess::Subprocess(const std::vector<std::string>& argv, const std::vector<std::string>& extra_env) {

@@ -45,6 +45,19 @@ struct Certificate {
 // A self-signed certificate for "localhost" and 127.0.0.1 (EC P-256, valid one day).
 Certificate make_self_signed_certificate();
 
+// A certificate authority of its own (self-signed, EC P-256, valid one day) and the leaf
+// certificates it signs: for "localhost" and 127.0.0.1, fit for a server or a client (mutual TLS).
+class CertificateAuthority {
+ public:
+  explicit CertificateAuthority(const std::string& name = "slamcast test CA");
+  // The CA's certificate: the roots a peer trusts.
+  const std::string& cert_pem() const { return own_.cert_pem; }
+  Certificate issue(const std::string& common_name) const;
+
+ private:
+  Certificate own_;
+};
+
 // A child process whose stdout (stderr stays inherited) is read line by line; extra_env
 // ("NAME=value") is added to the inherited environment and overrides variables of that name.
 class Subprocess {

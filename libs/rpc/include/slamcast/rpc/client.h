@@ -1,5 +1,6 @@
 #pragma once
-// Client side: channels with optional TLS, keepalive, reconnect backoff and a bearer token sent
+// Client side: channels with optional TLS (and a client certificate for servers that require
+// one: mutual TLS), keepalive, reconnect backoff and a bearer token sent
 // on every call; and an exponential backoff for the application's own retries (re-opening a
 // stream after the connection broke).
 
@@ -12,6 +13,7 @@
 
 #include <grpcpp/channel.h>
 #include <grpcpp/client_context.h>
+#include <grpcpp/security/credentials.h>
 
 namespace slamcast::rpc {
 
@@ -23,6 +25,10 @@ struct ChannelOptions {
   std::string tls_ca_file;
   // Name checked against the server certificate instead of the target's host (tests, IPs).
   std::string tls_server_name;
+  // The client's own PEM certificate chain and private key, presented in the handshake (mutual
+  // TLS); both or neither, and only with tls.
+  std::string tls_cert_file;
+  std::string tls_key_file;
   // Sent as "authorization: Bearer <token>" on every call when not empty.
   std::string bearer_token;
   int max_message_bytes = 64 << 20;
@@ -38,8 +44,24 @@ struct ChannelOptions {
   std::chrono::milliseconds max_reconnect_backoff{std::chrono::seconds(5)};
 };
 
-// Throws Error(kInvalidArgument) for an empty target or an unreadable CA file.
+// Throws Error(kInvalidArgument) for an empty target, inconsistent TLS options, or TLS files
+// that are unreadable or hold no PEM certificate / key (rpc/tls.h).
 std::shared_ptr<grpc::Channel> make_channel(const ChannelOptions& options);
+
+// make_channel for many channels of the same settings (a pool of connections): the TLS files
+// are read and checked once, by the constructor, which throws what make_channel throws (an
+// empty options.target is allowed here).
+class ChannelMaker {
+ public:
+  explicit ChannelMaker(ChannelOptions options);
+  // A channel to `target`; options.target is not used.
+  std::shared_ptr<grpc::Channel> make(const std::string& target) const;
+  const ChannelOptions& options() const { return options_; }
+
+ private:
+  ChannelOptions options_;
+  std::shared_ptr<grpc::ChannelCredentials> credentials_;
+};
 
 // Waits until the channel is connected; false when the deadline passed first.
 bool wait_connected(grpc::Channel& channel, std::chrono::milliseconds timeout);

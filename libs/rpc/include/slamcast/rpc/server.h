@@ -1,6 +1,6 @@
 #pragma once
 // The gRPC server bootstrap every slamcast service uses: listening address (port 0 picks a free
-// port), optional TLS, message size limits, keepalive, the standard health service
+// port), optional TLS (and mutual TLS: client certificates required), message size limits, keepalive, the standard health service
 // (grpc.health.v1, one serving status per registered service), server reflection, and a
 // graceful drain: health turns NOT_SERVING, drain hooks ask long-lived streams to finish, the
 // server stops accepting calls and gives running calls until the drain deadline, then cancels
@@ -29,6 +29,10 @@ struct ServerOptions {
   // PEM certificate chain and private key; both empty = plaintext, both set = TLS.
   std::string tls_cert_file;
   std::string tls_key_file;
+  // PEM roots of client certificates (mutual TLS, needs the two above): when set, a client must
+  // present a certificate signed by them or its handshake fails (UNAVAILABLE); empty = no client
+  // certificate asked for.
+  std::string tls_client_ca_file;
   // Largest message received or sent.
   int max_message_bytes = 64 << 20;
   // Server-initiated keepalive pings on idle connections, and how long to wait for the ack.
@@ -62,7 +66,8 @@ class ServerRunner {
   void configure(std::function<void(grpc::ServerBuilder&)> configure);
 
   // Builds and starts the server, then prints "listening on HOST:PORT" (announce) with the
-  // bound port. Throws Error(kInvalidArgument) for bad options or unreadable TLS files and
+  // bound port. Throws Error(kInvalidArgument) for bad options or TLS files that are unreadable
+  // or hold no PEM certificate / key (rpc/tls.h), and
   // Error(kUnavailable) when the address cannot be bound.
   void start();
 
