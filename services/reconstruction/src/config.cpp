@@ -13,6 +13,10 @@ rpc::ServerFlags ReconstructionConfig::default_flags() {
   return flags;
 }
 
+bool ReconstructionConfig::uplink_tls() const {
+  return model_server_tls || !model_server_tls_ca.empty() || !model_server_tls_cert.empty();
+}
+
 void ReconstructionConfig::validate() const {
   auto bad = [](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, what); };
   if (device != "auto" && device != "cpu" && device != "cuda") bad("--device must be auto, cpu or cuda");
@@ -28,8 +32,11 @@ void ReconstructionConfig::validate() const {
   if (pool_blocks < 1024) bad("--pool-blocks must be >= 1024");
   if (max_unacked_bytes == 0) bad("--max-unacked-bytes must be > 0");
   if (model_server.empty()) bad("--model-server is required");
-  if (!model_server_tls_server_name.empty() && !model_server_tls && model_server_tls_ca.empty()) {
-    bad("--model-server-tls-server-name needs --model-server-tls or --model-server-tls-ca");
+  if (model_server_tls_cert.empty() != model_server_tls_key.empty()) {
+    bad("--model-server-tls-cert and --model-server-tls-key go together (the client certificate and its key)");
+  }
+  if (!model_server_tls_server_name.empty() && !uplink_tls()) {
+    bad("--model-server-tls-server-name needs --model-server-tls, --model-server-tls-ca or --model-server-tls-cert");
   }
 }
 
@@ -47,6 +54,10 @@ void add_flags(rpc::CommandLine& cli, ReconstructionConfig& config) {
                  "system's roots)");
   app.add_option("--model-server-tls-server-name", config.model_server_tls_server_name,
                  "Name checked against the model servers' certificates instead of the address's host");
+  app.add_option("--model-server-tls-cert", config.model_server_tls_cert,
+                 "PEM certificate chain this service presents to the model servers (mutual TLS, for model servers "
+                 "started with --tls-client-ca; implies --model-server-tls; with --model-server-tls-key)");
+  app.add_option("--model-server-tls-key", config.model_server_tls_key, "PEM private key of --model-server-tls-cert");
   app.add_option("--model-server-token-file", config.model_server_token_file,
                  "File holding the bearer token sent to the model servers (slamcast-token)");
   app.add_option("--device,--backend", config.device,

@@ -19,6 +19,7 @@
 #include "slamcast/rpc/routing.h"
 #include "slamcast/rpc/scene_id.h"
 #include "slamcast/rpc/server.h"
+#include "slamcast/rpc/tls.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 
 namespace slamcast::reconstruction {
@@ -83,11 +84,17 @@ struct ReconstructionServer::Impl final : SessionHost {
     config.validate();
     rpc::ChannelOptions options;
     options.max_reconnect_backoff = std::chrono::seconds(2);
-    options.tls = config.model_server_tls || !config.model_server_tls_ca.empty();
+    options.tls = config.uplink_tls();
     options.tls_ca_file = config.model_server_tls_ca;
     options.tls_server_name = config.model_server_tls_server_name;
-    // Read now, so that a missing file stops the service at start rather than its first capture.
-    if (!options.tls_ca_file.empty()) read_setting_file(options.tls_ca_file, "--model-server-tls-ca");
+    options.tls_cert_file = config.model_server_tls_cert;
+    options.tls_key_file = config.model_server_tls_key;
+    // Checked now, so that a wrong file stops the service at start rather than its first capture.
+    if (!options.tls_ca_file.empty()) rpc::read_pem_certificates(options.tls_ca_file, "--model-server-tls-ca");
+    if (!options.tls_cert_file.empty()) {
+      rpc::read_pem_key_pair(options.tls_cert_file, "--model-server-tls-cert", options.tls_key_file,
+                             "--model-server-tls-key");
+    }
     if (!config.model_server_token_file.empty()) {
       options.bearer_token = read_setting_file(config.model_server_token_file, "--model-server-token-file");
       // A token is one line; what editors and `echo` add around it is not part of it.

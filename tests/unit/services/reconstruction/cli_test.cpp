@@ -1,6 +1,7 @@
 // The binaries: slamcast-capture plays the synthetic scene and a dataset folder, reports
 // failures with a non-zero exit; slamcast-reconstruction serves as a child process and drains
-// on SIGTERM, and reaches a TLS model server with its token.
+// on SIGTERM, and reaches a model server that requires its client certificate (mutual TLS) with
+// its token.
 
 #include <gtest/gtest.h>
 
@@ -10,6 +11,17 @@
 
 namespace slamcast::test {
 namespace {
+
+// argv as one /bin/sh command line (single-quoted words).
+std::string shell_command(const std::vector<std::string>& argv) {
+  std::string line;
+  for (const std::string& word : argv) {
+    std::string quoted = "'";
+    for (char c : word) quoted += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    line += (line.empty() ? "" : " ") + quoted + "'";
+  }
+  return line;
+}
 
 class CaptureCli : public ::testing::Test {
  protected:
@@ -86,24 +98,31 @@ TEST_F(CaptureCli, ReconstructionBinaryServesAndDrains) {
 }
 
 // The TLS uplink flags, given through the environment as a chart or compose file would: the
-// binary reaches a TLS model server with its token; a bad token file stops it at start.
-TEST_F(CaptureCli, ReconstructionBinaryUplinkOverTls) {
+// binary reaches a model server that requires client certificates (mutual TLS) with its token;
+// a bad token file or client certificate stops it at start.
+TEST_F(CaptureCli, ReconstructionBinaryUplinkOverMutualTls) {
   TempDir dir;
-  const Certificate certificate = make_self_signed_certificate();
-  const std::string cert = dir.write("tls.crt", certificate.cert_pem);
-  const std::string key = dir.write("tls.key", certificate.key_pem);
+  const CertificateAuthority ca("internal CA");  // signs both sides' certificates
+  const Certificate model_server_certificate = ca.issue("localhost");
+  const Certificate client_certificate = ca.issue("reconstruction-0");
+  const std::string roots = dir.write("ca.crt", ca.cert_pem());
   const std::string token = dir.write("token", "ingest-token\n");
+  const std::string client_cert = dir.write("client.crt", client_certificate.cert_pem);
+  const std::string client_key = dir.write("client.key", client_certificate.key_pem);
   model_server::ServerConfig tls = test_config();
-  tls.flags.server.tls_cert_file = cert;
-  tls.flags.server.tls_key_file = key;
+  tls.flags.server.tls_cert_file = dir.write("tls.crt", model_server_certificate.cert_pem);
+  tls.flags.server.tls_key_file = dir.write("tls.key", model_server_certificate.key_pem);
+  tls.flags.server.tls_client_ca_file = roots;
   model_server::ModelServer secure(tls);
   secure.start();
 
   const std::vector<std::string> argv = {SLAMCAST_RECONSTRUCTION_BINARY, "--listen", "127.0.0.1:0", "--metrics-listen",
                                          "", "--device", "cpu", "--voxel-size", "0.01", "--log-level", "warn"};
   const std::vector<std::string> env = {"SLAMCAST_MODEL_SERVER=127.0.0.1:" + std::to_string(secure.port()),
-                                        "SLAMCAST_MODEL_SERVER_TLS_CA=" + cert,
+                                        "SLAMCAST_MODEL_SERVER_TLS_CA=" + roots,
                                         "SLAMCAST_MODEL_SERVER_TLS_SERVER_NAME=localhost",
+                                        "SLAMCAST_MODEL_SERVER_TLS_CERT=" + client_cert,
+                                        "SLAMCAST_MODEL_SERVER_TLS_KEY=" + client_key,
                                         "SLAMCAST_MODEL_SERVER_TOKEN_FILE=" + token};
   Subprocess server(argv, env);
   const auto listening = server.wait_for_line("listening on ");
@@ -123,9 +142,16 @@ TEST_F(CaptureCli, ReconstructionBinaryUplinkOverTls) {
   missing_token.back() = "SLAMCAST_MODEL_SERVER_TOKEN_FILE=" + dir.path() + "/none";
   const CommandResult refused = run_command(argv, missing_token);
   EXPECT_EQ(refused.exit_code, 1);
+  std::vector<std::string> missing_key = env;
+  missing_key[4] = "SLAMCAST_MODEL_SERVER_TLS_KEY=" + dir.path() + "/none.key";
+  const CommandResult no_key = run_command({"/bin/sh", "-c", shell_command(argv) + " 2>&1"}, missing_key);
+  EXPECT_EQ(no_key.exit_code, 1) << no_key.out;
+  EXPECT_NE(no_key.out.find("--model-server-tls-key: cannot read"), std::string::npos) << no_key.out;
   const auto help = run_command({SLAMCAST_RECONSTRUCTION_BINARY, "--help"});
   for (const char* text : {"--model-server-tls", "--model-server-tls-ca", "--model-server-tls-server-name",
-                           "--model-server-token-file", "SLAMCAST_MODEL_SERVER_TOKEN_FILE"}) {
+                           "--model-server-tls-cert", "SLAMCAST_MODEL_SERVER_TLS_CERT", "--model-server-tls-key",
+                           "SLAMCAST_MODEL_SERVER_TLS_KEY", "--model-server-token-file",
+                           "SLAMCAST_MODEL_SERVER_TOKEN_FILE"}) {
     EXPECT_NE(help.out.find(text), std::string::npos) << text;
   }
 }

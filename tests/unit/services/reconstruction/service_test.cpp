@@ -16,6 +16,7 @@
 #include "slamcast/rpc/proto_convert.h"
 #include "slamcast/rpc/server.h"
 #include "slamcast/v1/capture.grpc.pb.h"
+#include "slamcast/v1/ingest.grpc.pb.h"
 
 namespace slamcast::test {
 namespace {
@@ -395,10 +396,17 @@ struct TlsFiles {
   TempDir dir;
   std::string cert, key, token;
   std::string secret, ingest_token;  // a token secret and an ingest token it signed
+  // Mutual TLS: the CA model servers trust for client certificates, and one it signed.
+  CertificateAuthority client_ca{"reconstruction CA"};
+  std::string client_roots, client_cert, client_key;
   TlsFiles() {
     const Certificate certificate = make_self_signed_certificate();  // localhost and 127.0.0.1
     cert = dir.write("model-server.crt", certificate.cert_pem);
     key = dir.write("model-server.key", certificate.key_pem);
+    client_roots = dir.write("client-ca.crt", client_ca.cert_pem());
+    const Certificate client = client_ca.issue("reconstruction-0");
+    client_cert = dir.write("reconstruction.crt", client.cert_pem);
+    client_key = dir.write("reconstruction.key", client.key_pem);
     token = dir.write("token", "  ingest-token-1\n");
     const rpc::TokenSecret signing(rpc::TokenSecret::generate());
     secret = dir.write("secret", signing.bytes() + "\n");
@@ -407,21 +415,43 @@ struct TlsFiles {
   }
 };
 
-// Over TLS (a real handshake against the model server's certificate) with an ingest token that
-// the model server checks, the model server still ends with exactly the reconstruction's model.
-TEST_F(ReconstructionTest, TlsUplinkDeliversTheWholeModel) {
+// Over mutual TLS (real handshakes: the reconstruction checks the model server's certificate,
+// the model server requires the reconstruction's) with an ingest token that the model server
+// checks, the model server still ends with exactly the reconstruction's model.
+TEST_F(ReconstructionTest, MutualTlsUplinkDeliversTheWholeModel) {
   TlsFiles files;
   model_server_.reset();
   model_server::ServerConfig tls = test_config();
   tls.flags.server.tls_cert_file = files.cert;
   tls.flags.server.tls_key_file = files.key;
+  tls.flags.server.tls_client_ca_file = files.client_roots;
   tls.ingest_token_secret_file = files.secret;
   model_server_ = std::make_unique<model_server::ModelServer>(tls);
   model_server_->start();
+  // It does require a client certificate: without one, a call fails at the handshake.
+  rpc::ChannelOptions anonymous;
+  anonymous.target = "127.0.0.1:" + std::to_string(model_server_->port());
+  anonymous.tls = true;
+  anonymous.tls_ca_file = files.cert;
+  anonymous.tls_server_name = "localhost";
+  {
+    auto stub = v1::Ingest::NewStub(rpc::make_channel(anonymous));
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + 10s);
+    v1::IngestResponse response;
+    auto stream = stub->Stream(&context);
+    stream->WritesDone();
+    while (stream->Read(&response)) {
+    }
+    const grpc::Status status = stream->Finish();
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE) << status.error_message();
+  }
 
   reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
   config.model_server_tls_ca = files.cert;
   config.model_server_tls_server_name = "localhost";
+  config.model_server_tls_cert = files.client_cert;
+  config.model_server_tls_key = files.client_key;
   config.model_server_token_file = files.ingest_token;
   start_reconstruction(std::move(config));
   const auto feed = seven_scenes_feed(30);
@@ -528,6 +558,29 @@ TEST_F(ReconstructionTest, UplinkSettingsAreCheckedAtStart) {
   expect_invalid([&](auto& c) { c.model_server_tls_ca = files.dir.path() + "/missing.pem"; },
                  "--model-server-tls-ca: cannot read");
   expect_invalid([&](auto& c) { c.model_server_tls_server_name = "model-server"; }, "needs --model-server-tls");
+  expect_invalid([&](auto& c) { c.model_server_tls_cert = files.client_cert; }, "go together");
+  expect_invalid([&](auto& c) { c.model_server_tls_key = files.client_key; }, "go together");
+  expect_invalid(
+      [&](auto& c) {
+        c.model_server_tls_cert = files.dir.path() + "/missing.crt";
+        c.model_server_tls_key = files.client_key;
+      },
+      "--model-server-tls-cert: cannot read");
+  expect_invalid(
+      [&](auto& c) {
+        c.model_server_tls_cert = files.client_cert;
+        c.model_server_tls_key = files.key;  // the model server's key, not this certificate's
+      },
+      "--model-server-tls-key: '" + files.key + "' is not the key of the certificate");
+  expect_invalid([&](auto& c) { c.model_server_tls_ca = files.token; }, "--model-server-tls-ca: '" + files.token +
+                                                                             "' holds no PEM certificate");
+  // A client certificate implies TLS (the server name needs nothing else).
+  reconstruction::ReconstructionConfig implied = reconstruction_config(model_server_->port(), reports_);
+  implied.model_server_tls_cert = files.client_cert;
+  implied.model_server_tls_key = files.client_key;
+  implied.model_server_tls_server_name = "localhost";
+  EXPECT_NO_THROW(implied.validate());
+  EXPECT_TRUE(implied.uplink_tls());
 }
 
 }  // namespace
