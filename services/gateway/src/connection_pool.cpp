@@ -2,37 +2,27 @@
 
 #include <algorithm>
 
-#include <grpcpp/create_channel.h>
-#include <grpcpp/security/credentials.h>
-#include <grpcpp/support/channel_arguments.h>
+#include "slamcast/core/error.h"
 
 namespace slamcast::gateway {
 namespace {
 
-int ms(std::chrono::milliseconds d) { return static_cast<int>(d.count()); }
-
-// The settings of rpc::make_channel, plus an argument that differs per connection: channels with
-// equal arguments would share one connection (gRPC's global subchannel pool).
-std::shared_ptr<grpc::Channel> open_connection(const std::string& address, const rpc::ChannelOptions& options) {
-  static std::atomic<int> next_connection{0};
-  grpc::ChannelArguments args;
-  args.SetMaxReceiveMessageSize(options.max_message_bytes);
-  args.SetMaxSendMessageSize(options.max_message_bytes);
-  args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, ms(options.keepalive_time));
-  args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, ms(options.keepalive_timeout));
-  args.SetInt(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
-  args.SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
-  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, ms(options.initial_reconnect_backoff));
-  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, ms(options.min_reconnect_backoff));
-  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, ms(options.max_reconnect_backoff));
-  args.SetInt("slamcast.gateway.connection", next_connection++);
-  return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+std::shared_ptr<const rpc::ChannelMaker> default_channels() {
+  rpc::ChannelOptions options;
+  options.own_connection = true;
+  return std::make_shared<const rpc::ChannelMaker>(options);
 }
 
 }  // namespace
 
 ConnectionPool::ConnectionPool(std::string address, Options options)
-    : address_(std::move(address)), options_(std::move(options)) {}
+    : address_(std::move(address)), options_(std::move(options)) {
+  if (!options_.channels) options_.channels = default_channels();
+  // Channels with equal settings would otherwise share one connection (gRPC's global pool).
+  if (!options_.channels->options().own_connection) {
+    throw Error(ErrorCode::kInvalidArgument, "a connection pool needs channels of their own connection");
+  }
+}
 
 std::shared_ptr<grpc::Channel> ConnectionPool::lease() {
   std::shared_ptr<Connection> chosen;
@@ -44,7 +34,7 @@ std::shared_ptr<grpc::Channel> ConnectionPool::lease() {
     const bool all_busy = !chosen || chosen->streams.load() >= std::max(1, options_.streams_per_connection);
     if (all_busy && static_cast<int>(connections_.size()) < std::max(1, options_.max_connections)) {
       chosen = std::make_shared<Connection>();
-      chosen->channel = open_connection(address_, options_.channel);
+      chosen->channel = options_.channels->make(address_);
       connections_.push_back(chosen);
     }
     ++chosen->streams;

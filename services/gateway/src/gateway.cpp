@@ -11,6 +11,7 @@
 #include "slamcast/core/error.h"
 #include "slamcast/gateway/backends.h"
 #include "slamcast/rpc/scene_id.h"
+#include "slamcast/rpc/tls.h"
 #include "slamcast/v1/admin.grpc.pb.h"
 #include "slamcast/v1/capture.grpc.pb.h"
 #include "slamcast/v1/explore.grpc.pb.h"
@@ -81,9 +82,9 @@ struct Gateway::Impl {
   Impl(GatewayOptions options, rpc::Metrics& metrics)
       : options(std::move(options)),
         model_servers("model server", this->options.model_server, this->options.resolve_interval,
-                      backend_channel_options()),
+                      backend_channel_options(this->options.model_server_tls, "--model-server")),
         reconstructions("reconstruction", this->options.reconstruction, this->options.resolve_interval,
-                        backend_channel_options()),
+                        backend_channel_options(this->options.reconstruction_tls, "--reconstruction")),
         explore(relayed("explore", rpc::Role::kExplore, &explore_scene, &model_servers, true, metrics)),
         capture(relayed("capture", rpc::Role::kCapture, &capture_scene, &reconstructions, false, metrics)),
         admin(relayed("admin", rpc::Role::kAdmin, &admin_scene, &model_servers, true, metrics)),
@@ -100,11 +101,32 @@ struct Gateway::Impl {
     }
   }
 
-  ConnectionPool::Options backend_channel_options() const {
-    ConnectionPool::Options connections;
-    connections.channel.max_message_bytes = options.max_message_bytes;
+  // `service` is the flag prefix of the backend service ("--model-server"), for messages.
+  ConnectionPool::Options backend_channel_options(const BackendTls& tls, const std::string& service) const {
+    const auto bad = [&](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, what); };
+    if (tls.cert_file.empty() != tls.key_file.empty()) {
+      bad(service + "-tls-cert and " + service + "-tls-key go together (the client certificate and its key)");
+    }
+    if (!tls.server_name.empty() && !tls.used()) {
+      bad(service + "-tls-server-name needs " + service + "-tls, " + service + "-tls-ca or " + service + "-tls-cert");
+    }
+    rpc::ChannelOptions channel;
+    channel.max_message_bytes = options.max_message_bytes;
     // A replica that went away is noticed quickly, and found again soon after it is back.
-    connections.channel.max_reconnect_backoff = std::chrono::seconds(2);
+    channel.max_reconnect_backoff = std::chrono::seconds(2);
+    channel.own_connection = true;
+    channel.tls = tls.used();
+    channel.tls_ca_file = tls.ca_file;
+    channel.tls_server_name = tls.server_name;
+    channel.tls_cert_file = tls.cert_file;
+    channel.tls_key_file = tls.key_file;
+    // Checked here for messages that name the flags; the ChannelMaker reads them once more.
+    if (!tls.ca_file.empty()) rpc::read_pem_certificates(tls.ca_file, service + "-tls-ca");
+    if (!tls.cert_file.empty()) {
+      rpc::read_pem_key_pair(tls.cert_file, service + "-tls-cert", tls.key_file, service + "-tls-key");
+    }
+    ConnectionPool::Options connections;
+    connections.channels = std::make_shared<const rpc::ChannelMaker>(std::move(channel));
     connections.streams_per_connection = options.streams_per_backend_connection;
     return connections;
   }

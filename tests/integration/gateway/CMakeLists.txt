@@ -3,6 +3,7 @@ slamcast_test(gateway_tests
     fixture.cpp
     gateway_process_test.cpp
     gateway_test.cpp
+    gateway_tls_test.cpp
     test_backend.cpp
   DEPS slamcast::gateway rpc_test_support
   LABELS integration

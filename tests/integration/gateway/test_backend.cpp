@@ -290,7 +290,7 @@ class TestBackend::AdminService : public v1::Admin::CallbackService {
   TestBackend* backend_;
 };
 
-TestBackend::TestBackend(uint64_t blocks, int port)
+TestBackend::TestBackend(uint64_t blocks, int port, const TestBackendTls& tls)
     : model_blocks(blocks),
       explore_(std::make_unique<ExploreService>(this)),
       capture_(std::make_unique<CaptureService>(this)),
@@ -299,6 +299,9 @@ TestBackend::TestBackend(uint64_t blocks, int port)
   options.listen = "127.0.0.1:" + std::to_string(port);
   options.announce = false;
   options.drain_timeout = std::chrono::seconds(2);
+  options.tls_cert_file = tls.cert_file;
+  options.tls_key_file = tls.key_file;
+  options.tls_client_ca_file = tls.client_ca_file;
   server_ = std::make_unique<rpc::ServerRunner>(options);
   server_->add_service(explore_.get(), v1::Explore::service_full_name());
   server_->add_service(capture_.get(), v1::Capture::service_full_name());

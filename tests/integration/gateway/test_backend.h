@@ -54,10 +54,18 @@ struct BackendStats {
   std::vector<std::string> capture_scenes;
 };
 
+// The backend's server TLS: certificate and key (empty: plaintext), and the roots of the client
+// certificates it requires (mutual TLS; empty: none asked for).
+struct TestBackendTls {
+  std::string cert_file;
+  std::string key_file;
+  std::string client_ca_file;
+};
+
 class TestBackend {
  public:
   // Listens on 127.0.0.1:`port` (0: any free port).
-  explicit TestBackend(uint64_t model_blocks = 1000, int port = 0);
+  explicit TestBackend(uint64_t model_blocks = 1000, int port = 0, const TestBackendTls& tls = {});
   ~TestBackend();
 
   const std::string& address() const { return address_; }

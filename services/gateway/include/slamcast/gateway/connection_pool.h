@@ -21,12 +21,14 @@ namespace slamcast::gateway {
 class ConnectionPool {
  public:
   struct Options {
-    // Target replaced by the pool's address; TLS and bearer tokens are not used towards backends.
-    rpc::ChannelOptions channel;
+    // Makes the connections (settings and TLS, files read once; shared by the pools of one
+    // backend service). Its options need own_connection; null: plaintext, rpc's defaults.
+    std::shared_ptr<const rpc::ChannelMaker> channels;
     int streams_per_connection = 4;
     int max_connections = 256;
   };
 
+  // Throws Error(kInvalidArgument) when options.channels does not make own connections.
   ConnectionPool(std::string address, Options options);
 
   // A channel on its own connection, leased for one stream: the lease ends when the last copy of
@@ -44,7 +46,7 @@ class ConnectionPool {
   };
 
   const std::string address_;
-  const Options options_;
+  Options options_;
   mutable std::mutex mutex_;
   std::vector<std::shared_ptr<Connection>> connections_;
 };

@@ -34,10 +34,30 @@
 
 namespace slamcast::gateway {
 
+// TLS towards the replicas of one backend service (flags --<service>-tls, --<service>-tls-ca,
+// --<service>-tls-server-name, --<service>-tls-cert, --<service>-tls-key).
+struct BackendTls {
+  // TLS, implied by any file below, with the roots of ca_file (PEM) or the system's.
+  bool enabled = false;
+  std::string ca_file;
+  // Checked against the replicas' certificates instead of their addresses (resolved dns:///
+  // replicas are IPs).
+  std::string server_name;
+  // The gateway's own PEM certificate chain and key, for replicas that require client
+  // certificates (mutual TLS); both or neither.
+  std::string cert_file;
+  std::string key_file;
+
+  bool used() const { return enabled || !ca_file.empty() || !cert_file.empty(); }
+};
+
 struct GatewayOptions {
   // rpc::parse_backend_spec syntax: "HOST:PORT[,HOST:PORT...]" or "dns:///NAME:PORT"; empty = none.
   std::string model_server;
   std::string reconstruction;
+  // Plaintext by default (an internal network).
+  BackendTls model_server_tls;
+  BackendTls reconstruction_tls;
   // How often dns:/// names are resolved again.
   std::chrono::milliseconds resolve_interval{std::chrono::seconds(10)};
   // Verifies the bearer tokens.
@@ -58,7 +78,9 @@ class Gateway {
   static constexpr const char* kExploreMethod = "/slamcast.v1.Explore/Stream";
   static constexpr const char* kCaptureMethod = "/slamcast.v1.Capture/Stream";
 
-  // Throws Error(kInvalidArgument) for bad options (no token secret, malformed backend lists).
+  // Throws Error(kInvalidArgument) for bad options (no token secret, malformed backend lists,
+  // inconsistent TLS settings, TLS files that are unreadable or no PEM certificate / key; named
+  // by their flags).
   Gateway(GatewayOptions options, rpc::Metrics& metrics);
   ~Gateway();
   Gateway(const Gateway&) = delete;
