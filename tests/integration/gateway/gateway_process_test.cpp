@@ -96,13 +96,20 @@ TEST_F(GatewayProcessTest, ConfiguredFromTheEnvironmentServesMetricsAndDrainsOnS
   ASSERT_TRUE(viewer.join("lab").has_value());
   ASSERT_TRUE(viewer.request(50).has_value());
 
-  const HttpResponse metrics = http_get("127.0.0.1", gateway.metrics_port(), "/metrics");
+  // The relay counts a message once its send has been queued, which may be a moment after the
+  // viewer already read it: scrape until the batch is counted.
+  HttpResponse metrics;
+  const auto downstream = [&] {
+    return prometheus_value(metrics.body, "slamcast_gateway_relayed_bytes_total",
+                            "direction=\"downstream\",service=\"explore\"")
+        .value_or(0);
+  };
+  EXPECT_TRUE(eventually([&] {
+    metrics = http_get("127.0.0.1", gateway.metrics_port(), "/metrics");
+    return downstream() > 50 * 64;
+  }, 5s)) << "downstream bytes " << downstream();
   ASSERT_EQ(metrics.status, 200);
   EXPECT_EQ(prometheus_value(metrics.body, "slamcast_gateway_active_streams", "service=\"explore\""), 1);
-  EXPECT_GT(prometheus_value(metrics.body, "slamcast_gateway_relayed_bytes_total",
-                             "direction=\"downstream\",service=\"explore\"")
-                .value_or(0),
-            50 * 64);
   EXPECT_EQ(prometheus_value(metrics.body, "slamcast_gateway_auth_failures_total", "reason=\"expired\""), 0);
   EXPECT_EQ(prometheus_value(metrics.body, "slamcast_gateway_backend_errors_total", "service=\"capture\""), 0);
 
