@@ -2,7 +2,8 @@
 // is SERVING, 1 otherwise (with the reason on stderr) — the probe of the Docker images.
 //
 //   slamcast-healthcheck --address 127.0.0.1:50051 [--service slamcast.v1.Explore] [--timeout 2s]
-//                        [--tls [--tls-ca ca.pem] [--tls-server-name NAME]]
+//                        [--tls [--tls-ca ca.pem] [--tls-server-name NAME]
+//                         [--tls-cert client.pem --tls-key client.key]]
 
 #include <chrono>
 #include <iostream>
@@ -48,12 +49,21 @@ int main(int argc, char** argv) {
       ->check(CLI::ExistingFile);
   app.add_option("--tls-server-name", channel.tls_server_name,
                  "Name to check the server certificate against instead of the address's host");
+  // Servers started with --tls-client-ca answer only clients with a certificate of that CA.
+  app.add_option("--tls-cert", channel.tls_cert_file, "PEM client certificate to present (mutual TLS)")
+      ->check(CLI::ExistingFile);
+  app.add_option("--tls-key", channel.tls_key_file, "PEM private key of --tls-cert")->check(CLI::ExistingFile);
   cli.add_log_level_flag(log_level);
   if (auto exit_code = cli.parse(argc, argv)) return *exit_code;
 
   return rpc::run_main([&] {
-    if (!channel.tls && (!channel.tls_ca_file.empty() || !channel.tls_server_name.empty())) {
-      throw slamcast::Error(slamcast::ErrorCode::kInvalidArgument, "--tls-ca and --tls-server-name need --tls");
+    if (!channel.tls && (!channel.tls_ca_file.empty() || !channel.tls_server_name.empty() ||
+                         !channel.tls_cert_file.empty() || !channel.tls_key_file.empty())) {
+      throw slamcast::Error(slamcast::ErrorCode::kInvalidArgument,
+                            "--tls-ca, --tls-server-name, --tls-cert and --tls-key need --tls");
+    }
+    if (channel.tls_cert_file.empty() != channel.tls_key_file.empty()) {
+      throw slamcast::Error(slamcast::ErrorCode::kInvalidArgument, "--tls-cert and --tls-key go together");
     }
     const std::string what = channel.target + (service.empty() ? "" : " (service " + service + ")");
     auto stub = grpc::health::v1::Health::NewStub(rpc::make_channel(channel));

@@ -244,5 +244,39 @@ TEST(Healthcheck, Tls) {
   EXPECT_EQ(r.exit_code, 1) << "plaintext against TLS: " << r.out;
 }
 
+// A probe of a server that requires client certificates presents one of the client CA.
+TEST(Healthcheck, MutualTls) {
+  TempDir dir;
+  const CertificateAuthority ca("internal CA");
+  const Certificate server_certificate = ca.issue("localhost");
+  const Certificate probe_certificate = ca.issue("kubelet-probe");
+  const CertificateAuthority other("another CA");
+  const Certificate stranger = other.issue("stranger");
+  TestBackend backend;
+  rpc::ServerOptions server;
+  server.tls_cert_file = dir.write("cert.pem", server_certificate.cert_pem);
+  server.tls_key_file = dir.write("key.pem", server_certificate.key_pem);
+  server.tls_client_ca_file = dir.write("client-ca.pem", ca.cert_pem());
+  GatewayUnderTest gateway(GatewayUnderTest::options(backend.address()), server);
+  const std::string tls = kHealthcheck + " --address " + gateway.address() + " --timeout 1s --tls --tls-ca " +
+                          dir.write("ca.pem", ca.cert_pem()) + " --tls-server-name localhost";
+  const std::string probe = " --tls-cert " + dir.write("probe.pem", probe_certificate.cert_pem) + " --tls-key " +
+                            dir.write("probe.key", probe_certificate.key_pem);
+
+  CommandResult r = run_shell(tls + probe);
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_NE(r.out.find("SERVING"), std::string::npos) << r.out;
+  r = run_shell(tls);
+  EXPECT_EQ(r.exit_code, 1) << "no client certificate: " << r.out;
+  r = run_shell(tls + " --tls-cert " + dir.write("stranger.pem", stranger.cert_pem) + " --tls-key " +
+                dir.write("stranger.key", stranger.key_pem));
+  EXPECT_EQ(r.exit_code, 1) << "a certificate of another CA: " << r.out;
+  r = run_shell(tls + " --tls-cert " + dir.write("only.pem", probe_certificate.cert_pem));
+  EXPECT_NE(r.exit_code, 0) << r.out;
+  EXPECT_NE(r.out.find("--tls-cert and --tls-key go together"), std::string::npos) << r.out;
+  r = run_shell(tls + " --tls-cert " + dir.path() + "/missing.pem --tls-key " + dir.path() + "/probe.key");
+  EXPECT_NE(r.exit_code, 0) << "a missing certificate file: " << r.out;
+}
+
 }  // namespace
 }  // namespace slamcast::test
