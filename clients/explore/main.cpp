@@ -316,11 +316,11 @@ int run_explore(const Flags& f) {
     if (f.view == "capture" || f.view == "behind-capture") {
       require(capture.has_value(), ErrorCode::kFailedPrecondition,
               ("--view " + f.view + ": no capture camera was seen (use --view overview or a pose)").c_str());
-      if (f.view == "capture" || !bounds) return capture->pose;
+      if (f.view == "capture" || !bounds) return *capture->pose;
       // Stepped back and up from the capture camera along its own axes, by a third of the model's
       // size: its frustum in the picture, the scene beyond it (walls behind are culled).
       const float step = norm(bounds->max - bounds->min) / 3.0f;
-      Pose pose = capture->pose;
+      Pose pose = *capture->pose;
       pose.translation += pose.rotation * Vec3f{0.0f, -0.35f * step, -step};
       return pose;
     }
@@ -344,13 +344,13 @@ int run_explore(const Flags& f) {
   if (!f.png.empty()) {
     std::vector<client::FrustumMarker> frusta;
     for (const client::Peer& peer : explorer.peers()) {
-      if (peer.kind == client::Peer::Kind::kViewer && peer.intrinsics) {
-        frusta.push_back({peer.pose, *peer.intrinsics, 0.3f, Rgb8{250, 200, 40}});
+      if (peer.kind == client::Peer::Kind::kViewer && peer.pose && peer.intrinsics) {
+        frusta.push_back({*peer.pose, *peer.intrinsics, 0.3f, Rgb8{250, 200, 40}});
       }
     }
     const Pose pose = view_pose();
     if (capture && capture->intrinsics && f.view != "capture") {  // not when looking through it
-      frusta.push_back({capture->pose, *capture->intrinsics, 0.3f, Rgb8{230, 40, 40}});
+      frusta.push_back({*capture->pose, *capture->intrinsics, 0.3f, Rgb8{230, 40, 40}});
     }
     client::RenderOptions render_options;
     render_options.cull_back_faces = !f.two_sided;

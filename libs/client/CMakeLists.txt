@@ -14,5 +14,6 @@ slamcast_library(client
     slamcast::dataset_core
   PRIVATE_DEPS
     slamcast::protos
+    slamcast::proto_convert
     slamcast::frame_codec
     spdlog::spdlog)

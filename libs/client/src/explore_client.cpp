@@ -13,8 +13,8 @@
 
 #include <spdlog/spdlog.h>
 
-#include "proto_convert.h"
 #include "slamcast/codec/frame_codec.h"
+#include "slamcast/rpc/proto_convert.h"
 #include "slamcast/rpc/scene_id.h"
 #include "slamcast/rpc/status.h"
 #include "slamcast/rpc/stream.h"
@@ -24,6 +24,20 @@ namespace slamcast::client {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+using rpc::to_proto;
+
+// A field the server relays from another peer: absent, or malformed (logged), leaves it empty
+// rather than failing the whole update.
+template <typename Convert>
+auto checked_or_empty(bool present, Convert convert) -> std::optional<decltype(convert())> {
+  if (!present) return std::nullopt;
+  try {
+    return convert();
+  } catch (const Error& e) {
+    spdlog::warn("explore client: ignoring a peer's {}", e.what());
+    return std::nullopt;
+  }
+}
 
 v1::RequestStrategy to_proto(Strategy strategy) {
   switch (strategy) {
@@ -280,10 +294,12 @@ struct ExploreClient::Impl {
       peer.id = p.peer_id();
       peer.kind = p.kind() == v1::PEER_KIND_CAPTURE_CAMERA ? Peer::Kind::kCaptureCamera : Peer::Kind::kViewer;
       peer.name = p.name();
-      peer.pose = from_proto(p.pose());
-      if (p.has_intrinsics()) peer.intrinsics = from_proto(p.intrinsics());
+      peer.pose = checked_or_empty(p.has_pose(), [&] { return rpc::to_pose(p.pose(), "peer.pose"); });
+      peer.intrinsics =
+          checked_or_empty(p.has_intrinsics(), [&] { return rpc::to_intrinsics(p.intrinsics(), "peer.intrinsics"); });
       peer.timestamp = p.timestamp();
-      if (peer.kind == Peer::Kind::kCaptureCamera) camera = peer;
+      // The last capture camera is remembered only with a pose: it is a place to look from.
+      if (peer.kind == Peer::Kind::kCaptureCamera && peer.pose) camera = peer;
       list.push_back(std::move(peer));
     }
     std::lock_guard lock(mutex);
@@ -311,8 +327,10 @@ struct ExploreClient::Impl {
       texture.width = decoded.width;
       texture.height = decoded.height;
       texture.rgb = std::move(decoded.rgb);
-      texture.intrinsics = from_proto(image.intrinsics());
-      texture.pose = from_proto(image.pose());
+      require(image.has_intrinsics() && image.has_pose(), ErrorCode::kInvalidArgument,
+              "texture: the image comes without intrinsics or pose");
+      texture.intrinsics = rpc::to_intrinsics(image.intrinsics(), "texture.intrinsics");
+      texture.pose = rpc::to_pose(image.pose(), "texture.pose");
       texture.timestamp = image.timestamp();
       promise->set_value(std::move(texture));
     } catch (...) {

@@ -241,6 +241,19 @@ TEST_F(ClientTest, PeersTexturesAndResets) {
   a.start();
   b.start();
 
+  // A viewer that has sent no pose yet is listed without one.
+  ASSERT_TRUE(eventually(
+      [&] {
+        for (const auto& p : b.peers()) {
+          if (p.name == "viewer A") return true;
+        }
+        return false;
+      },
+      std::chrono::seconds(10)));
+  for (const auto& p : b.peers()) {
+    if (p.name == "viewer A") EXPECT_FALSE(p.pose.has_value());
+  }
+
   // A's pose reaches B; the capture camera reaches both and is remembered after the capture.
   Pose pose;
   pose.translation = {0.1f, 0.2f, -0.5f};
@@ -261,35 +274,54 @@ TEST_F(ClientTest, PeersTexturesAndResets) {
   ASSERT_TRUE(eventually(
       [&] {
         bool a_seen = false;
-        for (const auto& p : b.peers()) a_seen = a_seen || (p.kind == client::Peer::Kind::kViewer && p.name == "viewer A");
+        for (const auto& p : b.peers()) {
+          a_seen = a_seen || (p.kind == client::Peer::Kind::kViewer && p.name == "viewer A" && p.pose.has_value());
+        }
         return a_seen && b.last_capture_camera().has_value();
       },
       std::chrono::seconds(10)));
   for (const auto& p : b.peers()) {
     if (p.name != "viewer A") continue;
-    EXPECT_EQ(p.pose.translation, pose.translation);
+    ASSERT_TRUE(p.pose.has_value());
+    EXPECT_EQ(p.pose->translation, pose.translation);
     ASSERT_TRUE(p.intrinsics.has_value());
     EXPECT_EQ(*p.intrinsics, k);
   }
-  EXPECT_EQ(b.last_capture_camera()->pose.translation.z, -1.0f);
+  EXPECT_EQ(b.last_capture_camera()->pose->translation.z, -1.0f);
   EXPECT_EQ(b.last_capture_camera()->intrinsics->fx, 525.0f);
 
-  // Texture: the capture side answers with a raw RGB image.
-  auto texture = a.request_texture();
-  const auto texture_request = source->next_texture_request();
-  ASSERT_TRUE(texture_request.has_value());
-  v1::IngestRequest answer;
-  auto* image = answer.mutable_texture();
-  image->set_request_id(texture_request->request_id());
-  image->mutable_image()->set_codec(v1::COLOR_CODEC_RAW_RGB8);
-  image->mutable_image()->set_width(4);
-  image->mutable_image()->set_height(2);
-  std::string raw = std::string("SCCR") + std::string("\x04\x00\x02\x00", 4);
-  for (int i = 0; i < 4 * 2 * 3; ++i) raw.push_back(static_cast<char>(i * 10));
-  image->mutable_image()->set_data(raw);
-  *image->mutable_intrinsics() = camera.camera().intrinsics();
-  image->set_timestamp(12.5);
-  source->send(answer);
+  // Texture: the capture side answers with a raw RGB image; one that comes without a pose is no
+  // use for projective texturing and fails the request.
+  const auto answer_texture = [&](bool with_pose) {
+    auto texture = a.request_texture();
+    const auto texture_request = source->next_texture_request();
+    EXPECT_TRUE(texture_request.has_value());
+    if (!texture_request) return texture;
+    v1::IngestRequest answer;
+    auto* image = answer.mutable_texture();
+    image->set_request_id(texture_request->request_id());
+    image->mutable_image()->set_codec(v1::COLOR_CODEC_RAW_RGB8);
+    image->mutable_image()->set_width(4);
+    image->mutable_image()->set_height(2);
+    std::string raw = std::string("SCCR") + std::string("\x04\x00\x02\x00", 4);
+    for (int i = 0; i < 4 * 2 * 3; ++i) raw.push_back(static_cast<char>(i * 10));
+    image->mutable_image()->set_data(raw);
+    *image->mutable_intrinsics() = camera.camera().intrinsics();
+    if (with_pose) *image->mutable_pose() = camera.camera().pose();
+    image->set_timestamp(12.5);
+    source->send(answer);
+    return texture;
+  };
+  auto poseless = answer_texture(false);
+  ASSERT_EQ(poseless.wait_for(std::chrono::seconds(10)), std::future_status::ready);
+  try {
+    poseless.get();
+    FAIL() << "a texture without a pose";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+    EXPECT_NE(std::string(e.what()).find("pose"), std::string::npos) << e.what();
+  }
+  auto texture = answer_texture(true);
   ASSERT_EQ(texture.wait_for(std::chrono::seconds(10)), std::future_status::ready);
   const client::Texture t = texture.get();
   EXPECT_EQ(t.width, 4);
@@ -297,6 +329,7 @@ TEST_F(ClientTest, PeersTexturesAndResets) {
   ASSERT_EQ(t.rgb.size(), 24u);
   EXPECT_EQ(t.rgb[5], 50);
   EXPECT_EQ(t.timestamp, 12.5);
+  EXPECT_EQ(t.pose.translation.z, -1.0f);
 
   // Reset: the capture side deletes the blocks in the box; their removals reach the viewer.
   ASSERT_TRUE(a.wait_until([](const client::ClientStatus& s) { return s.pending_blocks == 0 && s.backlog_blocks == 0; },

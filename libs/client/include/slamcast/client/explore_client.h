@@ -83,8 +83,10 @@ struct Peer {
   uint64_t id = 0;
   Kind kind = Kind::kViewer;
   std::string name;
-  Pose pose;                             // camera-to-world
-  std::optional<Intrinsics> intrinsics;  // always set for the capture camera
+  // Camera-to-world; empty until the peer has sent one (a viewer that just joined), or when the
+  // server relayed a malformed one.
+  std::optional<Pose> pose;
+  std::optional<Intrinsics> intrinsics;  // empty when the peer sent none (or a malformed one)
   double timestamp = 0;                  // seconds, the peer's clock
 };
 
@@ -168,7 +170,7 @@ class ExploreClient {
                 float far = 10.0f);
   // The other participants now (the capture camera while a capture runs, other viewers).
   std::vector<Peer> peers() const;
-  // The capture camera as last seen, also after the capture ended.
+  // The capture camera as last seen with a pose, also after the capture ended.
   std::optional<Peer> last_capture_camera() const;
 
   // The capture camera's current colour image; the future fails with kFailedPrecondition when
