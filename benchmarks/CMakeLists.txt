@@ -1,3 +1,4 @@
+add_subdirectory(common)  # what the benchmarks share (slamcast_bench_*)
 foreach(dir IN ITEMS hashing fusion codec mc dataset)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})

@@ -9,124 +9,53 @@
 //              loopback (wall time; server, gRPC and client share the machine's cores), with
 //              the adaptive request size and rate starting small
 //
-//   client_bench [--source synthetic|7scenes[:DIR]|batches:FILE] [--cache DIR] [--batch N] [--no-stream]
+//   client_bench [--source synthetic|7scenes[:DIR]|batches:FILE] [--voxel M] [--frames N] [--frame-step N]
+//                [--cache DIR] [--batch N] [--no-stream]
 
 #include <algorithm>
+#include <chrono>
 #include <cstdio>
-#include <ctime>
+#include <memory>
 #include <string>
 #include <vector>
 
-#include "block_source.h"
+#include <CLI/CLI.hpp>
+
+#include "slamcast/bench/block_source.h"
+#include "slamcast/bench/ingest_source.h"
+#include "slamcast/bench/measure.h"
+#include "slamcast/bench/table.h"
+#include "slamcast/client/explore_client.h"
 #include "slamcast/client/model_store.h"
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/core/error.h"
 #include "slamcast/mc/convert.h"
 #include "slamcast/model_server/server.h"
-#include "slamcast/client/explore_client.h"
-#include "slamcast/v1/ingest.grpc.pb.h"
-
-#include <grpcpp/create_channel.h>
 
 using namespace slamcast;
-
-namespace {
-
-double thread_seconds() {
-  timespec t;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
-}
-
-// Best of five rounds of `fn` (thread CPU seconds per run); `setup` runs before each round,
-// untimed.
-template <class Setup, class F>
-double best_of_five(Setup&& setup, F&& fn) {
-  double best = 1e30;
-  for (int round = 0; round < 5; ++round) {
-    setup();
-    const double start = thread_seconds();
-    fn();
-    best = std::min(best, thread_seconds() - start);
-  }
-  return best;
-}
-
-// Feeds the TSDF model into the model server's Ingest service and waits until it is durable.
-void ingest_model(const std::string& target, const bench::BlockModel& model, const std::vector<BlockKey>& keys) {
-  auto channel = grpc::CreateChannel(target, grpc::InsecureChannelCredentials());
-  auto stub = v1::Ingest::NewStub(channel);
-  grpc::ClientContext context;
-  auto stream = stub->Stream(&context);
-  v1::IngestRequest hello;
-  hello.mutable_hello()->set_scene_id("bench");
-  hello.mutable_hello()->set_source_id("client-bench");
-  hello.mutable_hello()->set_voxel_size(model.voxel_size);
-  hello.mutable_hello()->set_truncation_distance(4 * model.voxel_size);
-  stream->Write(hello);
-  v1::IngestResponse response;
-  if (!stream->Read(&response) || !response.has_welcome()) throw Error(ErrorCode::kUnavailable, "no ingest welcome");
-  uint64_t sequence = 0;
-  for (size_t i = 0; i < keys.size(); i += 1024) {
-    std::vector<BlockKey> part(keys.begin() + i, keys.begin() + std::min(keys.size(), i + 1024));
-    std::vector<TsdfBlock> blocks;
-    for (BlockKey k : part) blocks.push_back(model.tsdf.at(k));
-    const auto batch = codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, part, blocks);
-    v1::IngestRequest request;
-    request.mutable_blocks()->set_sequence(++sequence);
-    request.mutable_blocks()->mutable_batch()->set_codec(v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD);
-    request.mutable_blocks()->mutable_batch()->set_payload(batch.data(), batch.size());
-    request.mutable_blocks()->mutable_batch()->set_block_count(static_cast<uint32_t>(part.size()));
-    stream->Write(request);
-  }
-  v1::IngestRequest end;
-  end.mutable_end()->set_sequence(++sequence);
-  stream->Write(end);
-  while (stream->Read(&response)) {
-    if (response.has_ack() && response.ack().durable_sequence() >= sequence) break;
-  }
-  stream->WritesDone();
-  while (stream->Read(&response)) {
-  }
-  const auto status = stream->Finish();
-  if (!status.ok()) throw Error(ErrorCode::kUnavailable, "ingest: " + status.error_message());
-}
-
-}  // namespace
+using bench::best_of_five;
 
 int main(int argc, char** argv) {
   try {
-    std::string source = bench::default_seven_scenes_dir().empty() ? "synthetic" : "7scenes";
-    bench::SourceOptions opt;
-    opt.cache_dir = std::filesystem::path(SLAMCAST_BINARY_DIR) / "bench-cache";
+    CLI::App app("Per-core cost of a viewer's local work, and streaming a model from a local model server");
+    bench::BlockSourceFlags source;
     size_t batch_blocks = 512;
-    bool stream = true;
-    for (int i = 1; i < argc; ++i) {
-      const std::string a = argv[i];
-      auto next = [&]() -> std::string {
-        if (i + 1 >= argc) throw Error(ErrorCode::kInvalidArgument, a + " needs a value");
-        return argv[++i];
-      };
-      if (a == "--source") source = next();
-      else if (a == "--cache") opt.cache_dir = next();
-      else if (a == "--batch") batch_blocks = std::stoul(next());
-      else if (a == "--no-stream") stream = false;
-      else throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
-    }
-    const bench::BlockModel model = bench::load_block_model(source, opt);
+    bool no_stream = false;
+    source.add_to(app);
+    app.add_option("--batch", batch_blocks, "Blocks per mc-compact batch")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 1 << 22));
+    app.add_flag("--no-stream", no_stream, "Skip streaming from a local model server");
+    CLI11_PARSE(app, argc, argv);
+
+    const bench::BlockModel model = source.load();
     const float vs = model.voxel_size;
     // The MC blocks with surface a server would stream, in key order (generation order differs,
     // but the per-block work does not).
-    std::vector<BlockKey> keys;
-    for (const auto& [k, b] : model.tsdf) keys.push_back(k);
-    std::sort(keys.begin(), keys.end());
-    auto lookup = [&](BlockKey k) -> const TsdfBlock* {
-      auto it = model.tsdf.find(k);
-      return it == model.tsdf.end() ? nullptr : &it->second;
-    };
+    auto lookup = [&](BlockKey k) { return model.find(k); };
     std::vector<BlockKey> mc_keys;
     std::vector<McBlock> mc_blocks;
-    for (BlockKey k : keys) {
+    for (BlockKey k : model.sorted_keys()) {
       McBlock b = mc::convert_block(k, lookup);
       if (b.empty()) continue;
       mc_keys.push_back(k);
@@ -176,7 +105,7 @@ int main(int argc, char** argv) {
     });
     const double merge_s = best_of_five([] {}, [&] { (void)store->mesh(); });
 
-    std::printf("| step | blocks/s per core | us per block | other |\n|---|---:|---:|---|\n");
+    bench::print_table_header({"step", "blocks/s per core", "us per block", "other"}, "lrrl");
     std::printf("| apply (decoded batches into the store) | %.0fk | %.2f | |\n", n / apply_s / 1e3, apply_s / n * 1e6);
     std::printf("| mesh (one meshing thread) | %.0fk | %.2f | %zu triangles, %.1f M triangles/s |\n",
                 n / mesh_s / 1e3, mesh_s / n * 1e6, triangles, triangles / mesh_s / 1e6);
@@ -184,7 +113,7 @@ int main(int argc, char** argv) {
                 pipeline_s / n * 1e6);
     std::printf("| merge the whole model into one mesh | %.0fk | %.2f | %.1f ms |\n", n / merge_s / 1e3,
                 merge_s / n * 1e6, merge_s * 1e3);
-    if (!stream) return 0;
+    if (no_stream) return 0;
 
     model_server::ServerConfig config;
     config.flags.server.listen = "127.0.0.1:0";
@@ -194,7 +123,7 @@ int main(int argc, char** argv) {
     model_server::ModelServer server(config);
     server.start();
     const std::string target = "127.0.0.1:" + std::to_string(server.port());
-    ingest_model(target, model, keys);
+    bench::ingest_block_model(target, "bench", model);
     for (size_t threads : {size_t{1}, size_t{2}}) {
       client::ExploreOptions options;
       options.channel.target = target;

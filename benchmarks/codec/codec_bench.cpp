@@ -16,7 +16,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <ctime>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -25,15 +24,19 @@
 #include <tuple>
 #include <vector>
 
-#include "block_source.h"
+#include <CLI/CLI.hpp>
+
+#include "slamcast/bench/block_source.h"
+#include "slamcast/bench/measure.h"
+#include "slamcast/bench/table.h"
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/codec/mc_compact.h"
 #include "slamcast/core/error.h"
-#include "slamcast/core/timer.h"
 #include "slamcast/mc/convert.h"
 #include "slamcast/mc/mesh.h"
 
 using namespace slamcast;
+using bench::time_per_run;
 using codec::BatchLayout;
 using codec::CodecId;
 
@@ -46,32 +49,6 @@ struct Row {
   double decode_s = 0;
   bool timed = true;
 };
-
-// CPU time of this thread: per-core throughput that other load on the machine does not skew.
-double thread_seconds() {
-  timespec t;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
-}
-
-// Runs fn repeatedly for at least min_seconds of thread CPU time and returns seconds per run.
-// Seconds per run of fn: the best of five rounds of at least min_seconds / 5 of thread CPU
-// time each, so that other load on the machine (caches, shared cores) skews it less.
-template <class F>
-double time_per_run(F&& fn, double min_seconds = 0.5) {
-  fn();  // warm up
-  double best = 1e30;
-  for (int round = 0; round < 5; ++round) {
-    int runs = 0;
-    const double start = thread_seconds();
-    do {
-      fn();
-      ++runs;
-    } while (thread_seconds() - start < min_seconds / 5);
-    best = std::min(best, (thread_seconds() - start) / runs);
-  }
-  return best;
-}
 
 template <class T>
 std::vector<std::span<const T>> packages(const std::vector<T>& v, size_t n) {
@@ -132,47 +109,21 @@ void write_file(const std::string& path, const std::vector<uint8_t>& bytes) {
 
 int main(int argc, char** argv) {
   try {
-    std::string source = bench::default_seven_scenes_dir().empty() ? "synthetic" : "7scenes";
-    bench::SourceOptions opt;
-    opt.cache_dir = std::filesystem::path(SLAMCAST_BINARY_DIR) / "bench-cache";
+    CLI::App app("Bytes and single-thread throughput of the block codecs");
+    bench::BlockSourceFlags source;
     size_t package = 512;
     std::string save_tsdf, save_mc;
-    for (int i = 1; i < argc; ++i) {
-      const std::string a = argv[i];
-      auto next = [&]() -> std::string {
-        if (i + 1 >= argc) throw Error(ErrorCode::kInvalidArgument, a + " needs a value");
-        return argv[++i];
-      };
-      if (a == "--source")
-        source = next();
-      else if (a == "--voxel")
-        opt.voxel_size = std::stof(next());
-      else if (a == "--package")
-        package = std::stoul(next());
-      else if (a == "--frames")
-        opt.max_frames = std::stoi(next());
-      else if (a == "--frame-step")
-        opt.frame_step = std::stoi(next());
-      else if (a == "--cache")
-        opt.cache_dir = next();
-      else if (a == "--save-tsdf")
-        save_tsdf = next();
-      else if (a == "--save-mc")
-        save_mc = next();
-      else
-        throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
-    }
+    source.add_to(app);
+    app.add_option("--package", package, "Blocks per batch")->capture_default_str()->check(CLI::Range(1, 1 << 22));
+    app.add_option("--save-tsdf", save_tsdf, "Write the model as TSDF batches to FILE");
+    app.add_option("--save-mc", save_mc, "Write the model's MC blocks as mc-zstd batches to FILE");
+    CLI11_PARSE(app, argc, argv);
 
-    const bench::BlockModel model = bench::load_block_model(source, opt);
-    std::vector<BlockKey> keys;
+    const bench::BlockModel model = source.load();
+    const std::vector<BlockKey> keys = model.sorted_keys();
     std::vector<TsdfBlock> tsdf;
-    for (const auto& [k, b] : model.tsdf) keys.push_back(k);
-    std::sort(keys.begin(), keys.end());
     for (BlockKey k : keys) tsdf.push_back(model.tsdf.at(k));
-    auto lookup = [&](BlockKey k) -> const TsdfBlock* {
-      auto it = model.tsdf.find(k);
-      return it == model.tsdf.end() ? nullptr : &it->second;
-    };
+    auto lookup = [&](BlockKey k) { return model.find(k); };
     std::vector<McBlock> mc(keys.size());
     const double convert_s = time_per_run([&] {
       for (size_t i = 0; i < keys.size(); ++i) mc[i] = mc::convert_block(keys[i], lookup);
@@ -330,10 +281,9 @@ int main(int argc, char** argv) {
         "blocks %zu, with surface %zu (%.0f%%), surface voxels %zu, triangles %zu (welded mesh: %zu vertices)\n", n,
         surface_blocks, 100.0 * surface_blocks / n, surface_voxels, triangles, welded.vertex_count());
     std::printf("TSDF->MC conversion: %.0f blocks/s (one thread)\n\n", n / convert_s);
-    std::printf(
-        "| codec | bytes/block | bytes/surface block | bytes/triangle | vs mc-zstd | encode blocks/s | decode blocks/s "
-        "|\n");
-    std::printf("|---|---:|---:|---:|---:|---:|---:|\n");
+    bench::print_table_header({"codec", "bytes/block", "bytes/surface block", "bytes/triangle", "vs mc-zstd",
+                               "encode blocks/s", "decode blocks/s"},
+                              "lrrrrrr");
     const double mc_zstd = static_cast<double>(rows[2].bytes);
     for (const Row& r : rows) {
       std::printf("| %s | %.1f | %.1f | %.2f | %.2f |", r.name.c_str(), double(r.bytes) / n,

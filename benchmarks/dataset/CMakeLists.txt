@@ -1,4 +1,4 @@
-slamcast_benchmark(dataset_bench SOURCES dataset_bench.cpp DEPS slamcast::dataset_core benchmark::benchmark)
+slamcast_benchmark(dataset_bench SOURCES dataset_bench.cpp DEPS slamcast::dataset_core slamcast_bench_support benchmark::benchmark)
 if(SLAMCAST_HAVE_OPENCV)
   target_link_libraries(dataset_bench PRIVATE slamcast::dataset)
   target_compile_definitions(dataset_bench PRIVATE SLAMCAST_BENCH_READERS=1)

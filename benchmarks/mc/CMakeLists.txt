@@ -1,2 +1,3 @@
-slamcast_benchmark(mc_bench SOURCES mc_bench.cpp DEPS slamcast_bench_blocks)
-target_compile_definitions(mc_bench PRIVATE SLAMCAST_BINARY_DIR="${PROJECT_BINARY_DIR}")
+if(TARGET slamcast_bench_blocks)
+  slamcast_benchmark(mc_bench SOURCES mc_bench.cpp DEPS slamcast_bench_blocks CLI11::CLI11)
+endif()

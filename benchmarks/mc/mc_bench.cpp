@@ -2,20 +2,23 @@
 // viewer's job), interpolated meshing and the point LoDs, building the mesh blocks of the whole
 // model, and the approximation error of the MC-index mesh against the interpolated one.
 //
-//   mc_bench [--source synthetic|7scenes[:DIR]|batches:FILE] [--voxel M] [--cache DIR]
+//   mc_bench [--source synthetic|7scenes[:DIR]|batches:FILE] [--voxel M] [--frames N] [--frame-step N]
+//            [--cache DIR]
 //
 // Times are thread CPU time, so other load on the machine skews them less than wall time.
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <ctime>
 #include <iostream>
 #include <string>
 #include <vector>
 
-#include "block_source.h"
-#include "slamcast/core/error.h"
+#include <CLI/CLI.hpp>
+
+#include "slamcast/bench/block_source.h"
+#include "slamcast/bench/measure.h"
+#include "slamcast/bench/table.h"
 #include "slamcast/core/thread_pool.h"
 #include "slamcast/mc/convert.h"
 #include "slamcast/mc/lod.h"
@@ -23,64 +26,19 @@
 #include "slamcast/mc/mesh_blocks.h"
 
 using namespace slamcast;
-
-namespace {
-
-double thread_seconds() {
-  timespec t;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
-}
-
-// Seconds per run of fn: the best of five rounds of at least min_seconds / 5 of thread CPU
-// time each, so that other load on the machine (caches, shared cores) skews it less.
-template <class F>
-double time_per_run(F&& fn, double min_seconds = 0.5) {
-  fn();  // warm up
-  double best = 1e30;
-  for (int round = 0; round < 5; ++round) {
-    int runs = 0;
-    const double start = thread_seconds();
-    do {
-      fn();
-      ++runs;
-    } while (thread_seconds() - start < min_seconds / 5);
-    best = std::min(best, (thread_seconds() - start) / runs);
-  }
-  return best;
-}
-
-}  // namespace
+using bench::time_per_run;
 
 int main(int argc, char** argv) {
   try {
-    std::string source = bench::default_seven_scenes_dir().empty() ? "synthetic" : "7scenes";
-    bench::SourceOptions opt;
-    opt.cache_dir = std::filesystem::path(SLAMCAST_BINARY_DIR) / "bench-cache";
-    for (int i = 1; i < argc; ++i) {
-      const std::string a = argv[i];
-      auto next = [&]() -> std::string {
-        if (i + 1 >= argc) throw Error(ErrorCode::kInvalidArgument, a + " needs a value");
-        return argv[++i];
-      };
-      if (a == "--source")
-        source = next();
-      else if (a == "--voxel")
-        opt.voxel_size = std::stof(next());
-      else if (a == "--cache")
-        opt.cache_dir = next();
-      else
-        throw Error(ErrorCode::kInvalidArgument, "unknown option " + a);
-    }
-    const bench::BlockModel model = bench::load_block_model(source, opt);
+    CLI::App app("Per-core throughput of Marching-Cubes conversion, meshing and LoDs");
+    bench::BlockSourceFlags source;
+    source.add_to(app);
+    CLI11_PARSE(app, argc, argv);
+
+    const bench::BlockModel model = source.load();
     const float vs = model.voxel_size;
-    std::vector<BlockKey> keys;
-    for (const auto& [k, b] : model.tsdf) keys.push_back(k);
-    std::sort(keys.begin(), keys.end());
-    auto lookup = [&](BlockKey k) -> const TsdfBlock* {
-      auto it = model.tsdf.find(k);
-      return it == model.tsdf.end() ? nullptr : &it->second;
-    };
+    const std::vector<BlockKey> keys = model.sorted_keys();
+    auto lookup = [&](BlockKey k) { return model.find(k); };
     std::vector<mc::TsdfNeighbourhood> hoods;
     for (BlockKey k : keys) hoods.push_back(mc::gather_neighbourhood(k, lookup));
     const size_t n = keys.size();
@@ -141,7 +99,7 @@ int main(int argc, char** argv) {
                 mesh_blocks);
     // Rates are over all blocks of the model; "per surface block" divides the same time by the
     // blocks that have a surface (empty blocks cost next to nothing).
-    std::printf("| step | blocks/s | us per surface block | other |\n|---|---:|---:|---|\n");
+    bench::print_table_header({"step", "blocks/s", "us per surface block", "other"}, "lrrl");
     std::printf("| TSDF->MC conversion | %.0fk | %.2f us | |\n", n / convert_s / 1e3, convert_s / surface * 1e6);
     std::printf("| MC-index meshing | %.0fk | %.2f us | %.1f M triangles/s |\n", n / mesh_s / 1e3,
                 mesh_s / surface * 1e6, triangles / mesh_s / 1e6);

@@ -1,1 +1,1 @@
-slamcast_benchmark(rpc_stream_bench SOURCES stream_bench.cpp DEPS slamcast::rpc slamcast::protos)
+slamcast_benchmark(rpc_stream_bench SOURCES stream_bench.cpp DEPS slamcast_bench_rpc)

@@ -1,18 +1,16 @@
-#include "block_source.h"
+#include "slamcast/bench/block_source.h"
 
-#include <cmath>
+#include <algorithm>
 #include <cstdio>
-#include <cstdlib>
 #include <fstream>
 #include <iostream>
 #include <iterator>
-#include <unordered_set>
 #include <vector>
 
-#include "slamcast/codec/block_batch.h"
+#include <CLI/CLI.hpp>
+
+#include "slamcast/bench/data.h"
 #include "slamcast/core/error.h"
-#include "slamcast/core/math.h"
-#include "slamcast/core/thread_pool.h"
 #include "slamcast/core/timer.h"
 #include "slamcast/mc/sdf_sampler.h"
 
@@ -94,42 +92,70 @@ BlockModel fuse_seven_scenes(const std::filesystem::path& dir, const SourceOptio
 
 }  // namespace
 
-std::filesystem::path default_seven_scenes_dir() {
-  std::filesystem::path dir;
-  if (const char* env = std::getenv("SLAMCAST_DATA_DIR")) {
-    dir = std::filesystem::path(env) / "7scenes-300";
-  } else {
-    dir = std::filesystem::path(SLAMCAST_SOURCE_DIR) / ".." / "shared" / "data" / "7scenes-300";
+const TsdfBlock* BlockModel::find(BlockKey key) const {
+  const auto it = tsdf.find(key);
+  return it == tsdf.end() ? nullptr : &it->second;
+}
+
+std::vector<BlockKey> BlockModel::sorted_keys() const {
+  std::vector<BlockKey> keys;
+  keys.reserve(tsdf.size());
+  for (const auto& entry : tsdf) keys.push_back(entry.first);
+  std::sort(keys.begin(), keys.end());
+  return keys;
+}
+
+std::string default_block_source() { return seven_scenes_dir().empty() ? "synthetic" : "7scenes"; }
+
+BlockSourceFlags::BlockSourceFlags() : spec(default_block_source()) {
+  options.cache_dir = std::filesystem::path(SLAMCAST_BINARY_DIR) / "bench-cache";
+}
+
+void BlockSourceFlags::add_to(CLI::App& app, const std::string& name) {
+  app.add_option(name, spec, "Block model: synthetic, 7scenes[:DIR] (fused by libs/fusion) or batches:FILE")
+      ->capture_default_str();
+  app.add_option("--voxel", options.voxel_size, "Voxel size in metres")->capture_default_str();
+  app.add_option("--frames", options.max_frames, "7-Scenes: frames to fuse at most")->capture_default_str();
+  app.add_option("--frame-step", options.frame_step, "7-Scenes: fuse every n-th frame")->capture_default_str();
+  app.add_option("--cache", options.cache_dir, "Folder of cached fused models (empty: no cache)")
+      ->capture_default_str();
+}
+
+std::vector<EncodedBatch> encode_tsdf_batches(const BlockModel& model, size_t blocks_per_batch, codec::CodecId codec_id,
+                                              const codec::EncodeOptions& options,
+                                              const std::function<void(TsdfBlock&)>& edit) {
+  if (blocks_per_batch == 0) throw Error(ErrorCode::kInvalidArgument, "batches need at least one block");
+  const std::vector<BlockKey> keys = model.sorted_keys();
+  std::vector<EncodedBatch> batches;
+  std::vector<TsdfBlock> blocks;
+  for (size_t begin = 0; begin < keys.size(); begin += blocks_per_batch) {
+    const std::span<const BlockKey> part =
+        std::span(keys).subspan(begin, std::min(blocks_per_batch, keys.size() - begin));
+    blocks.clear();
+    for (BlockKey key : part) {
+      blocks.push_back(model.tsdf.at(key));
+      if (edit) edit(blocks.back());
+    }
+    batches.push_back({codec::encode_tsdf_batch(codec_id, part, blocks, options), static_cast<uint32_t>(part.size())});
   }
-  return std::filesystem::exists(dir) ? dir : std::filesystem::path();
+  return batches;
 }
 
 void save_block_model(const BlockModel& model, const std::filesystem::path& file) {
-  std::vector<BlockKey> keys;
-  std::vector<TsdfBlock> blocks;
   std::ofstream out(file, std::ios::binary | std::ios::trunc);
   if (!out) throw Error(ErrorCode::kInvalidArgument, "cannot write " + file.string());
-  auto flush = [&] {
-    const auto bytes =
-        codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, keys, blocks, {3, codec::BatchLayout::kWholeBatch});
-    out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-    keys.clear();
-    blocks.clear();
-  };
-  for (const auto& [key, block] : model.tsdf) {
-    keys.push_back(key);
-    blocks.push_back(block);
-    if (keys.size() == 4096) flush();
+  for (const EncodedBatch& batch :
+       encode_tsdf_batches(model, 4096, codec::CodecId::kTsdfShuffleZstd, {3, codec::BatchLayout::kWholeBatch})) {
+    out.write(reinterpret_cast<const char*>(batch.bytes.data()), static_cast<std::streamsize>(batch.bytes.size()));
   }
-  if (!keys.empty()) flush();
   if (!out) throw Error(ErrorCode::kUnavailable, "writing " + file.string() + " failed");
 }
 
 BlockModel load_block_model(const std::string& spec, const SourceOptions& o) {
   if (spec == "synthetic") return synthetic_model(o);
   if (spec.rfind("batches:", 0) == 0) return load_batches(spec.substr(8), o.voxel_size);
-  if (spec.rfind("7scenes", 0) == 0) {
-    std::filesystem::path dir = spec.size() > 8 ? std::filesystem::path(spec.substr(8)) : default_seven_scenes_dir();
+  if (spec == "7scenes" || spec.rfind("7scenes:", 0) == 0) {
+    const std::filesystem::path dir = spec.size() > 8 ? std::filesystem::path(spec.substr(8)) : seven_scenes_dir();
     if (dir.empty()) throw Error(ErrorCode::kNotFound, "no 7-Scenes folder (set SLAMCAST_DATA_DIR)");
 #if SLAMCAST_BENCH_HAVE_OPENCV
     std::filesystem::path cache;
