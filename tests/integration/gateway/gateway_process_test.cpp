@@ -96,13 +96,20 @@ TEST_F(GatewayProcessTest, ConfiguredFromTheEnvironmentServesMetricsAndDrainsOnS
   ASSERT_TRUE(viewer.join("lab").has_value());
   ASSERT_TRUE(viewer.request(50).has_value());
 
-  const HttpResponse metrics = http_get("127.0.0.1", gateway.metrics_port(), "/metrics");
+  // The relay counts a message once its send has been queued, which may be a moment after the
+  // viewer already read it: scrape until the batch is counted.
+  HttpResponse metrics;
+  const auto downstream = [&] {
+    return prometheus_value(metrics.body, "slamcast_gateway_relayed_bytes_total",
+                            "direction=\"downstream\",service=\"explore\"")
+        .value_or(0);
+  };
+  EXPECT_TRUE(eventually([&] {
+    metrics = http_get("127.0.0.1", gateway.metrics_port(), "/metrics");
+    return downstream() > 50 * 64;
+  }, 5s)) << "downstream bytes " << downstream();
   ASSERT_EQ(metrics.status, 200);
   EXPECT_EQ(prometheus_value(metrics.body, "slamcast_gateway_active_streams", "service=\"explore\""), 1);
-  EXPECT_GT(prometheus_value(metrics.body, "slamcast_gateway_relayed_bytes_total",
-                             "direction=\"downstream\",service=\"explore\"")
-                .value_or(0),
-            50 * 64);
   EXPECT_EQ(prometheus_value(metrics.body, "slamcast_gateway_auth_failures_total", "reason=\"expired\""), 0);
   EXPECT_EQ(prometheus_value(metrics.body, "slamcast_gateway_backend_errors_total", "service=\"capture\""), 0);
 
@@ -235,6 +242,40 @@ TEST(Healthcheck, Tls) {
   EXPECT_EQ(r.exit_code, 0) << r.out;
   r = run_shell(kHealthcheck + " --address " + gateway.address() + " --timeout 500ms");
   EXPECT_EQ(r.exit_code, 1) << "plaintext against TLS: " << r.out;
+}
+
+// A probe of a server that requires client certificates presents one of the client CA.
+TEST(Healthcheck, MutualTls) {
+  TempDir dir;
+  const CertificateAuthority ca("internal CA");
+  const Certificate server_certificate = ca.issue("localhost");
+  const Certificate probe_certificate = ca.issue("kubelet-probe");
+  const CertificateAuthority other("another CA");
+  const Certificate stranger = other.issue("stranger");
+  TestBackend backend;
+  rpc::ServerOptions server;
+  server.tls_cert_file = dir.write("cert.pem", server_certificate.cert_pem);
+  server.tls_key_file = dir.write("key.pem", server_certificate.key_pem);
+  server.tls_client_ca_file = dir.write("client-ca.pem", ca.cert_pem());
+  GatewayUnderTest gateway(GatewayUnderTest::options(backend.address()), server);
+  const std::string tls = kHealthcheck + " --address " + gateway.address() + " --timeout 1s --tls --tls-ca " +
+                          dir.write("ca.pem", ca.cert_pem()) + " --tls-server-name localhost";
+  const std::string probe = " --tls-cert " + dir.write("probe.pem", probe_certificate.cert_pem) + " --tls-key " +
+                            dir.write("probe.key", probe_certificate.key_pem);
+
+  CommandResult r = run_shell(tls + probe);
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_NE(r.out.find("SERVING"), std::string::npos) << r.out;
+  r = run_shell(tls);
+  EXPECT_EQ(r.exit_code, 1) << "no client certificate: " << r.out;
+  r = run_shell(tls + " --tls-cert " + dir.write("stranger.pem", stranger.cert_pem) + " --tls-key " +
+                dir.write("stranger.key", stranger.key_pem));
+  EXPECT_EQ(r.exit_code, 1) << "a certificate of another CA: " << r.out;
+  r = run_shell(tls + " --tls-cert " + dir.write("only.pem", probe_certificate.cert_pem));
+  EXPECT_NE(r.exit_code, 0) << r.out;
+  EXPECT_NE(r.out.find("--tls-cert and --tls-key go together"), std::string::npos) << r.out;
+  r = run_shell(tls + " --tls-cert " + dir.path() + "/missing.pem --tls-key " + dir.path() + "/probe.key");
+  EXPECT_NE(r.exit_code, 0) << "a missing certificate file: " << r.out;
 }
 
 }  // namespace
