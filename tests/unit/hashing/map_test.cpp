@@ -151,7 +151,9 @@ TEST_P(MapTest, ErasedSlotsAreReclaimedKeepingValues) {
       const bool in = inserted[i] == Status::kInserted;
       ASSERT_EQ(assigned[i], in ? Status::kAssigned : Status::kNotFound) << "round " << round << " key " << i;
       ASSERT_EQ(found.status[i], in ? Status::kFound : Status::kNotFound) << "round " << round << " key " << i;
-      if (in) ASSERT_EQ(found.values[i], second[i]);
+      if (in) {
+        ASSERT_EQ(found.values[i], second[i]);
+      }
       ASSERT_EQ(erased[i], in ? Status::kErased : Status::kNotFound) << "round " << round << " key " << i;
     }
     ASSERT_EQ(map.capacity(), capacity);
