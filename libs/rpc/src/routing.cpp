@@ -174,11 +174,7 @@ void BackendDirectory::resolve_loop() {
 std::shared_ptr<grpc::Channel> ChannelPool::get(const std::string& address) {
   std::lock_guard lock(mutex_);
   auto& channel = channels_[address];
-  if (!channel) {
-    ChannelOptions options = options_;
-    options.target = address;
-    channel = make_channel(options);
-  }
+  if (!channel) channel = maker_.make(address);
   return channel;
 }
 

@@ -89,7 +89,7 @@ struct ReconstructionServer::Impl final : SessionHost {
     options.tls_server_name = config.model_server_tls_server_name;
     options.tls_cert_file = config.model_server_tls_cert;
     options.tls_key_file = config.model_server_tls_key;
-    // Checked now, so that a wrong file stops the service at start rather than its first capture.
+    // The channel pool checks these files too, but its errors do not name the flags.
     if (!options.tls_ca_file.empty()) rpc::read_pem_certificates(options.tls_ca_file, "--model-server-tls-ca");
     if (!options.tls_cert_file.empty()) {
       rpc::read_pem_key_pair(options.tls_cert_file, "--model-server-tls-cert", options.tls_key_file,

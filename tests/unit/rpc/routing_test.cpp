@@ -119,6 +119,12 @@ TEST(Routing, ChannelPool) {
   pool.retain({"127.0.0.1:2"});
   EXPECT_EQ(pool.size(), 1u);
   EXPECT_NE(pool.get("127.0.0.1:1"), a);
+
+  // TLS files are checked when the pool is made, not when its first channel is.
+  ChannelOptions tls;
+  tls.tls = true;
+  tls.tls_ca_file = "/no/such/ca.pem";
+  EXPECT_THROW(ChannelPool{tls}, Error);
 }
 
 }  // namespace

@@ -96,10 +96,11 @@ class BackendDirectory {
 };
 
 // One channel per backend address, created on first use with the given options (target
-// replaced). Thread-safe.
+// replaced). The TLS files are read once, by the constructor, which throws what make_channel
+// throws. Thread-safe.
 class ChannelPool {
  public:
-  explicit ChannelPool(ChannelOptions options) : options_(std::move(options)) {}
+  explicit ChannelPool(ChannelOptions options) : maker_(std::move(options)) {}
 
   std::shared_ptr<grpc::Channel> get(const std::string& address);
   // Drops the channels of addresses not in `addresses` (after a ring change).
@@ -107,7 +108,7 @@ class ChannelPool {
   size_t size() const;
 
  private:
-  const ChannelOptions options_;
+  const ChannelMaker maker_;
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<grpc::Channel>> channels_;
 };
