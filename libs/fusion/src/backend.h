@@ -10,7 +10,7 @@
 #include <span>
 #include <vector>
 
-#include "common/icp.h"
+#include "common/icp_loop.h"
 #include "common/visibility.h"
 #include "common/volume.h"
 #include "slamcast/fusion/options.h"
@@ -40,10 +40,20 @@ struct HostBlockRef {
   uint32_t host_index = 0;
 };
 
-struct IcpStep {
-  Pose estimate;
-  float max_distance = 0.1f;
-  float min_normal_dot = 0.87f;
+// One frame's tracking: the model raycast from the last pose, then the ICP loop.
+struct TrackRequest {
+  Pose reference_pose;  // the model is raycast from here
+  Pose initial;         // the loop's first estimate
+  IcpLoopOptions loop;
+};
+
+struct TrackOutcome {
+  uint32_t reference_pixels = 0;  // raycast pixels with a point and a normal
+  uint32_t valid_pixels = 0;      // depth pixels of the frame within the depth range
+  IcpLoopState loop;
+  // Sums of the finest level at the final estimate (zero when the loop did not start).
+  double quality[kIcpSums] = {};
+  double raycast_ms = 0;  // of the reference raycast (device time on CUDA)
 };
 
 class Backend {
@@ -54,17 +64,19 @@ class Backend {
   // Slots ever used (all slots at or above it are free).
   virtual uint32_t slot_high_water() const = 0;
 
-  // Depth (metres, range-filtered, 0 = invalid) and colour (or nullptr) of the
-  // frame. The buffers stay valid until the next upload (colour: until
-  // process() returns); a backend may read them in place.
+  // Depth (metres, 0 = invalid; the backend applies the depth range) and colour
+  // (or nullptr) of the frame. The colour stays valid until process() returns
+  // (a backend may read it in place); the depth may be reused once this returns.
   virtual void upload_frame(const float* depth, const Rgb8* color, const Intrinsics& intrinsics) = 0;
 
-  // Tracking: raycasts the model at `pose` into the reference maps, bounded by
-  // the blocks visible in the last integrated frame; returns the number of
-  // pixels with a point and a normal.
-  virtual uint32_t raycast_reference(const Pose& pose, const Intrinsics& intrinsics) = 0;
-  // Gauss-Newton sums of pyramid level `level` of the uploaded frame.
-  virtual void icp_sums(int level, const IcpStep& step, double sums[kIcpSums]) = 0;
+  // Tracking of the uploaded frame: raycasts the model at the reference pose,
+  // bounded by the blocks visible in the last integrated frame, and runs the
+  // whole ICP loop against it (common/icp_loop.h).
+  virtual TrackOutcome track(const TrackRequest& request, const Intrinsics& intrinsics) = 0;
+
+  // Times the calling threads waited for the device (CUDA: stream or event
+  // synchronisations), since construction; 0 on the CPU.
+  virtual uint64_t host_waits() const = 0;
 
   // Allocation, integration and swapping run with the pipeline's storage lock.
   // The blocks in the band of the uploaded frame at `pose`; marks the resident

@@ -11,7 +11,6 @@
 
 #include "slamcast/fusion/pipeline.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -45,11 +44,6 @@ using detail::BlockMap;
 using detail::HostBlockRef;
 using detail::SlotBlock;
 using StreamSet = hashing::HashSet<BlockKey>;
-using Vector6d = Eigen::Matrix<double, 6, 1>;
-
-// Fewer reference pixels than this (a fraction of the image) means the model is
-// not in view: tracking cannot work.
-constexpr double kMinReferenceFraction = 0.02;
 
 // Throws Error(kUnavailable) unless the backend can run here; makes the CUDA
 // device current, so that the tables are created on it.
@@ -97,43 +91,6 @@ Eigen::Matrix3d to_eigen(const Mat3f& m) {
   return r;
 }
 
-Mat3f to_mat3f(const Eigen::Matrix3d& r) {
-  Mat3f m;
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) m(i, j) = static_cast<float>(r(i, j));
-  }
-  return m;
-}
-
-// Solves the 6x6 Gauss-Newton system of the sums; false when it is singular.
-bool solve_icp(const double sums[detail::kIcpSums], Vector6d& step) {
-  Eigen::Matrix<double, 6, 6> a;
-  int k = 0;
-  for (int i = 0; i < 6; ++i) {
-    for (int j = i; j < 6; ++j) a(i, j) = a(j, i) = sums[k++];
-  }
-  Vector6d b;
-  for (int i = 0; i < 6; ++i) b(i) = sums[21 + i];
-  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(a);
-  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return false;
-  step = ldlt.solve(-b);
-  return step.allFinite();
-}
-
-// Rotation about the camera centre, then translation (see common/icp.h).
-Pose apply_icp_step(const Pose& pose, const Vector6d& step) {
-  const Eigen::Vector3d w = step.head<3>();
-  const double angle = w.norm();
-  Eigen::Matrix3d delta = Eigen::Matrix3d::Identity();
-  if (angle > 0.0) delta = Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
-  const Eigen::Quaterniond q(delta * to_eigen(pose.rotation));
-  Pose out;
-  out.rotation = to_mat3f(q.normalized().toRotationMatrix());
-  out.translation = pose.translation + Vec3f{static_cast<float>(step(3)), static_cast<float>(step(4)),
-                                             static_cast<float>(step(5))};
-  return out;
-}
-
 double rotation_angle_between(const Mat3f& a, const Mat3f& b) {
   const Eigen::Matrix3d r = to_eigen(a) * to_eigen(b).transpose();
   return Eigen::AngleAxisd(r).angle();
@@ -165,8 +122,9 @@ class FusionPipeline::Impl {
     FrameResult result;
     result.frame_number = frame_number_++;
 
+    const uint64_t waits = backend_->host_waits();
     Stopwatch stage;
-    const uint32_t valid_pixels = upload(frame);
+    upload(frame);
     result.timings.upload_ms = stage.elapsed_ms();
 
     Pose pose;
@@ -177,14 +135,14 @@ class FusionPipeline::Impl {
       pose = last_pose_;
       result.tracking = TrackingState::kInitial;
     } else {
-      result.tracking = track(frame.intrinsics, valid_pixels, pose, result);
+      result.tracking = track(frame.intrinsics, pose, result);
     }
     ++stats_frames_;
     if (result.tracking == TrackingState::kLost) {
       ++stats_lost_;
       previous_pose_ = last_pose_;  // no motion known any more
       result.pose = last_pose_;
-      finish_frame(frame.timestamp, result, total);
+      finish_frame(frame.timestamp, result, total, waits);
       return result;
     }
     result.pose = pose;
@@ -213,7 +171,7 @@ class FusionPipeline::Impl {
       reference_reset_ = false;
       ++stats_integrated_;
     }
-    finish_frame(frame.timestamp, result, total);
+    finish_frame(frame.timestamp, result, total, waits);
     return result;
   }
 
@@ -370,63 +328,41 @@ class FusionPipeline::Impl {
     require(!given_pose || finite_pose(*given_pose), ErrorCode::kInvalidArgument, "fusion: the given pose is not finite");
   }
 
-  // Range filter and upload; returns the number of valid depth pixels.
-  uint32_t upload(const dataset::Frame& frame) {
-    const std::span<const float> in = frame.depth.pixels();
-    depth_.resize(in.size());
-    uint32_t valid = 0;
-    for (size_t i = 0; i < in.size(); ++i) {
-      const float d = in[i];
-      const bool ok = d >= options_.min_depth && d <= options_.max_depth;  // false for NaN
-      depth_[i] = ok ? d : 0.0f;
-      valid += ok ? 1u : 0u;
-    }
-    backend_->upload_frame(depth_.data(), frame.has_color() ? frame.color.data() : nullptr, frame.intrinsics);
-    return valid;
+  void upload(const dataset::Frame& frame) {
+    backend_->upload_frame(frame.depth.data(), frame.has_color() ? frame.color.data() : nullptr, frame.intrinsics);
   }
 
-  TrackingState track(const Intrinsics& k, uint32_t valid_pixels, Pose& pose, FrameResult& result) {
-    Stopwatch stage;
-    const uint32_t reference = backend_->raycast_reference(last_pose_, k);
-    result.timings.raycast_ms = stage.elapsed_ms();
-    stage.reset();
+  // Raycast and the ICP loop run in the backend (on CUDA without a wait per
+  // step); the rules for a lost frame are applied here.
+  TrackingState track(const Intrinsics& k, Pose& pose, FrameResult& result) {
+    const Stopwatch stage;
     const TrackingOptions& t = options_.tracking;
-    const double image = static_cast<double>(k.width) * k.height;
-    if (reference < kMinReferenceFraction * image || valid_pixels == 0) {
-      result.timings.icp_ms = stage.elapsed_ms();
-      return TrackingState::kLost;
-    }
-    const float min_normal_dot = std::cos(t.max_normal_angle_deg * static_cast<float>(M_PI) / 180.0f);
+    detail::TrackRequest request;
+    request.reference_pose = last_pose_;
     // Constant velocity: start where the last motion would take the camera.
-    Pose estimate = last_pose_ * (previous_pose_.inverse() * last_pose_);
-    double sums[detail::kIcpSums];
-    bool solved = true;
-    for (int level = detail::kPyramidLevels - 1; level >= 0 && solved; --level) {
-      const detail::IcpStep step_options{estimate, t.max_pair_distance[level], min_normal_dot};
-      for (int it = 0; it < t.iterations[level]; ++it) {
-        detail::IcpStep s = step_options;
-        s.estimate = estimate;
-        backend_->icp_sums(level, s, sums);
-        ++result.icp.iterations;
-        Vector6d step;
-        if (sums[28] < 6.0 || !solve_icp(sums, step)) {
-          solved = false;
-          break;
-        }
-        estimate = apply_icp_step(estimate, step);
-        if (step.head<3>().norm() < t.min_rotation_step && step.tail<3>().norm() < t.min_translation_step) break;
-      }
+    request.initial = last_pose_ * (previous_pose_.inverse() * last_pose_);
+    for (int l = 0; l < detail::kPyramidLevels; ++l) {
+      request.loop.iterations[l] = t.iterations[l];
+      request.loop.max_distance[l] = t.max_pair_distance[l];
     }
-    // Quality at the finest level, at the final estimate.
-    backend_->icp_sums(0, detail::IcpStep{estimate, t.max_pair_distance[0], min_normal_dot}, sums);
-    result.icp.inliers = static_cast<uint32_t>(sums[28]);
-    result.icp.inlier_ratio = static_cast<float>(sums[28] / valid_pixels);
-    result.icp.residual = sums[28] > 0 ? static_cast<float>(std::sqrt(sums[27] / sums[28])) : 0.0f;
-    result.timings.icp_ms = stage.elapsed_ms();
+    request.loop.min_normal_dot = std::cos(t.max_normal_angle_deg * static_cast<float>(M_PI) / 180.0f);
+    request.loop.min_rotation_step = t.min_rotation_step;
+    request.loop.min_translation_step = t.min_translation_step;
+    const detail::TrackOutcome out = backend_->track(request, k);
+    const double elapsed = stage.elapsed_ms();
+    result.timings.raycast_ms = std::min(out.raycast_ms, elapsed);
+    result.timings.icp_ms = elapsed - result.timings.raycast_ms;
+    if (out.loop.not_started) return TrackingState::kLost;
+    const Pose& estimate = out.loop.estimate;
+    const double pairs = out.quality[28];
+    result.icp.iterations = out.loop.iterations;
+    result.icp.inliers = static_cast<uint32_t>(pairs);
+    result.icp.inlier_ratio = static_cast<float>(pairs / out.valid_pixels);
+    result.icp.residual = pairs > 0 ? static_cast<float>(std::sqrt(out.quality[27] / pairs)) : 0.0f;
     const bool jumped = norm(estimate.translation - last_pose_.translation) > t.max_translation_jump ||
                         rotation_angle_between(estimate.rotation, last_pose_.rotation) >
                             t.max_rotation_jump_deg * M_PI / 180.0;
-    if (!solved || !finite_pose(estimate) || result.icp.inlier_ratio < t.min_inlier_ratio ||
+    if (out.loop.failed || !finite_pose(estimate) || result.icp.inlier_ratio < t.min_inlier_ratio ||
         result.icp.residual > t.max_residual || jumped) {
       return TrackingState::kLost;
     }
@@ -519,7 +455,7 @@ class FusionPipeline::Impl {
     if (!keys.empty()) stream_set_.insert(keys);
   }
 
-  void finish_frame(double timestamp, FrameResult& result, const Stopwatch& total) {
+  void finish_frame(double timestamp, FrameResult& result, const Stopwatch& total, uint64_t waits_before) {
     Stopwatch stage;
     if (prefetch_.update(timestamp, static_cast<double>(stream_set_.size()))) {
       std::lock_guard lock(storage_mutex_);
@@ -529,6 +465,7 @@ class FusionPipeline::Impl {
     result.stream_set_ema = prefetch_.ema();
     result.timings.swap_out_ms += stage.elapsed_ms();
     result.timings.total_ms = total.elapsed_ms();
+    result.host_waits = static_cast<uint32_t>(backend_->host_waits() - waits_before);
   }
 
   const FusionOptions options_;
@@ -540,7 +477,6 @@ class FusionPipeline::Impl {
   mutable std::mutex storage_mutex_;
   PrefetchRule prefetch_;
 
-  std::vector<float> depth_;
   Pose last_pose_;
   Pose previous_pose_;  // the integrated pose before last_pose_
   bool have_model_ = false;

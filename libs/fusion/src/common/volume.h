@@ -44,6 +44,11 @@ struct VolumeParams {
   }
 };
 
+// Depth outside the configured range (and NaN) is invalid: 0.
+SLAMCAST_HD SLAMCAST_FORCEINLINE float depth_in_range(float d, const VolumeParams& v) {
+  return d >= v.min_depth && d <= v.max_depth ? d : 0.0f;
+}
+
 // Values of the block map: a pool slot, or (top bit set) an index into host storage.
 inline constexpr uint32_t kHostBit = 0x80000000u;
 SLAMCAST_HD constexpr bool on_host(uint32_t value) { return (value & kHostBit) != 0; }

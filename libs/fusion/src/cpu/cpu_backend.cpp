@@ -15,6 +15,7 @@
 #include "common/raycast.h"
 #include "slamcast/core/error.h"
 #include "slamcast/core/thread_pool.h"
+#include "slamcast/core/timer.h"
 
 // Hot loops are compiled twice, for x86-64-v3 (AVX2) and the baseline, and the
 // loader picks one. No FMA contraction either way (-ffp-contract=off).
@@ -153,82 +154,47 @@ class CpuBackend final : public Backend {
   size_t pool_bytes() const override { return static_cast<size_t>(capacity_) * sizeof(TsdfBlock); }
   uint32_t slot_high_water() const override { return static_cast<uint32_t>(slot_key_.size()); }
 
-  // The CPU reads the caller's buffers in place (valid until the next frame's
-  // upload; colour only during process()); the pyramid is built on demand.
+  // The depth is range-filtered into the backend's own image; the colour is
+  // read in place (valid during process()); the pyramid is built on demand.
   void upload_frame(const float* depth, const Rgb8* color, const Intrinsics& k) override {
     intrinsics_ = k;
-    depth0_ = depth;
+    const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
+    depth0_.resize(n);
+    uint32_t valid = 0;
+    for (size_t i = 0; i < n; ++i) {
+      const float d = depth_in_range(depth[i], volume_);
+      depth0_[i] = d;
+      valid += d > 0.0f ? 1u : 0u;
+    }
+    valid_pixels_ = valid;
     color_ = color;
     pyramid_ready_ = false;
   }
 
   // --- tracking -------------------------------------------------------------
 
-  uint32_t raycast_reference(const Pose& pose, const Intrinsics& k) override {
-    std::vector<uint32_t> slots;
-    slots.reserve(visible_.size());
-    for (const VisibleEntry& e : visible_) {
-      if (e.slot != kNoSlot) slots.push_back(e.slot);
-    }
-    build_ranges(pose, k, slots);
-    const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
-    ref_points_.resize(n);
-    ref_normals_.resize(n);
-    ref_depth_.assign(n, 0.0f);
-    std::vector<float> hit_depth(n, 0.0f);
-    cast_rays(pose, k, hit_depth.data(), ref_points_.data(), nullptr);
-    // Points without a normal do not take part in ICP.
-    std::atomic<uint32_t> valid{0};
-    const Vec3f eye = pose.translation;
-    const float max_gap = 8.0f * volume_.voxel_size;
-    pool_.parallel_for(0, static_cast<size_t>(k.height), 8, [&](size_t y0, size_t y1) {
-      uint32_t count = 0;
-      for (size_t y = y0; y < y1; ++y) {
-        for (int x = 0; x < k.width; ++x) {
-          const size_t i = y * k.width + x;
-          Vec3f normal;
-          if (point_map_normal(ref_points_.data(), hit_depth.data(), k.width, k.height, x, static_cast<int>(y), eye,
-                               max_gap, &normal)) {
-            ref_normals_[i] = normal;
-            ref_depth_[i] = hit_depth[i];
-            ++count;
-          }
-        }
+  TrackOutcome track(const TrackRequest& request, const Intrinsics& k) override {
+    TrackOutcome out;
+    const Stopwatch raycast;
+    out.reference_pixels = raycast_reference(request.reference_pose, k);
+    out.raycast_ms = raycast.elapsed_ms();
+    out.valid_pixels = valid_pixels_;
+    IcpLoopState& s = out.loop;
+    s = icp_loop_start(request.initial, out.reference_pixels, out.valid_pixels, k.width, k.height);
+    if (s.not_started) return out;
+    build_pyramid();
+    double sums[kIcpSums];
+    for (int level = kPyramidLevels - 1; level >= 0; --level) {
+      for (int it = 0; it < request.loop.iterations[level] && icp_level_active(s, level); ++it) {
+        icp_sums(request.loop, level, s.estimate, sums);
+        icp_iterate(s, sums, level, request.loop);
       }
-      valid.fetch_add(count, std::memory_order_relaxed);
-    });
-    reference_ = IcpReference{ref_points_.data(), ref_normals_.data(), ref_depth_.data(), k.width, k.height, k,
-                              pose.inverse()};
-    return valid.load();
+    }
+    icp_sums(request.loop, 0, s.estimate, out.quality);
+    return out;
   }
 
-  void icp_sums(int level, const IcpStep& step, double sums[kIcpSums]) override {
-    build_pyramid();
-    IcpLevel in;
-    in.depth = tracking_depth(level);
-    in.normals = normals_[level].data();
-    in.intrinsics = intrinsics_.downsampled(level);
-    in.estimate = step.estimate;
-    in.max_distance = step.max_distance;
-    in.min_normal_dot = step.min_normal_dot;
-    // Sums per image row, added in row order: the result does not depend on
-    // how the rows were spread over the threads (tracking is reproducible).
-    const size_t rows = static_cast<size_t>(in.depth.height);
-    row_sums_.assign(rows * kIcpSums, 0.0);
-    pool_.parallel_for(0, rows, 8, [&](size_t y0, size_t y1) {
-      for (size_t y = y0; y < y1; ++y) {
-        double* local = &row_sums_[y * kIcpSums];
-        for (int x = 0; x < in.depth.width; ++x) {
-          IcpRow row;
-          if (icp_row(reference_, in, x, static_cast<int>(y), &row)) add_icp_row(local, row);
-        }
-      }
-    });
-    std::fill(sums, sums + kIcpSums, 0.0);
-    for (size_t y = 0; y < rows; ++y) {
-      for (int i = 0; i < kIcpSums; ++i) sums[i] += row_sums_[y * kIcpSums + i];
-    }
-  }
+  uint64_t host_waits() const override { return 0; }
 
   // --- allocation -----------------------------------------------------------
 
@@ -467,7 +433,70 @@ class CpuBackend final : public Backend {
 
   TsdfBlock* blocks() { return static_cast<TsdfBlock*>(blocks_.get()); }
 
-  DepthView depth_view() const { return DepthView{depth0_, intrinsics_.width, intrinsics_.height}; }
+  // Raycasts the model at `pose` into the reference maps; returns the number
+  // of pixels with a point and a normal.
+  uint32_t raycast_reference(const Pose& pose, const Intrinsics& k) {
+    std::vector<uint32_t> slots;
+    slots.reserve(visible_.size());
+    for (const VisibleEntry& e : visible_) {
+      if (e.slot != kNoSlot) slots.push_back(e.slot);
+    }
+    build_ranges(pose, k, slots);
+    const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
+    ref_points_.resize(n);
+    ref_normals_.resize(n);
+    ref_depth_.assign(n, 0.0f);
+    std::vector<float> hit_depth(n, 0.0f);
+    cast_rays(pose, k, hit_depth.data(), ref_points_.data(), nullptr);
+    // Points without a normal do not take part in ICP.
+    std::atomic<uint32_t> valid{0};
+    const Vec3f eye = pose.translation;
+    const float max_gap = 8.0f * volume_.voxel_size;
+    pool_.parallel_for(0, static_cast<size_t>(k.height), 8, [&](size_t y0, size_t y1) {
+      uint32_t count = 0;
+      for (size_t y = y0; y < y1; ++y) {
+        for (int x = 0; x < k.width; ++x) {
+          const size_t i = y * k.width + x;
+          Vec3f normal;
+          if (point_map_normal(ref_points_.data(), hit_depth.data(), k.width, k.height, x, static_cast<int>(y), eye,
+                               max_gap, &normal)) {
+            ref_normals_[i] = normal;
+            ref_depth_[i] = hit_depth[i];
+            ++count;
+          }
+        }
+      }
+      valid.fetch_add(count, std::memory_order_relaxed);
+    });
+    reference_ = IcpReference{ref_points_.data(), ref_normals_.data(), ref_depth_.data(), k.width, k.height, k,
+                              pose.inverse()};
+    return valid.load();
+  }
+
+  // Gauss-Newton sums of pyramid level `level` at `estimate`.
+  void icp_sums(const IcpLoopOptions& loop, int level, const Pose& estimate, double sums[kIcpSums]) {
+    const IcpLevel in = icp_level_inputs(loop, level, estimate, tracking_depth(level), normals_[level].data(),
+                                         intrinsics_.downsampled(level));
+    // Sums per image row, added in row order: the result does not depend on
+    // how the rows were spread over the threads (tracking is reproducible).
+    const size_t rows = static_cast<size_t>(in.depth.height);
+    row_sums_.assign(rows * kIcpSums, 0.0);
+    pool_.parallel_for(0, rows, 8, [&](size_t y0, size_t y1) {
+      for (size_t y = y0; y < y1; ++y) {
+        double* local = &row_sums_[y * kIcpSums];
+        for (int x = 0; x < in.depth.width; ++x) {
+          IcpRow row;
+          if (icp_row(reference_, in, x, static_cast<int>(y), &row)) add_icp_row(local, row);
+        }
+      }
+    });
+    std::fill(sums, sums + kIcpSums, 0.0);
+    for (size_t y = 0; y < rows; ++y) {
+      for (int i = 0; i < kIcpSums; ++i) sums[i] += row_sums_[y * kIcpSums + i];
+    }
+  }
+
+  DepthView depth_view() const { return DepthView{depth0_.data(), intrinsics_.width, intrinsics_.height}; }
 
   // Tracking depth (smoothed) pyramid and per-level normals, once per frame.
   void build_pyramid() {
@@ -477,7 +506,7 @@ class CpuBackend final : public Backend {
       const size_t n = static_cast<size_t>(kl.width) * static_cast<size_t>(kl.height);
       pyramid_[l].resize(n);
       normals_[l].resize(n);
-      const DepthView source = l == 0 ? DepthView{depth0_, kl.width, kl.height} : tracking_depth(l - 1);
+      const DepthView source = l == 0 ? DepthView{depth0_.data(), kl.width, kl.height} : tracking_depth(l - 1);
       float* out = pyramid_[l].data();
       pool_.parallel_for(0, static_cast<size_t>(kl.height), 8, [&](size_t y0, size_t y1) {
         for (size_t y = y0; y < y1; ++y) {
@@ -588,7 +617,8 @@ class CpuBackend final : public Backend {
   std::vector<uint8_t> dirty_;
 
   Intrinsics intrinsics_;
-  const float* depth0_ = nullptr;
+  std::vector<float> depth0_;  // range-filtered
+  uint32_t valid_pixels_ = 0;
   const Rgb8* color_ = nullptr;
   std::vector<float> pyramid_[kPyramidLevels];  // smoothed tracking depth per level
   std::vector<Vec3f> normals_[kPyramidLevels];

@@ -26,6 +26,7 @@
 #include <cub/device/device_scan.cuh>
 
 #include <algorithm>
+#include <atomic>
 #include <cstddef>
 #include <cstring>
 #include <vector>
@@ -33,6 +34,7 @@
 #include "backend.h"
 #include "common/allocation.h"
 #include "common/integration.h"
+#include "common/icp_loop.h"
 #include "common/raycast.h"
 #include "slamcast/core/cuda/buffer.cuh"
 #include "slamcast/core/cuda/check.cuh"
@@ -188,29 +190,106 @@ __global__ void preview_normals_kernel(const Vec3f* points, const float* depth, 
 
 // --- ICP --------------------------------------------------------------------
 
-// One Gauss-Newton system: rows per pixel, summed per warp (shuffles), per
-// block (shared memory, double) and into the global sums (double atomics).
-__global__ void __launch_bounds__(kThreads) icp_kernel(IcpReference ref, IcpLevel in, double* sums) {
-  __shared__ double block_sums[kIcpSums];
-  for (int i = threadIdx.x; i < kIcpSums; i += blockDim.x) block_sums[i] = 0.0;
-  __syncthreads();
-  const int n = in.depth.width * in.depth.height;
-  const int pixel = blockIdx.x * blockDim.x + threadIdx.x;
-  float row_sums[kIcpSums];
-  for (int i = 0; i < kIcpSums; ++i) row_sums[i] = 0.0f;
-  if (pixel < n) {
+// One frame's tracking on the device: the loop state (common/icp_loop.h), the
+// counts it starts from, the final quality sums and the reduction's block
+// counter; read back once per frame.
+struct TrackingDevice {
+  IcpLoopState loop;
+  uint32_t reference_pixels;  // raycast pixels with a point and a normal
+  uint32_t valid_pixels;      // of the uploaded depth
+  uint32_t blocks_done;       // blocks of the running step kernel that wrote their sums
+  double quality[kIcpSums];
+};
+
+// One pyramid level of the uploaded frame.
+struct IcpImage {
+  DepthView depth;
+  const Vec3f* normals;
+  Intrinsics intrinsics;
+};
+
+__global__ void icp_start_kernel(TrackingDevice* t, Pose initial, int width, int height) {
+  t->loop = icp_loop_start(initial, t->reference_pixels, t->valid_pixels, width, height);
+  t->blocks_done = 0;
+  for (int i = 0; i < kIcpSums; ++i) t->quality[i] = 0.0;
+}
+
+__device__ __forceinline__ double warp_sum(double v) {
+  for (int offset = 16; offset > 0; offset >>= 1) v += __shfl_down_sync(0xffffffffu, v, offset);
+  return v;
+}
+
+// One Gauss-Newton step of `level` (or, `quality`, the final sums of level 0),
+// reading the estimate from and writing the step to t->loop: a step of a
+// level that converged, or of a loop that failed, exits at once, so the host
+// enqueues every step of the schedule without waiting for any. Rows in double
+// per thread (grid-stride), summed per warp and block in a fixed order into
+// one partial per block; the block that finishes last adds the partials (in
+// block order: the sums do not depend on the schedule), solves and updates.
+__global__ void __launch_bounds__(kThreads) icp_step_kernel(IcpReference ref, IcpImage image, IcpLoopOptions o,
+                                                            int level, bool quality, TrackingDevice* t,
+                                                            double* partials) {
+  __shared__ double warp_sums[kThreads / 32][kIcpSums];
+  __shared__ double sums[kIcpSums];
+  __shared__ bool last;
+  const IcpLoopState s = t->loop;
+  if (quality ? s.not_started != 0 : !icp_level_active(s, level)) return;
+  const IcpLevel in = icp_level_inputs(o, level, s.estimate, image.depth, image.normals, image.intrinsics);
+  double acc[kIcpSums];
+#pragma unroll
+  for (int i = 0; i < kIcpSums; ++i) acc[i] = 0.0;
+  const int width = in.depth.width, n = width * in.depth.height;
+  for (int p = blockIdx.x * blockDim.x + threadIdx.x; p < n; p += gridDim.x * blockDim.x) {
     IcpRow row;
-    if (icp_row(ref, in, pixel % in.depth.width, pixel / in.depth.width, &row)) add_icp_row(row_sums, row);
+    if (icp_row(ref, in, p % width, p / width, &row)) add_icp_row(acc, row);
   }
+  const unsigned warp = threadIdx.x / 32;
+#pragma unroll
   for (int i = 0; i < kIcpSums; ++i) {
-    float v = row_sums[i];
-    for (int offset = 16; offset > 0; offset >>= 1) v += __shfl_down_sync(0xffffffffu, v, offset);
-    if (lane_id() == 0 && v != 0.0f) atomicAdd(&block_sums[i], static_cast<double>(v));
+    const double v = warp_sum(acc[i]);
+    if (lane_id() == 0) warp_sums[warp][i] = v;
   }
   __syncthreads();
-  for (int i = threadIdx.x; i < kIcpSums; i += blockDim.x) {
-    if (block_sums[i] != 0.0) atomicAdd(&sums[i], block_sums[i]);
+  if (threadIdx.x < kIcpSums) {
+    double v = 0.0;
+    for (unsigned w = 0; w < kThreads / 32; ++w) v += warp_sums[w][threadIdx.x];
+    partials[blockIdx.x * kIcpSums + threadIdx.x] = v;
+    __threadfence();
   }
+  __syncthreads();
+  if (threadIdx.x == 0) last = atomicAdd(&t->blocks_done, 1u) == gridDim.x - 1;
+  __syncthreads();
+  if (!last) return;
+  for (unsigned i = warp; i < kIcpSums; i += kThreads / 32) {
+    double v = 0.0;
+    for (unsigned b = lane_id(); b < gridDim.x; b += 32) v += __ldcg(&partials[b * kIcpSums + i]);
+    v = warp_sum(v);
+    if (lane_id() == 0) sums[i] = v;
+  }
+  __syncthreads();
+  if (threadIdx.x != 0) return;
+  t->blocks_done = 0;
+  if (quality) {
+    for (int i = 0; i < kIcpSums; ++i) t->quality[i] = sums[i];
+  } else {
+    IcpLoopState next = s;
+    icp_iterate(next, sums, level, o);
+    t->loop = next;
+  }
+}
+
+// The depth range of the upload, and the number of valid pixels.
+__global__ void range_filter_kernel(const float* raw, uint32_t count, VolumeParams volume, float* depth,
+                                    uint32_t* valid) {
+  const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
+  bool ok = false;
+  if (i < count) {
+    const float d = depth_in_range(raw[i], volume);
+    depth[i] = d;
+    ok = d > 0.0f;
+  }
+  const unsigned ballot = __ballot_sync(0xffffffffu, ok);
+  if (lane_id() == 0 && ballot) atomicAdd(valid, static_cast<uint32_t>(__popc(ballot)));
 }
 
 // --- allocation -------------------------------------------------------------
@@ -425,15 +504,25 @@ class PinnedBuffer {
 
 class Event {
  public:
-  Event() { SLAMCAST_CUDA_CHECK(cudaEventCreateWithFlags(&event_, cudaEventDisableTiming)); }
+  explicit Event(bool timing = false) {
+    SLAMCAST_CUDA_CHECK(cudaEventCreateWithFlags(&event_, timing ? cudaEventDefault : cudaEventDisableTiming));
+  }
   ~Event() {
     if (event_) cudaEventDestroy(event_);
   }
   Event(const Event&) = delete;
   Event& operator=(const Event&) = delete;
   void record(cudaStream_t stream) { SLAMCAST_CUDA_CHECK(cudaEventRecord(event_, stream)); }
-  // Returns at once when nothing was recorded yet.
-  void wait() const { SLAMCAST_CUDA_CHECK(cudaEventSynchronize(event_)); }
+  cudaEvent_t get() const { return event_; }
+  // Returns at once when nothing was recorded yet or the work before it is
+  // done; says whether it had to wait.
+  bool wait_if_pending() const {
+    const cudaError_t done = cudaEventQuery(event_);
+    if (done == cudaSuccess) return false;
+    if (done != cudaErrorNotReady) SLAMCAST_CUDA_CHECK(done);
+    SLAMCAST_CUDA_CHECK(cudaEventSynchronize(event_));
+    return true;
+  }
 
  private:
   cudaEvent_t event_ = nullptr;
@@ -446,13 +535,14 @@ class Event {
 // still be in flight (allocation's visible list while the placement is staged).
 class UploadStage {
  public:
+  explicit UploadStage(std::atomic<uint64_t>& waits) : waits_(waits) {}
   static size_t room(size_t bytes) { return (bytes + 255) & ~size_t{255}; }
 
   // Starts a batch of at most `bytes` (the sum of room() of its arrays).
   void begin(size_t bytes) {
     turn_ ^= 1;
     Half& h = halves_[turn_];
-    h.done.wait();
+    if (h.done.wait_if_pending()) waits_.fetch_add(1, std::memory_order_relaxed);
     if (bytes > h.buffer.capacity()) h.buffer.reserve(std::max(bytes, 2 * h.buffer.capacity()));
     used_ = 0;
   }
@@ -474,6 +564,7 @@ class UploadStage {
     PinnedBuffer<std::byte> buffer;
     Event done;
   };
+  std::atomic<uint64_t>& waits_;
   Half halves_[2];
   int turn_ = 0;
   size_t used_ = 0;
@@ -496,7 +587,6 @@ struct Readback {
   CollectCounters collect;
   uint32_t placement_failed;
   uint32_t selected;         // swap-out candidates / evictable blocks
-  uint32_t reference_valid;  // reference pixels with a point and a normal
 };
 
 class CudaBackend final : public Backend {
@@ -518,8 +608,12 @@ class CudaBackend final : public Backend {
     last_seen_.fill_zero(stream_);
     dirty_.fill_zero(stream_);
     counters_.resize(1);
-    sums_.resize(kIcpSums);
-    count_.resize(1);
+    tracking_.resize(1);
+    tracking_.fill_zero(stream_);
+    int sm_count = 0;
+    SLAMCAST_CUDA_CHECK(cudaDeviceGetAttribute(&sm_count, cudaDevAttrMultiProcessorCount, device_));
+    icp_max_blocks_ = 2 * static_cast<unsigned>(std::max(sm_count, 1));
+    icp_partials_.resize(static_cast<size_t>(icp_max_blocks_) * kIcpSums);
     selected_count_.resize(1);
     resize_candidate_lists(std::min(options.pool_blocks, kInitialCandidates));
     // The per-frame passes over the slots (swap-out, eviction) and their cub
@@ -538,13 +632,13 @@ class CudaBackend final : public Backend {
     cub_scratch_.resize(std::max(scan_bytes, sort_bytes));
     read_slots_.resize(kReadChunk);
     readback_.reserve(1);
-    sums_host_.reserve(kIcpSums);
+    tracking_readback_.reserve(1);
     fresh_readback_.reserve(kListReadback);
     host_readback_.reserve(kListReadback);
     slot_readback_.reserve(kListReadback);
     prefetch_.reserve(std::min(capacity_, kPrefetchBlocks));
     read_chunk_.reserve(kReadChunk);
-    stream_.synchronize();
+    wait_stream();
   }
   ~CudaBackend() override {
     // Copies and kernels may still use the buffers freed below.
@@ -562,12 +656,13 @@ class CudaBackend final : public Backend {
     // buffers are free again when this returns. Nothing waits for the copies
     // here: the next readback on the stream does. The staging memory is
     // rewritten once the last frame's copies have left it.
-    frame_uploaded_.wait();
+    wait(frame_uploaded_);
     staging_depth_.reserve(n);
     std::memcpy(staging_depth_.data(), depth, n * sizeof(float));
+    raw_depth_.resize(n);
     depth0_.resize(n);
     SLAMCAST_CUDA_CHECK(
-        cudaMemcpyAsync(depth0_.data(), staging_depth_.data(), n * sizeof(float), cudaMemcpyHostToDevice, stream_));
+        cudaMemcpyAsync(raw_depth_.data(), staging_depth_.data(), n * sizeof(float), cudaMemcpyHostToDevice, stream_));
     has_color_ = color != nullptr;
     if (color) {
       staging_color_.reserve(n);
@@ -577,56 +672,46 @@ class CudaBackend final : public Backend {
           cudaMemcpyAsync(color_.data(), staging_color_.data(), n * sizeof(Rgb8), cudaMemcpyHostToDevice, stream_));
     }
     frame_uploaded_.record(stream_);
+    SLAMCAST_CUDA_CHECK(cudaMemsetAsync(&tracking_.data()->valid_pixels, 0, sizeof(uint32_t), stream_));
+    range_filter_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(
+        raw_depth_.data(), static_cast<uint32_t>(n), volume_, depth0_.data(), &tracking_.data()->valid_pixels);
+    SLAMCAST_CUDA_CHECK_LAUNCH();
     pyramid_ready_ = false;
   }
 
   // --- tracking -------------------------------------------------------------
 
-  uint32_t raycast_reference(const Pose& pose, const Intrinsics& k) override {
+  // The raycast, the pyramid, every step of the loop's schedule and the final
+  // quality sums are enqueued at once; the steps after a failure or a level's
+  // convergence exit on the device. One wait, for the outcome.
+  TrackOutcome track(const TrackRequest& request, const Intrinsics& k) override {
     const DeviceScope scope(device_);
-    // The visible entries of the last integrated frame (all placed).
-    tracking_ranges_.build(stream_, pose, k, volume_, visible_.data(), visible_count_, slot_key_.data());
-    const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
-    ref_points_.resize(n);
-    ref_normals_.resize(n);
-    ref_depth_.resize(n);
-    hit_depth_.resize(n);
-    cast_rays_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
-        model_view(), pose, k, tracking_ranges_.near_z.data(), tracking_ranges_.far_z.data(), tracking_ranges_.tiles_x,
-        hit_depth_.data(), ref_points_.data(), nullptr);
+    raycast_started_.record(stream_);
+    raycast_reference(request.reference_pose, k);
+    raycast_done_.record(stream_);
+    build_pyramid();
+    icp_start_kernel<<<1, 1, 0, stream_>>>(tracking_.data(), request.initial, k.width, k.height);
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    count_.fill_zero(stream_);
-    reference_normals_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
-        ref_points_.data(), hit_depth_.data(), k.width, k.height, pose.translation, 8.0f * volume_.voxel_size,
-        ref_normals_.data(), ref_depth_.data(), count_.data());
-    SLAMCAST_CUDA_CHECK_LAUNCH();
-    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->reference_valid, count_.data(), sizeof(uint32_t),
+    for (int level = kPyramidLevels - 1; level >= 0; --level) {
+      for (int it = 0; it < request.loop.iterations[level]; ++it) launch_icp_step(request.loop, level, false);
+    }
+    launch_icp_step(request.loop, 0, true);
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(tracking_readback_.data(), tracking_.data(), sizeof(TrackingDevice),
                                         cudaMemcpyDeviceToHost, stream_));
-    stream_.synchronize();
-    reference_ = IcpReference{ref_points_.data(), ref_normals_.data(), ref_depth_.data(), k.width, k.height, k,
-                              pose.inverse()};
-    return readback_.data()->reference_valid;
+    wait_stream();
+    const TrackingDevice& t = *tracking_readback_.data();
+    TrackOutcome out;
+    out.reference_pixels = t.reference_pixels;
+    out.valid_pixels = t.valid_pixels;
+    out.loop = t.loop;
+    std::copy_n(t.quality, kIcpSums, out.quality);
+    float ms = 0.0f;
+    SLAMCAST_CUDA_CHECK(cudaEventElapsedTime(&ms, raycast_started_.get(), raycast_done_.get()));
+    out.raycast_ms = ms;
+    return out;
   }
 
-  void icp_sums(int level, const IcpStep& step, double sums[kIcpSums]) override {
-    const DeviceScope scope(device_);
-    build_pyramid();
-    IcpLevel in;
-    in.depth = tracking_depth(level);
-    in.normals = normals_[level].data();
-    in.intrinsics = intrinsics_.downsampled(level);
-    in.estimate = step.estimate;
-    in.max_distance = step.max_distance;
-    in.min_normal_dot = step.min_normal_dot;
-    sums_.fill_zero(stream_);
-    const size_t n = static_cast<size_t>(in.depth.width) * static_cast<size_t>(in.depth.height);
-    icp_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(reference_, in, sums_.data());
-    SLAMCAST_CUDA_CHECK_LAUNCH();
-    // Into pinned memory: a DMA, where a pageable destination takes a staged copy.
-    sums_.download(sums_host_.data(), kIcpSums, stream_);
-    stream_.synchronize();
-    std::memcpy(sums, sums_host_.data(), kIcpSums * sizeof(double));
-  }
+  uint64_t host_waits() const override { return waits_.load(std::memory_order_relaxed); }
 
   // --- allocation -----------------------------------------------------------
 
@@ -651,7 +736,7 @@ class CudaBackend final : public Backend {
                                                                                      candidates_.view());
         SLAMCAST_CUDA_CHECK_LAUNCH();
       }
-      stream_.synchronize();
+      wait_stream();
       if (c.candidates > candidate_capacity_) {
         // The list ran out: the keys past its end are in the map but in no
         // list, so the kernel above cannot remove them, and left there they
@@ -688,14 +773,14 @@ class CudaBackend final : public Backend {
                                           cudaMemcpyDeviceToHost, stream_));
       fresh_list_.download(fresh_readback_.data(), listed, stream_);
       host_list_.download(host_readback_.data(), listed, stream_);
-      stream_.synchronize();
+      wait_stream();
       c = readback_.data()->collect;
       fresh.resize(c.fresh);
       host.resize(c.on_host);
       if (c.fresh > listed || c.on_host > listed) {
         fresh_list_.download(fresh.data(), fresh.size(), stream_);
         host_list_.download(host.data(), host.size(), stream_);
-        stream_.synchronize();
+        wait_stream();
       } else {
         std::copy_n(fresh_readback_.data(), c.fresh, fresh.begin());
         std::copy_n(host_readback_.data(), c.on_host, host.begin());
@@ -799,7 +884,7 @@ class CudaBackend final : public Backend {
     }
     // Finished here, so that the stage timings of process() measure it; the
     // same wait finishes the placement before it.
-    stream_.synchronize();
+    wait_stream();
     settle(true);
   }
 
@@ -897,7 +982,7 @@ class CudaBackend final : public Backend {
       gather_blocks_kernel<<<n, kThreads, 0, stream_>>>(read_slots_.data(), n, pool_.data(),
                                                         read_chunk_.device_data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
-      stream_.synchronize();
+      wait_stream();
       std::memcpy(out + i, read_chunk_.data(), n * sizeof(TsdfBlock));
     }
   }
@@ -917,7 +1002,7 @@ class CudaBackend final : public Backend {
     entries.reserve(kept.size());
     for (const SlotBlock& b : kept) entries.push_back({b.key, b.slot});
     visible_.upload(entries, stream_);
-    stream_.synchronize();  // `entries` is pageable host memory
+    wait_stream();  // `entries` is pageable host memory
     swap_in_.clear();
     visible_count_ = resident_count_ = static_cast<uint32_t>(entries.size());
   }
@@ -951,10 +1036,52 @@ class CudaBackend final : public Backend {
     preview_depth_.download(out.depth.data(), n, stream_);
     preview_normals_.download(out.normal.data(), n, stream_);
     preview_color_.download(out.color.data(), n, stream_);
-    stream_.synchronize();
+    wait_stream();
   }
 
  private:
+  // Raycasts the model at `pose` into the reference maps (the visible entries
+  // of the last integrated frame bound the rays); the count of pixels with a
+  // point and a normal goes to the tracking state.
+  void raycast_reference(const Pose& pose, const Intrinsics& k) {
+    tracking_ranges_.build(stream_, pose, k, volume_, visible_.data(), visible_count_, slot_key_.data());
+    const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
+    grow(ref_points_, n);
+    grow(ref_normals_, n);
+    grow(ref_depth_, n);
+    grow(hit_depth_, n);
+    cast_rays_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
+        model_view(), pose, k, tracking_ranges_.near_z.data(), tracking_ranges_.far_z.data(), tracking_ranges_.tiles_x,
+        hit_depth_.data(), ref_points_.data(), nullptr);
+    SLAMCAST_CUDA_CHECK_LAUNCH();
+    uint32_t* valid = &tracking_.data()->reference_pixels;
+    SLAMCAST_CUDA_CHECK(cudaMemsetAsync(valid, 0, sizeof(uint32_t), stream_));
+    reference_normals_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
+        ref_points_.data(), hit_depth_.data(), k.width, k.height, pose.translation, 8.0f * volume_.voxel_size,
+        ref_normals_.data(), ref_depth_.data(), valid);
+    SLAMCAST_CUDA_CHECK_LAUNCH();
+    reference_ = IcpReference{ref_points_.data(), ref_normals_.data(), ref_depth_.data(), k.width, k.height, k,
+                              pose.inverse()};
+  }
+
+  void launch_icp_step(const IcpLoopOptions& loop, int level, bool quality) {
+    const IcpImage image{tracking_depth(level), normals_[level].data(), intrinsics_.downsampled(level)};
+    const size_t n = static_cast<size_t>(image.depth.width) * static_cast<size_t>(image.depth.height);
+    const unsigned blocks = std::min<unsigned>(grid_for(n, kThreads), icp_max_blocks_);
+    icp_step_kernel<<<blocks, kThreads, 0, stream_>>>(reference_, image, loop, level, quality, tracking_.data(),
+                                                      icp_partials_.data());
+    SLAMCAST_CUDA_CHECK_LAUNCH();
+  }
+
+  // Every host wait for the device goes through these (host_waits() counts them).
+  void wait_stream() {
+    waits_.fetch_add(1, std::memory_order_relaxed);
+    stream_.synchronize();
+  }
+  void wait(const Event& e) {
+    if (e.wait_if_pending()) waits_.fetch_add(1, std::memory_order_relaxed);
+  }
+
   struct Metadata {
     std::vector<uint64_t> keys;
     std::vector<uint32_t> last_seen;
@@ -1007,7 +1134,7 @@ class CudaBackend final : public Backend {
   CollectCounters read_counters() {
     SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->collect, counters_.data(), sizeof(CollectCounters),
                                         cudaMemcpyDeviceToHost, stream_));
-    stream_.synchronize();
+    wait_stream();
     return readback_.data()->collect;
   }
 
@@ -1015,7 +1142,7 @@ class CudaBackend final : public Backend {
   // the stream) and checks its map updates.
   void settle(bool synchronised = false) {
     if (!placement_pending_) return;
-    if (!synchronised) stream_.synchronize();
+    if (!synchronised) wait_stream();
     placement_pending_ = false;
     if (readback_.data()->placement_failed) {
       throw_error(ErrorCode::kInternal, "fusion: a block map update failed although room was reserved");
@@ -1042,12 +1169,12 @@ class CudaBackend final : public Backend {
     SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->selected, selected_count_.data(), sizeof(uint32_t),
                                         cudaMemcpyDeviceToHost, stream_));
     slot_blocks_.download(slot_readback_.data(), listed, stream_);
-    stream_.synchronize();
+    wait_stream();
     const uint32_t count = std::min(readback_.data()->selected, bound);
     std::vector<SlotBlock> out(count);
     if (count > listed) {
       slot_blocks_.download(out.data(), count, stream_);
-      stream_.synchronize();
+      wait_stream();
     } else {
       std::copy_n(slot_readback_.data(), count, out.begin());
     }
@@ -1065,7 +1192,7 @@ class CudaBackend final : public Backend {
     slot_key_.download(m.keys.data(), high_water_, stream_);
     last_seen_.download(m.last_seen.data(), high_water_, stream_);
     dirty_.download(m.dirty.data(), high_water_, stream_);
-    stream_.synchronize();
+    wait_stream();
     return m;
   }
 
@@ -1113,6 +1240,7 @@ class CudaBackend final : public Backend {
 
   int device_;
   DeviceScope scope_;
+  std::atomic<uint64_t> waits_{0};
   VolumeParams volume_;
   BlockMap& map_;
   uint32_t capacity_;
@@ -1125,7 +1253,7 @@ class CudaBackend final : public Backend {
   uint32_t high_water_ = 0;
 
   Intrinsics intrinsics_;
-  DeviceBuffer<float> depth0_;
+  DeviceBuffer<float> raw_depth_, depth0_;  // as uploaded, range-filtered
   DeviceBuffer<Rgb8> color_;
   PinnedBuffer<float> staging_depth_;
   PinnedBuffer<Rgb8> staging_color_;
@@ -1136,7 +1264,7 @@ class CudaBackend final : public Backend {
   bool pyramid_ready_ = false;
 
   // Host -> device arrays of the calls under the storage lock.
-  UploadStage stage_;
+  UploadStage stage_{waits_};
   PinnedBuffer<Readback> readback_;
 
   // Allocation.
@@ -1151,7 +1279,7 @@ class CudaBackend final : public Backend {
   std::vector<HostBlockRef> swap_in_;
   DeviceBuffer<CollectCounters> counters_;
   bool placement_pending_ = false;
-  DeviceBuffer<uint32_t> place_slots_, read_slots_, update_slots_, count_;
+  DeviceBuffer<uint32_t> place_slots_, read_slots_, update_slots_;
   DeviceBuffer<uint8_t> swap_dirty_;
   DeviceBuffer<TsdfBlock> swap_data_;
 
@@ -1170,10 +1298,13 @@ class CudaBackend final : public Backend {
   // Tracking.
   DeviceBuffer<Vec3f> ref_points_, ref_normals_;
   DeviceBuffer<float> ref_depth_, hit_depth_;
-  DeviceBuffer<double> sums_;
-  PinnedBuffer<double> sums_host_;
+  DeviceBuffer<TrackingDevice> tracking_;
+  PinnedBuffer<TrackingDevice> tracking_readback_;
+  DeviceBuffer<double> icp_partials_;  // per block of a step kernel
+  unsigned icp_max_blocks_ = 0;
   IcpReference reference_;
   TileRanges tracking_ranges_;
+  Event raycast_started_{true}, raycast_done_{true};
 
   // Preview.
   TileRanges preview_ranges_;

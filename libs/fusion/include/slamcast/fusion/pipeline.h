@@ -38,9 +38,9 @@ std::string_view to_string(TrackingState state);
 
 // Milliseconds per stage of one process() call.
 struct StageTimings {
-  double upload_ms = 0;       // range filter, upload, depth pyramid
-  double raycast_ms = 0;      // model raycast at the previous pose (tracking only)
-  double icp_ms = 0;
+  double upload_ms = 0;       // upload (and range filter on the CPU)
+  double raycast_ms = 0;      // model raycast at the previous pose (tracking only; device time on CUDA)
+  double icp_ms = 0;          // depth pyramid and the ICP loop (tracking only): the rest of tracking's wall time
   double allocation_ms = 0;   // visible blocks, new blocks, swap-in
   double integration_ms = 0;
   double swap_out_ms = 0;     // swap-out, stream-set queueing, prefetch
@@ -71,6 +71,10 @@ struct FrameResult {
   bool prefetched = false;      // the visible blocks were queued (EMA rule)
   double stream_set_ema = 0;    // EMA of the stream-set size after this frame
   StageTimings timings;
+  // CUDA backend: times the host waited for the device during this frame (stream
+  // and event synchronisations of the backend and of the block map's and stream
+  // set's host calls; a concurrent extraction's count too). 0 on the CPU.
+  uint32_t host_waits = 0;
 };
 
 // One block and its voxels.
