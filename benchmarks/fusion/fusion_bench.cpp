@@ -108,6 +108,8 @@ struct Totals {
   std::vector<double> alloc_integrate;
   size_t frames = 0, lost = 0;
   double visible = 0;
+  uint64_t waits = 0;  // host waits for the device (CUDA)
+  uint32_t most_waits = 0;
   void add(const FrameResult& r) {
     const StageTimings& t = r.timings;
     sum.upload_ms += t.upload_ms;
@@ -119,6 +121,8 @@ struct Totals {
     sum.total_ms += t.total_ms;
     alloc_integrate.push_back(t.allocation_ms + t.integration_ms);
     visible += r.visible_blocks;
+    waits += r.host_waits;
+    most_waits = std::max(most_waits, r.host_waits);
     ++frames;
     lost += r.tracking == TrackingState::kLost;
   }
@@ -181,8 +185,9 @@ int main(int argc, char** argv) {
     run_sessions(args, frames, pool);
     return 0;
   }
-  std::printf("%-6s %8s %8s %8s %8s %8s %8s %8s %8s | %9s %9s %8s %8s %6s\n", "voxel", "upload", "raycast", "icp",
-              "alloc", "integr", "swap", "total", "a+i med", "a+i fps", "total fps", "cpu ms", "blocks", "lost");
+  std::printf("%-6s %8s %8s %8s %8s %8s %8s %8s %8s | %9s %9s %8s %8s %6s %6s %6s\n", "voxel", "upload", "raycast",
+              "icp", "alloc", "integr", "swap", "total", "a+i med", "a+i fps", "total fps", "cpu ms", "blocks", "lost",
+              "waits", "max w");
   std::string report;
   for (float voxel : args.voxels) {
     Totals best;
@@ -215,19 +220,19 @@ int main(int argc, char** argv) {
     const double ai_mean = (best.sum.allocation_ms + best.sum.integration_ms) / n;
     char line[512];
     std::snprintf(line, sizeof(line),
-                  "%-6.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f | %9.1f %9.1f %8.2f %8zu %6zu",
+                  "%-6.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f %8.3f | %9.1f %9.1f %8.2f %8zu %6zu %6.2f %6u",
                   voxel, best.sum.upload_ms / n, best.sum.raycast_ms / n, best.sum.icp_ms / n,
                   best.sum.allocation_ms / n, best.sum.integration_ms / n, best.sum.swap_out_ms / n,
                   best.sum.total_ms / n, ai[ai.size() / 2], 1000.0 / ai_mean, 1000.0 * n / best.sum.total_ms,
-                  best.cpu_ms / n, blocks,
-                  best.lost);
+                  best.cpu_ms / n, blocks, best.lost, static_cast<double>(best.waits) / n, best.most_waits);
     std::printf("%s\n", line);
     if (args.track) std::printf("       ATE against the dataset poses: %.4f m\n", ate);
     report += line;
     report += "\n";
   }
   std::printf("\n(ms per frame, mean over frames, best of %d runs; a+i = allocation + integration; cpu ms = CPU "
-              "time of all threads per frame)\n",
+              "time of all threads per frame; waits = host waits for the device per frame, mean and most; on CUDA "
+              "raycast is device time and icp the rest of tracking)\n",
               args.repeat);
   if (const char* dir = std::getenv("SLAMCAST_LOG_DIR"); dir && *dir) {
     std::ofstream(std::filesystem::path(dir) / (std::string(FUSION_BENCH_CUDA ? "fusion_gpu_bench" : "fusion_bench") +

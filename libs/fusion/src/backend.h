@@ -108,6 +108,13 @@ class Backend {
   virtual void clear_dirty(std::span<const uint32_t> slots) = 0;
   // The slots hold no block any more (swapped out or deleted).
   virtual void release_slots(std::span<const uint32_t> slots) = 0;
+  // Swap-out, after the voxels were read: the blocks' map entries take their
+  // host storage values (host_value()) and their slots are released. CUDA: on
+  // the backend's stream, without a wait.
+  virtual void move_to_host(std::span<const SlotBlock> blocks, std::span<const uint32_t> host_values) = 0;
+  // Waits for map updates still running on the device (the pipeline calls it
+  // before its own calls on the map) and throws Error(kInternal) if one failed.
+  virtual void finish_map_updates() = 0;
   // The visible blocks were deleted (scene reset).
   virtual void forget_visible() = 0;
   // Some of them were (a reset of a region): the visible list becomes `kept`, resident

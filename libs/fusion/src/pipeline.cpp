@@ -122,7 +122,7 @@ class FusionPipeline::Impl {
     FrameResult result;
     result.frame_number = frame_number_++;
 
-    const uint64_t waits = backend_->host_waits();
+    const uint64_t waits = backend_->host_waits() + table_calls_.load();
     Stopwatch stage;
     upload(frame);
     result.timings.upload_ms = stage.elapsed_ms();
@@ -187,6 +187,7 @@ class FusionPipeline::Impl {
     std::lock_guard lock(storage_mutex_);
     const std::vector<BlockKey> keys = stream_set_.extract(max_blocks);
     if (keys.empty()) return 0;
+    backend_->finish_map_updates();
     const hashing::FindResult<uint32_t> found = map_.find(keys);
     std::vector<uint32_t> slots;
     std::vector<size_t> host;
@@ -232,7 +233,9 @@ class FusionPipeline::Impl {
       slots.push_back(b.slot);
     }
     if (keys.empty() && !visible.empty()) return keys;  // none selected: nothing changes
+    backend_->finish_map_updates();
     map_.erase(keys);
+    blocks_ -= keys.size();
     // Backends insert through views, which never reuse erased slots: give them back.
     map_.reclaim_erased();
     stream_set_.erase(keys);
@@ -262,6 +265,7 @@ class FusionPipeline::Impl {
 
   void for_each_block(const std::function<void(BlockKey, const TsdfBlock&)>& fn) const {
     std::lock_guard lock(storage_mutex_);
+    backend_->finish_map_updates();
     std::vector<std::pair<BlockKey, uint32_t>> items = map_.items();
     std::sort(items.begin(), items.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     constexpr size_t kBatch = 256;
@@ -387,7 +391,16 @@ class FusionPipeline::Impl {
       }
       swap_out(backend_->eviction_candidates(needed - static_cast<uint32_t>(free_slots_.size()), frame_counter_));
     }
-    map_.reserve(map_.size() + v.fresh);
+    // Room for the new blocks (the placement inserts through views, which do not
+    // grow the map), grown geometrically: a rehash is a rebuild on the device.
+    // blocks_ is the map's size without asking the device.
+    const size_t needed_entries = blocks_ + v.fresh;
+    if (needed_entries > map_.capacity() * 4 / 5) {
+      backend_->finish_map_updates();  // a rehash replaces the table under running kernels otherwise
+      count_table_call();
+      map_.reserve(2 * needed_entries);
+    }
+    blocks_ += v.fresh;
     std::vector<uint32_t> fresh_slots(v.fresh), swap_slots(v.on_host);
     for (uint32_t& s : fresh_slots) s = pop_slot();
     for (uint32_t& s : swap_slots) s = pop_slot();
@@ -403,6 +416,7 @@ class FusionPipeline::Impl {
       }
       // A block in host storage is dirty exactly while it waits in the stream
       // set (it was queued when it was swapped out, if it had changed).
+      count_table_call();
       const std::vector<bool> queued = stream_set_.contains(keys);
       swap_dirty.assign(queued.begin(), queued.end());
       for (const HostBlockRef& r : refs) host_.release(r.host_index);
@@ -413,6 +427,10 @@ class FusionPipeline::Impl {
     stats_swapped_in_ += v.on_host;
     result.integrated = true;
     return true;
+  }
+
+  void count_table_call() {
+    if (options_.backend == Backend::kCuda) table_calls_.fetch_add(1, std::memory_order_relaxed);
   }
 
   uint32_t pop_slot() {
@@ -426,20 +444,12 @@ class FusionPipeline::Impl {
   uint32_t swap_out(const std::vector<SlotBlock>& blocks) {
     if (blocks.empty()) return 0;
     std::vector<uint32_t> slots(blocks.size());
-    std::vector<BlockKey> keys(blocks.size());
-    for (size_t i = 0; i < blocks.size(); ++i) {
-      slots[i] = blocks[i].slot;
-      keys[i] = blocks[i].key;
-    }
+    for (size_t i = 0; i < blocks.size(); ++i) slots[i] = blocks[i].slot;
     std::vector<TsdfBlock> data(blocks.size());
     backend_->read_blocks(slots, data.data());
     std::vector<uint32_t> values(blocks.size());
     for (size_t i = 0; i < blocks.size(); ++i) values[i] = detail::host_value(host_.store(data[i]));
-    const std::vector<hashing::Status> status = map_.assign(keys, values);
-    for (hashing::Status s : status) {
-      if (s != hashing::Status::kAssigned) throw_error(ErrorCode::kInternal, "fusion: a swapped-out block left the map");
-    }
-    backend_->release_slots(slots);
+    backend_->move_to_host(blocks, values);
     free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
     queue(blocks);
     stats_swapped_out_ += blocks.size();
@@ -452,11 +462,14 @@ class FusionPipeline::Impl {
     for (const SlotBlock& b : blocks) {
       if (b.dirty) keys.push_back(b.key);
     }
-    if (!keys.empty()) stream_set_.insert(keys);
+    if (keys.empty()) return;
+    count_table_call();
+    stream_set_.insert(keys);
   }
 
   void finish_frame(double timestamp, FrameResult& result, const Stopwatch& total, uint64_t waits_before) {
     Stopwatch stage;
+    count_table_call();
     if (prefetch_.update(timestamp, static_cast<double>(stream_set_.size()))) {
       std::lock_guard lock(storage_mutex_);
       queue(backend_->visible_blocks());
@@ -465,7 +478,7 @@ class FusionPipeline::Impl {
     result.stream_set_ema = prefetch_.ema();
     result.timings.swap_out_ms += stage.elapsed_ms();
     result.timings.total_ms = total.elapsed_ms();
-    result.host_waits = static_cast<uint32_t>(backend_->host_waits() - waits_before);
+    result.host_waits = static_cast<uint32_t>(backend_->host_waits() + table_calls_.load() - waits_before);
   }
 
   const FusionOptions options_;
@@ -474,6 +487,10 @@ class FusionPipeline::Impl {
   std::unique_ptr<detail::Backend> backend_;
   detail::HostStorage host_;
   std::vector<uint32_t> free_slots_;  // stack, top at the back
+  size_t blocks_ = 0;                 // entries of map_ (with the storage lock)
+  // Host calls on the block map and the stream set of a CUDA pipeline, each of
+  // which waits for the device (FrameResult::host_waits).
+  std::atomic<uint64_t> table_calls_{0};
   mutable std::mutex storage_mutex_;
   PrefetchRule prefetch_;
 

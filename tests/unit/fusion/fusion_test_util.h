@@ -50,6 +50,22 @@ inline FusionOptions cpu_options(float voxel_size) {
   return o;
 }
 
+// A frame of a wall `depth` metres ahead on the optical axis, facing the camera
+// or (slope s) turned about the vertical axis: z - s x = depth. The middle
+// fraction `covered` of the image sees it, the rest is invalid.
+inline dataset::Frame wall_frame(float depth, Intrinsics k = qvga(), double covered = 1.0, float slope = 0.0f) {
+  dataset::Frame f;
+  f.intrinsics = k;
+  f.depth.resize(k.width, k.height, 0.0f);
+  const int w = static_cast<int>(k.width * std::sqrt(covered)), h = static_cast<int>(k.height * std::sqrt(covered));
+  for (int y = (k.height - h) / 2; y < (k.height + h) / 2; ++y) {
+    for (int x = (k.width - w) / 2; x < (k.width + w) / 2; ++x) {
+      f.depth(x, y) = depth / (1.0f - slope * (static_cast<float>(x) - k.cx) / k.fx);
+    }
+  }
+  return f;
+}
+
 struct SurfaceError {
   double mean = 0;  // metres
   double max = 0;

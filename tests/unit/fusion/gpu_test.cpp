@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <map>
 #include <random>
 
@@ -178,33 +179,181 @@ TEST_F(GpuOracle, SameExtractedPackagesAfterFinish) {
   // change once and ends with its pipeline's model.
 }
 
+// The whole sequence tracked by each backend on its own model: the poses stay
+// together (their differences are rounding: the bilateral filter's expf, the
+// sums' order), and no frame is lost on either.
 TEST_F(GpuOracle, TrackingAgrees) {
   const size_t frames = small_scale() ? 8 : 40;
-  const dataset::SyntheticSequence seq(test::synthetic_options(frames, test_camera(), /*noise=*/true));
+  for (const bool noise : {false, true}) {
+    const dataset::SyntheticSequence seq(test::synthetic_options(frames, test_camera(), noise));
+    FusionPipeline cpu(options_for(Backend::kCpu, 0.01f)), gpu(options_for(Backend::kCuda, 0.01f));
+    std::vector<Pose> gpu_poses, truth;
+    double max_apart = 0, max_angle = 0;
+    dataset::Frame f;
+    for (size_t i = 0; i < seq.size(); ++i) {
+      seq.render_into(i, f);
+      const std::optional<Pose> given = i == 0 ? f.ground_truth : std::nullopt;
+      const FrameResult a = cpu.process(f, given);
+      const FrameResult b = gpu.process(f, given);
+      EXPECT_EQ(a.tracking, b.tracking) << "frame " << i;
+      EXPECT_EQ(b.tracking, i == 0 ? TrackingState::kGiven : TrackingState::kTracked) << "frame " << i;
+      max_apart = std::max(max_apart, static_cast<double>(norm(a.pose.translation - b.pose.translation)));
+      max_angle = std::max(max_angle, dataset::rotation_angle(a.pose.rotation.transposed() * b.pose.rotation));
+      gpu_poses.push_back(b.pose);
+      truth.push_back(*f.ground_truth);
+    }
+    const auto ate = dataset::absolute_trajectory_error(gpu_poses, truth, dataset::TrajectoryAlignment::kNone);
+    std::printf("tracking%s: cpu and gpu poses at most %.6f m and %.5f deg apart; gpu ATE %.4f m\n",
+                noise ? " (noise)" : "", max_apart, max_angle * 180.0 / M_PI, ate.rmse);
+    EXPECT_LE(max_apart, noise ? 5e-4 : 1e-4);
+    EXPECT_LE(max_angle * 180.0 / M_PI, noise ? 0.05 : 0.01);
+    EXPECT_LE(ate.rmse, 0.01);
+    // Poses a little apart allocate a few different blocks at the band's edges.
+    const double blocks = static_cast<double>(cpu.block_count());
+    EXPECT_NEAR(static_cast<double>(gpu.block_count()), blocks, 0.002 * blocks);
+  }
+}
+
+// One ICP at a time: every other frame is integrated at its true pose on both
+// backends, so each tracked frame starts from the same pose on (nearly) the same
+// model, and the device loop (reduction, solve, update, convergence) must land
+// where the CPU's does.
+TEST_F(GpuOracle, IcpAgreesFrameByFrame) {
+  const size_t frames = small_scale() ? 8 : 24;
+  for (const bool noise : {false, true}) {
+    const dataset::SyntheticSequence seq(test::synthetic_options(frames, test_camera(), noise));
+    FusionPipeline cpu(options_for(Backend::kCpu, 0.01f)), gpu(options_for(Backend::kCuda, 0.01f));
+    double max_apart = 0, max_angle = 0, max_residual = 0, max_inliers = 0;
+    int iterations_apart = 0;
+    dataset::Frame f;
+    for (size_t i = 0; i < seq.size(); ++i) {
+      seq.render_into(i, f);
+      const std::optional<Pose> given = i % 2 == 0 ? f.ground_truth : std::nullopt;
+      const FrameResult a = cpu.process(f, given);
+      const FrameResult b = gpu.process(f, given);
+      ASSERT_EQ(a.tracking, b.tracking) << "frame " << i;
+      if (given) continue;
+      EXPECT_EQ(b.tracking, TrackingState::kTracked) << "frame " << i;
+      max_apart = std::max(max_apart, static_cast<double>(norm(a.pose.translation - b.pose.translation)));
+      max_angle = std::max(max_angle, dataset::rotation_angle(a.pose.rotation.transposed() * b.pose.rotation));
+      max_residual = std::max(max_residual, std::abs(static_cast<double>(a.icp.residual - b.icp.residual)) /
+                                                std::max(1e-9, static_cast<double>(a.icp.residual)));
+      max_inliers = std::max(max_inliers, std::abs(static_cast<double>(a.icp.inliers) - b.icp.inliers) /
+                                              std::max(1.0, static_cast<double>(a.icp.inliers)));
+      iterations_apart = std::max(iterations_apart, std::abs(a.icp.iterations - b.icp.iterations));
+      EXPECT_GT(b.icp.iterations, 0) << "frame " << i;
+    }
+    std::printf("icp%s frame by frame: poses at most %.7f m and %.6f deg apart, residual %.2e, inliers %.2e "
+                "(relative), iterations at most %d apart\n",
+                noise ? " (noise)" : "", max_apart, max_angle * 180.0 / M_PI, max_residual, max_inliers,
+                iterations_apart);
+    EXPECT_LE(max_apart, 5e-5);
+    EXPECT_LE(max_angle * 180.0 / M_PI, 0.003);
+    EXPECT_LE(max_residual, 1e-3);
+    EXPECT_LE(max_inliers, 1e-3);
+  }
+}
+
+// The lost cases of tracking_test.cpp on both backends: a jump (the checks
+// after the loop), a plain wall (a singular system at the first step), too
+// little model in view and depth all out of range (the loop does not start);
+// the same state, the same number of steps, and tracking resumes alike.
+TEST_F(GpuOracle, LosesTrackInTheSameCases) {
+  FusionPipeline cpu(options_for(Backend::kCpu, 0.02f)), gpu(options_for(Backend::kCuda, 0.02f));
+  auto both = [&](const dataset::Frame& f, std::optional<Pose> given, TrackingState expected, const char* what) {
+    const FrameResult a = cpu.process(f, given);
+    const FrameResult b = gpu.process(f, given);
+    EXPECT_EQ(a.tracking, expected) << what;
+    EXPECT_EQ(b.tracking, expected) << what;
+    EXPECT_EQ(a.integrated, b.integrated) << what;
+    if (expected == TrackingState::kLost) {
+      EXPECT_EQ(a.icp.iterations, b.icp.iterations) << what;
+      EXPECT_EQ(a.pose.translation, b.pose.translation) << what;
+    }
+    return std::pair{a, b};
+  };
+  const dataset::SyntheticSequence seq(test::synthetic_options(40, test::qvga()));
+  both(seq.render(0), seq.pose(0), TrackingState::kGiven, "first frame");
+  both(seq.render(39), std::nullopt, TrackingState::kLost, "jump");
+  for (const float depth : {9.0f, 0.05f, std::numeric_limits<float>::quiet_NaN()}) {
+    dataset::Frame far = seq.render(1);
+    for (float& d : far.depth.pixels()) d = depth;
+    const auto [a, b] = both(far, std::nullopt, TrackingState::kLost, "no valid depth");
+    EXPECT_EQ(b.icp.iterations, 0);
+  }
+  both(seq.render(1), std::nullopt, TrackingState::kTracked, "back near the last pose");
+
+  for (const float slope : {0.0f, 0.5f}) {
+    FusionPipeline cpu_wall(options_for(Backend::kCpu, 0.02f)), gpu_wall(options_for(Backend::kCuda, 0.02f));
+    const dataset::Frame wall = test::wall_frame(2.0f, test::qvga(), 1.0, slope);
+    ASSERT_TRUE(cpu_wall.process(wall, Pose::identity()).integrated);
+    ASSERT_TRUE(gpu_wall.process(wall, Pose::identity()).integrated);
+    const FrameResult a = cpu_wall.process(wall), b = gpu_wall.process(wall);
+    EXPECT_EQ(a.tracking, TrackingState::kLost) << "wall, slope " << slope;
+    EXPECT_EQ(b.tracking, TrackingState::kLost) << "wall, slope " << slope;
+    EXPECT_EQ(b.icp.iterations, 1) << "wall, slope " << slope;
+    EXPECT_EQ(a.icp.iterations, b.icp.iterations) << "wall, slope " << slope;
+  }
+
+  FusionPipeline cpu_patch(options_for(Backend::kCpu, 0.02f)), gpu_patch(options_for(Backend::kCuda, 0.02f));
+  const dataset::Frame patch = test::wall_frame(2.0f, test::qvga(), 0.01);
+  ASSERT_TRUE(cpu_patch.process(patch, Pose::identity()).integrated);
+  ASSERT_TRUE(gpu_patch.process(patch, Pose::identity()).integrated);
+  const FrameResult a = cpu_patch.process(test::wall_frame(2.0f)), b = gpu_patch.process(test::wall_frame(2.0f));
+  EXPECT_EQ(a.tracking, TrackingState::kLost);
+  EXPECT_EQ(b.tracking, TrackingState::kLost);
+  EXPECT_EQ(b.icp.iterations, 0);
+}
+
+// The depth range is applied on the device: NaN, too near and too far pixels
+// are ignored as on the CPU.
+TEST_F(GpuOracle, DepthOutsideTheRangeIsIgnoredAlike) {
+  const dataset::SyntheticSequence seq(test::synthetic_options(small_scale() ? 2 : 6, test_camera()));
   FusionPipeline cpu(options_for(Backend::kCpu, 0.01f)), gpu(options_for(Backend::kCuda, 0.01f));
-  std::vector<Pose> gpu_poses, truth;
-  double max_apart = 0, max_angle = 0;
+  std::mt19937 random(11);
+  const float outside[] = {std::numeric_limits<float>::quiet_NaN(), 0.05f, 7.5f, -1.0f};
   dataset::Frame f;
   for (size_t i = 0; i < seq.size(); ++i) {
     seq.render_into(i, f);
-    const std::optional<Pose> given = i == 0 ? f.ground_truth : std::nullopt;
-    const FrameResult a = cpu.process(f, given);
-    const FrameResult b = gpu.process(f, given);
-    EXPECT_EQ(a.tracking, b.tracking) << "frame " << i;
-    max_apart = std::max(max_apart, static_cast<double>(norm(a.pose.translation - b.pose.translation)));
-    max_angle = std::max(max_angle, dataset::rotation_angle(a.pose.rotation.transposed() * b.pose.rotation));
-    gpu_poses.push_back(b.pose);
-    truth.push_back(*f.ground_truth);
+    for (float& d : f.depth.pixels()) {
+      if (random() % 5 == 0) d = outside[random() % 4];
+    }
+    const FrameResult a = cpu.process(f, f.ground_truth);
+    const FrameResult b = gpu.process(f, f.ground_truth);
+    EXPECT_EQ(a.visible_blocks, b.visible_blocks) << "frame " << i;
+    EXPECT_EQ(a.new_blocks, b.new_blocks) << "frame " << i;
   }
-  const auto ate = dataset::absolute_trajectory_error(gpu_poses, truth, dataset::TrajectoryAlignment::kNone);
-  std::printf("tracking: cpu and gpu poses at most %.5f m and %.4f deg apart; gpu ATE %.4f m\n", max_apart,
-              max_angle * 180.0 / M_PI, ate.rmse);
-  EXPECT_LE(max_apart, 0.002);
-  EXPECT_LE(max_angle * 180.0 / M_PI, 0.1);
-  EXPECT_LE(ate.rmse, 0.01);
-  // Poses a little apart allocate a few different blocks at the band's edges.
-  const double blocks = static_cast<double>(cpu.block_count());
-  EXPECT_NEAR(static_cast<double>(gpu.block_count()), blocks, 0.01 * blocks);
+  expect_same_model(cpu, gpu);
+}
+
+// Host waits of a frame: a tracked frame costs one wait more than an integrated
+// one (the whole ICP loop), where it cost one per Gauss-Newton step before.
+TEST_F(GpuOracle, ATrackedFrameWaitsOnceForTracking) {
+  const size_t frames = small_scale() ? 6 : 20;
+  const dataset::SyntheticSequence seq(test::synthetic_options(frames, test_camera()));
+  FusionPipeline tracked(options_for(Backend::kCuda, 0.01f)), given(options_for(Backend::kCuda, 0.01f)),
+      cpu(options_for(Backend::kCpu, 0.01f));
+  uint32_t most_tracked = 0, most_given = 0;
+  int steps = 0;
+  dataset::Frame f;
+  for (size_t i = 0; i < seq.size(); ++i) {
+    seq.render_into(i, f);
+    const FrameResult t = tracked.process(f, i == 0 ? f.ground_truth : std::nullopt);
+    const FrameResult g = given.process(f, f.ground_truth);
+    EXPECT_EQ(cpu.process(f, f.ground_truth).host_waits, 0u);
+    if (i < 3) continue;  // the first frames list thousands of new blocks (second readbacks)
+    ASSERT_EQ(t.tracking, TrackingState::kTracked) << "frame " << i;
+    std::printf("frame %zu: %u waits tracked (%d ICP steps), %u with the given pose\n", i, t.host_waits,
+                t.icp.iterations, g.host_waits);
+    most_tracked = std::max(most_tracked, t.host_waits);
+    most_given = std::max(most_given, g.host_waits);
+    steps = std::max(steps, t.icp.iterations);
+  }
+  EXPECT_GT(steps, 1);
+  // Allocation, integration, swap-out list, stream-set size, and one more for
+  // a frame that grows the block map; tracking adds one.
+  EXPECT_LE(most_given, 5u);
+  EXPECT_LE(most_tracked, 6u);
 }
 
 // Frames that move thousands of blocks at once: more swap-outs, swap-ins, new

@@ -379,6 +379,21 @@ class CpuBackend final : public Backend {
   void clear_dirty(std::span<const uint32_t> slots) override {
     for (uint32_t s : slots) dirty_[s] = 0;
   }
+  void move_to_host(std::span<const SlotBlock> blocks, std::span<const uint32_t> host_values) override {
+    std::vector<BlockKey> keys(blocks.size());
+    std::vector<uint32_t> slots(blocks.size());
+    for (size_t i = 0; i < blocks.size(); ++i) {
+      keys[i] = blocks[i].key;
+      slots[i] = blocks[i].slot;
+    }
+    for (hashing::Status s : map_.assign(keys, host_values)) {
+      if (s != hashing::Status::kAssigned) throw_error(ErrorCode::kInternal, "fusion: a swapped-out block left the map");
+    }
+    release_slots(slots);
+  }
+
+  void finish_map_updates() override {}
+
   void release_slots(std::span<const uint32_t> slots) override {
     for (uint32_t s : slots) {
       slot_key_[s] = BlockKey::invalid().packed();

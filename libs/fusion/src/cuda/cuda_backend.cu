@@ -6,11 +6,13 @@
 // staging memory (no pageable copy, which would synchronise the stream),
 // scratch buffers only grow (cudaFree waits for the whole device), and a
 // method waits for the stream only where it returns device data (counts,
-// lists, sums, voxels) or where the pipeline's host calls on the block map
-// (another stream) come next. The frame upload and the slot updates do not
-// wait; the placement of new blocks is finished by integrate()'s wait (or by
-// any other call first). A frame without tracking waits 4 times (allocation
-// counts, visible lists, integration, swap-out list with its voxels).
+// lists, the tracking outcome, voxels). The frame upload (with its range
+// filter), the slot updates and the swap-out's map updates do not wait; the
+// placement of new blocks is finished by integrate()'s wait (or by any other
+// call first). Tracking waits once: the whole ICP schedule is enqueued, its
+// loop state lives on the device (common/icp_loop.h). A frame waits 4 times in
+// the backend (tracking, allocation, integration, swap-out list with its
+// voxels), 3 without tracking, plus the first frames' long lists.
 //
 // Allocation: each pixel walks the blocks of its truncation band (the same walk
 // as the CPU) and offers every block once to a per-frame candidate map through
@@ -317,19 +319,13 @@ __global__ void collect_kernel(DepthView depth, BandFrame band, CandidateView ca
   });
 }
 
-// Removes the listed keys from the candidate map (the map is empty afterwards).
-__global__ void forget_candidates_kernel(const BlockKey* list, uint32_t count, CandidateView candidates) {
-  const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
-  if (i < count) candidates.erase(list[i]);
-}
-
 // Sorts the candidates by where the block map has them; marks resident slots
 // seen in `frame`.
-__global__ void classify_kernel(const BlockKey* list, uint32_t count, BlockMapView map, CandidateView candidates,
-                                uint32_t* last_seen, uint32_t frame, VisibleEntry* resident, BlockKey* fresh,
-                                HostEntry* host, CollectCounters* counters) {
+__global__ void classify_kernel(const BlockKey* list, uint32_t list_capacity, BlockMapView map,
+                                CandidateView candidates, uint32_t* last_seen, uint32_t frame, VisibleEntry* resident,
+                                BlockKey* fresh, HostEntry* host, CollectCounters* counters) {
   const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
-  if (i >= count) return;
+  if (i >= min(counters->candidates, list_capacity)) return;
   const BlockKey key = list[i];
   candidates.erase(key);
   uint32_t value;
@@ -462,6 +458,17 @@ __global__ void prefetch_blocks_kernel(const SlotBlock* list, const uint32_t* co
   for (uint32_t b = blockIdx.x; b < n; b += gridDim.x) copy_block(pool[list[b].slot], out[b]);
 }
 
+// Swap-out: the map entries take the host storage values, the slots are freed.
+__global__ void move_to_host_kernel(const SlotBlock* blocks, const uint32_t* host_values, uint32_t count,
+                                    BlockMapView map, uint64_t* slot_key, uint8_t* dirty, uint32_t* failed) {
+  const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
+  if (i >= count) return;
+  const SlotBlock b = blocks[i];
+  if (map.assign(b.key, host_values[i]) != hashing::Status::kAssigned) atomicExch(failed, 1u);
+  slot_key[b.slot] = BlockKey::invalid().packed();
+  dirty[b.slot] = 0;
+}
+
 __global__ void release_kernel(const uint32_t* slots, uint32_t count, uint64_t* slot_key, uint8_t* dirty,
                                bool release) {
   const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
@@ -587,6 +594,7 @@ struct Readback {
   CollectCounters collect;
   uint32_t placement_failed;
   uint32_t selected;         // swap-out candidates / evictable blocks
+  uint32_t map_failed;       // move_to_host: an entry was not where it should be
 };
 
 class CudaBackend final : public Backend {
@@ -610,6 +618,8 @@ class CudaBackend final : public Backend {
     counters_.resize(1);
     tracking_.resize(1);
     tracking_.fill_zero(stream_);
+    map_failed_.resize(1);
+    map_failed_.fill_zero(stream_);
     int sm_count = 0;
     SLAMCAST_CUDA_CHECK(cudaDeviceGetAttribute(&sm_count, cudaDevAttrMultiProcessorCount, device_));
     icp_max_blocks_ = 2 * static_cast<unsigned>(std::max(sm_count, 1));
@@ -726,20 +736,29 @@ class CudaBackend final : public Backend {
       collect_kernel<<<image_grid(depth.width, depth.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
           depth, band, candidates_.view(), candidate_list_.data(), candidate_capacity_, counters_.data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
-      c = read_counters();
-      if (!c.overflow) break;
-      // Empty the candidate map again, then retry with twice the room, up to a
-      // frame's worth of pool: more blocks than the pool holds cannot be placed.
-      const uint32_t listed = std::min(c.candidates, candidate_capacity_);
-      if (listed > 0) {
-        forget_candidates_kernel<<<grid_for(listed, kThreads), kThreads, 0, stream_>>>(candidate_list_.data(), listed,
-                                                                                     candidates_.view());
-        SLAMCAST_CUDA_CHECK_LAUNCH();
-      }
+      // Sized for a full list, the count read on the device: collection and
+      // classification cost one wait. It also empties the candidate map of the
+      // listed keys.
+      classify_kernel<<<grid_for(candidate_capacity_, kThreads), kThreads, 0, stream_>>>(
+          candidate_list_.data(), candidate_capacity_, map_.view(), candidates_.view(), last_seen_.data(), frame,
+          visible_.data(), fresh_list_.data(), host_list_.data(), counters_.data());
+      SLAMCAST_CUDA_CHECK_LAUNCH();
+      // The counts with the first entries of both lists; only a frame with more
+      // new or swapped-in blocks than that (the first frames) waits for a second
+      // readback.
+      const uint32_t listed = std::min(candidate_capacity_, kListReadback);
+      SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->collect, counters_.data(), sizeof(CollectCounters),
+                                          cudaMemcpyDeviceToHost, stream_));
+      fresh_list_.download(fresh_readback_.data(), listed, stream_);
+      host_list_.download(host_readback_.data(), listed, stream_);
       wait_stream();
+      c = readback_.data()->collect;
+      if (!c.overflow) break;
+      // Retry with twice the room, up to a frame's worth of pool: more blocks
+      // than the pool holds cannot be placed.
       if (c.candidates > candidate_capacity_) {
         // The list ran out: the keys past its end are in the map but in no
-        // list, so the kernel above cannot remove them, and left there they
+        // list, so classification did not remove them, and left there they
         // would keep their blocks out of every later frame's list.
         candidates_.clear();
       } else if (candidates_.reclaim_erased()) {
@@ -758,33 +777,16 @@ class CudaBackend final : public Backend {
       candidates_.rehash(static_cast<size_t>(grown) * 2);
       resize_candidate_lists(grown);
     }
-    std::vector<BlockKey> fresh;
-    std::vector<HostEntry> host;
-    if (c.candidates > 0) {
-      classify_kernel<<<grid_for(c.candidates, kThreads), kThreads, 0, stream_>>>(
-          candidate_list_.data(), c.candidates, map_.view(), candidates_.view(), last_seen_.data(), frame,
-          visible_.data(), fresh_list_.data(), host_list_.data(), counters_.data());
-      SLAMCAST_CUDA_CHECK_LAUNCH();
-      // One readback: the counts with the first entries of both lists (the
-      // candidates bound both); only a frame with more new or swapped-in blocks
-      // than that (the first frames) waits for a second one.
-      const uint32_t listed = std::min(c.candidates, kListReadback);
-      SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->collect, counters_.data(), sizeof(CollectCounters),
-                                          cudaMemcpyDeviceToHost, stream_));
-      fresh_list_.download(fresh_readback_.data(), listed, stream_);
-      host_list_.download(host_readback_.data(), listed, stream_);
+    std::vector<BlockKey> fresh(c.fresh);
+    std::vector<HostEntry> host(c.on_host);
+    const uint32_t listed = std::min(candidate_capacity_, kListReadback);
+    if (c.fresh > listed || c.on_host > listed) {
+      fresh_list_.download(fresh.data(), fresh.size(), stream_);
+      host_list_.download(host.data(), host.size(), stream_);
       wait_stream();
-      c = readback_.data()->collect;
-      fresh.resize(c.fresh);
-      host.resize(c.on_host);
-      if (c.fresh > listed || c.on_host > listed) {
-        fresh_list_.download(fresh.data(), fresh.size(), stream_);
-        host_list_.download(host.data(), host.size(), stream_);
-        wait_stream();
-      } else {
-        std::copy_n(fresh_readback_.data(), c.fresh, fresh.begin());
-        std::copy_n(host_readback_.data(), c.on_host, host.begin());
-      }
+    } else {
+      std::copy_n(fresh_readback_.data(), c.fresh, fresh.begin());
+      std::copy_n(host_readback_.data(), c.on_host, host.begin());
     }
     // visible_: resident, then fresh (in the order of place_blocks' fresh slots),
     // then the blocks to swap in.
@@ -990,6 +992,37 @@ class CudaBackend final : public Backend {
   void clear_dirty(std::span<const uint32_t> slots) override { update_slots(slots, false); }
   void release_slots(std::span<const uint32_t> slots) override { update_slots(slots, true); }
 
+  // One kernel on the stream, no wait: the next frame's allocation (same
+  // stream) sees the entries; the host calls on the map come after
+  // finish_map_updates(). A failure is reported by the next wait.
+  void move_to_host(std::span<const SlotBlock> blocks, std::span<const uint32_t> host_values) override {
+    const DeviceScope scope(device_);
+    if (blocks.empty()) return;
+    prefetch_valid_ = false;
+    const size_t n = blocks.size();
+    grow(move_blocks_, n);
+    grow(move_values_, n);
+    stage_.begin(UploadStage::room(n * sizeof(SlotBlock)) + UploadStage::room(n * sizeof(uint32_t)));
+    stage_.copy(move_blocks_.data(), blocks.data(), n, stream_);
+    stage_.copy(move_values_.data(), host_values.data(), n, stream_);
+    stage_.end(stream_);
+    move_to_host_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(
+        move_blocks_.data(), move_values_.data(), static_cast<uint32_t>(n), map_.view(), slot_key_.data(),
+        dirty_.data(), map_failed_.data());
+    SLAMCAST_CUDA_CHECK_LAUNCH();
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->map_failed, map_failed_.data(), sizeof(uint32_t),
+                                        cudaMemcpyDeviceToHost, stream_));
+    map_updated_.record(stream_);
+    map_update_pending_.store(true);
+  }
+
+  void finish_map_updates() override {
+    const DeviceScope scope(device_);
+    if (!map_update_pending_.load()) return;
+    wait(map_updated_);
+    check_map_updates();
+  }
+
   void forget_visible() override {
     swap_in_.clear();
     visible_count_ = 0;
@@ -1077,6 +1110,15 @@ class CudaBackend final : public Backend {
   void wait_stream() {
     waits_.fetch_add(1, std::memory_order_relaxed);
     stream_.synchronize();
+    check_map_updates();
+  }
+
+  // After a wait that covers the last move_to_host(): its failure flag has arrived.
+  void check_map_updates() {
+    if (!map_update_pending_.exchange(false)) return;
+    if (readback_.data()->map_failed) {
+      throw_error(ErrorCode::kInternal, "fusion: a swapped-out block left the map");
+    }
   }
   void wait(const Event& e) {
     if (e.wait_if_pending()) waits_.fetch_add(1, std::memory_order_relaxed);
@@ -1129,13 +1171,6 @@ class CudaBackend final : public Backend {
     visible_.resize(capacity);
     fresh_list_.resize(capacity);
     host_list_.resize(capacity);
-  }
-
-  CollectCounters read_counters() {
-    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(&readback_.data()->collect, counters_.data(), sizeof(CollectCounters),
-                                        cudaMemcpyDeviceToHost, stream_));
-    wait_stream();
-    return readback_.data()->collect;
   }
 
   // Waits for an asynchronous placement (unless the caller just synchronised
@@ -1281,6 +1316,10 @@ class CudaBackend final : public Backend {
   bool placement_pending_ = false;
   DeviceBuffer<uint32_t> place_slots_, read_slots_, update_slots_;
   DeviceBuffer<uint8_t> swap_dirty_;
+  DeviceBuffer<SlotBlock> move_blocks_;
+  DeviceBuffer<uint32_t> move_values_, map_failed_;
+  Event map_updated_;
+  std::atomic<bool> map_update_pending_{false};
   DeviceBuffer<TsdfBlock> swap_data_;
 
   // Swap-out and eviction selection.
