@@ -175,7 +175,7 @@ class FusionPipeline::Impl {
     return result;
   }
 
-  size_t stream_set_size() const { return stream_set_.size(); }
+  size_t stream_set_size() const { return queued_.load(); }
 
   size_t extract_package(size_t max_blocks, Package& out) {
     out.keys.clear();
@@ -186,6 +186,7 @@ class FusionPipeline::Impl {
     // be queued again (still dirty) before its flag clears, and sent twice.
     std::lock_guard lock(storage_mutex_);
     const std::vector<BlockKey> keys = stream_set_.extract(max_blocks);
+    queued_ -= keys.size();
     if (keys.empty()) return 0;
     backend_->finish_map_updates();
     const hashing::FindResult<uint32_t> found = map_.find(keys);
@@ -214,7 +215,7 @@ class FusionPipeline::Impl {
   size_t finish() {
     std::lock_guard lock(storage_mutex_);
     queue(backend_->dirty_resident());
-    return stream_set_.size();
+    return queued_.load();
   }
 
   // `selected` empty: every visible block.
@@ -238,7 +239,9 @@ class FusionPipeline::Impl {
     blocks_ -= keys.size();
     // Backends insert through views, which never reuse erased slots: give them back.
     map_.reclaim_erased();
-    stream_set_.erase(keys);
+    size_t unqueued = 0;
+    for (hashing::Status s : stream_set_.erase(keys)) unqueued += s == hashing::Status::kErased;
+    queued_ -= unqueued;
     backend_->release_slots(slots);
     free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
     if (kept.empty()) {
@@ -464,13 +467,14 @@ class FusionPipeline::Impl {
     }
     if (keys.empty()) return;
     count_table_call();
-    stream_set_.insert(keys);
+    size_t inserted = 0;
+    for (hashing::Status s : stream_set_.insert(keys)) inserted += s == hashing::Status::kInserted;
+    queued_ += inserted;
   }
 
   void finish_frame(double timestamp, FrameResult& result, const Stopwatch& total, uint64_t waits_before) {
     Stopwatch stage;
-    count_table_call();
-    if (prefetch_.update(timestamp, static_cast<double>(stream_set_.size()))) {
+    if (prefetch_.update(timestamp, static_cast<double>(queued_.load()))) {
       std::lock_guard lock(storage_mutex_);
       queue(backend_->visible_blocks());
       result.prefetched = true;
@@ -488,6 +492,9 @@ class FusionPipeline::Impl {
   detail::HostStorage host_;
   std::vector<uint32_t> free_slots_;  // stack, top at the back
   size_t blocks_ = 0;                 // entries of map_ (with the storage lock)
+  // Keys in stream_set_, from the results of the calls that change it (all with
+  // the storage lock): the size without asking the device.
+  std::atomic<size_t> queued_{0};
   // Host calls on the block map and the stream set of a CUDA pipeline, each of
   // which waits for the device (FrameResult::host_waits).
   std::atomic<uint64_t> table_calls_{0};

@@ -335,25 +335,30 @@ TEST_F(GpuOracle, ATrackedFrameWaitsOnceForTracking) {
       cpu(options_for(Backend::kCpu, 0.01f));
   uint32_t most_tracked = 0, most_given = 0;
   int steps = 0;
+  size_t counted = 0;
   dataset::Frame f;
   for (size_t i = 0; i < seq.size(); ++i) {
     seq.render_into(i, f);
     const FrameResult t = tracked.process(f, i == 0 ? f.ground_truth : std::nullopt);
     const FrameResult g = given.process(f, f.ground_truth);
     EXPECT_EQ(cpu.process(f, f.ground_truth).host_waits, 0u);
-    if (i < 3) continue;  // the first frames list thousands of new blocks (second readbacks)
+    // A frame with more new blocks than one readback of the lists holds waits
+    // for a second (the first frames).
+    if (i == 0 || t.new_blocks > 2048 || g.new_blocks > 2048) continue;
     ASSERT_EQ(t.tracking, TrackingState::kTracked) << "frame " << i;
     std::printf("frame %zu: %u waits tracked (%d ICP steps), %u with the given pose\n", i, t.host_waits,
                 t.icp.iterations, g.host_waits);
     most_tracked = std::max(most_tracked, t.host_waits);
     most_given = std::max(most_given, g.host_waits);
     steps = std::max(steps, t.icp.iterations);
+    ++counted;
   }
+  EXPECT_GE(counted, seq.size() / 2);
   EXPECT_GT(steps, 1);
-  // Allocation, integration, swap-out list, stream-set size, and one more for
-  // a frame that grows the block map; tracking adds one.
-  EXPECT_LE(most_given, 5u);
-  EXPECT_LE(most_tracked, 6u);
+  // Allocation, integration, swap-out list, and one more for a frame that
+  // grows the block map; tracking adds one.
+  EXPECT_LE(most_given, 4u);
+  EXPECT_LE(most_tracked, 5u);
 }
 
 // Frames that move thousands of blocks at once: more swap-outs, swap-ins, new

@@ -71,9 +71,9 @@ struct FrameResult {
   bool prefetched = false;      // the visible blocks were queued (EMA rule)
   double stream_set_ema = 0;    // EMA of the stream-set size after this frame
   StageTimings timings;
-  // CUDA backend: times the host waited for the device during this frame (stream
-  // and event synchronisations of the backend and of the block map's and stream
-  // set's host calls; a concurrent extraction's count too). 0 on the CPU.
+  // CUDA backend: times the host waited for the device during this frame (the
+  // backend's stream and event synchronisations, and one per host call on the
+  // block map or stream set; a concurrent extraction's count too). 0 on the CPU.
   uint32_t host_waits = 0;
 };
 
