@@ -3,7 +3,7 @@
 // pyramid level) is moved by the pose estimate, projected into the model raycast
 // of the reference pose, and paired with the model point and normal there. The
 // linearised residual n . (p - q) gives one row of the Gauss-Newton system; the
-// host sums the rows (reduced per thread / per CUDA block) and solves 6x6.
+// backends sum the rows, and common/icp_loop.h solves, updates and iterates.
 //
 // Update parametrisation: rotation about the current camera centre c, then a
 // translation: p' = R_d (p - c) + c + t_d, so J = [(p - c) x n, n].

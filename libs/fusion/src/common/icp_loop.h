@@ -21,8 +21,8 @@ inline constexpr double kMinIcpPairs = 6.0;
 // A pivot of the LDLT at or below this fraction of the largest diagonal entry of
 // J^T W J: the scene does not constrain every degree of freedom (one plane, a
 // corridor seen straight on), numerically. Well-conditioned frames (synthetic
-// room, 7-Scenes) have ratios above 5e-3; the float rounding of the rows leaves
-// ratios near 1e-7 in exactly degenerate ones.
+// room, 7-Scenes) have smallest pivots above 5e-3 of the largest; the rounding
+// of the float rows leaves 1e-7 or less in exactly degenerate ones.
 inline constexpr double kMinIcpPivotRatio = 1e-6;
 
 // The per-level schedule of one frame's loop.
@@ -57,52 +57,35 @@ SLAMCAST_HD inline bool icp_level_active(const IcpLoopState& s, int level) {
   return !s.not_started && !s.failed && s.converged_level != level;
 }
 
-// Solves (J^T W J) x = -J^T W r of the sums by LDLT with symmetric pivoting
-// (the largest remaining diagonal entry first); false when the system is not
-// clearly positive definite (kMinIcpPivotRatio) or the step is not finite.
+// Solves (J^T W J) x = -J^T W r of the sums by LDLT (the matrix is symmetric
+// positive semi-definite: no pivoting is needed for stability, and constant
+// indices keep the factors in registers on the device); false when a pivot
+// shows the system is not clearly positive definite (kMinIcpPivotRatio) or the
+// step is not finite.
 SLAMCAST_HD inline bool solve_icp_system(const double sums[kIcpSums], double x[6]) {
+  // The lower triangle of the matrix, then L below the diagonal and D on it.
   double a[6][6];
   int k = 0;
-  double largest = 0.0;
   for (int i = 0; i < 6; ++i) {
-    for (int j = i; j < 6; ++j) a[i][j] = a[j][i] = sums[k++];
-    largest = a[i][i] > largest ? a[i][i] : largest;
+    for (int j = i; j < 6; ++j) a[j][i] = sums[k++];
   }
+  double largest = 0.0;
+  for (int i = 0; i < 6; ++i) largest = a[i][i] > largest ? a[i][i] : largest;
   const double min_pivot = kMinIcpPivotRatio * largest;
-  int order[6] = {0, 1, 2, 3, 4, 5};
-  // Right-looking: after column c, a[i][j] (i, j > c) holds the Schur complement,
-  // a[i][c] (i > c) the multiplier L(i, c), a[c][c] the pivot D(c).
   for (int c = 0; c < 6; ++c) {
-    int p = c;
-    for (int i = c + 1; i < 6; ++i) {
-      if (a[i][i] > a[p][p]) p = i;
-    }
-    if (p != c) {
-      for (int j = 0; j < 6; ++j) {
-        const double t = a[c][j];
-        a[c][j] = a[p][j];
-        a[p][j] = t;
-      }
-      for (int i = 0; i < 6; ++i) {
-        const double t = a[i][c];
-        a[i][c] = a[i][p];
-        a[i][p] = t;
-      }
-      const int t = order[c];
-      order[c] = order[p];
-      order[p] = t;
-    }
-    const double d = a[c][c];
+    double d = a[c][c];
+    for (int m = 0; m < c; ++m) d -= a[c][m] * a[c][m] * a[m][m];
     if (!(d > min_pivot)) return false;  // also NaN
-    for (int i = c + 1; i < 6; ++i) a[i][c] /= d;
+    a[c][c] = d;
     for (int i = c + 1; i < 6; ++i) {
-      for (int j = c + 1; j <= i; ++j) a[i][j] -= a[i][c] * a[j][c] * d;
-      for (int j = c + 1; j < i; ++j) a[j][i] = a[i][j];
+      double v = a[i][c];
+      for (int m = 0; m < c; ++m) v -= a[i][m] * a[c][m] * a[m][m];
+      a[i][c] = v / d;
     }
   }
   double y[6];
   for (int i = 0; i < 6; ++i) {
-    double v = -sums[21 + order[i]];
+    double v = -sums[21 + i];
     for (int j = 0; j < i; ++j) v -= a[i][j] * y[j];
     y[i] = v;
   }
@@ -114,7 +97,7 @@ SLAMCAST_HD inline bool solve_icp_system(const double sums[kIcpSums], double x[6
   }
   for (int i = 0; i < 6; ++i) {
     if (!(y[i] - y[i] == 0.0)) return false;  // infinite or NaN
-    x[order[i]] = y[i];
+    x[i] = y[i];
   }
   return true;
 }
