@@ -92,7 +92,11 @@ class Backend {
                             uint32_t frame) = 0;
   // Forgets the visible list of a frame that will not be integrated.
   virtual void discard_visible() = 0;
+  // CUDA: asynchronous, finished by the swap_out_candidates() that follows.
   virtual void integrate(const Pose& pose) = 0;
+  // Milliseconds of the last integrate() (device time on CUDA, after the wait
+  // that finished it).
+  virtual double integration_ms() = 0;
 
   // Resident blocks outside `frustum` for at least `frames` frames; marks the
   // others seen in `frame`.

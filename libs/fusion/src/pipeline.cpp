@@ -153,14 +153,16 @@ class FusionPipeline::Impl {
       const bool allocated = allocate(pose, result);
       result.timings.allocation_ms = stage.elapsed_ms();
       if (allocated) {
+        // On CUDA the swap-out selection's wait finishes the integration: the
+        // backend reports the integration's own time, swap-out gets the rest.
         stage.reset();
         backend_->integrate(pose);
-        result.timings.integration_ms = stage.elapsed_ms();
-        stage.reset();
         const detail::ViewFrustum frustum = detail::ViewFrustum::make(
             pose, frame.intrinsics, options_.min_depth, options_.max_depth + options_.truncation);
         result.swapped_out = swap_out(backend_->swap_out_candidates(frustum, frame_counter_, options_.swap_out_frames));
-        result.timings.swap_out_ms = stage.elapsed_ms();
+        const double elapsed = stage.elapsed_ms();
+        result.timings.integration_ms = std::min(backend_->integration_ms(), elapsed);
+        result.timings.swap_out_ms = elapsed - result.timings.integration_ms;
       }
       ++frame_counter_;
     }

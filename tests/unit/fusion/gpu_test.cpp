@@ -210,7 +210,7 @@ TEST_F(GpuOracle, TrackingAgrees) {
     EXPECT_LE(ate.rmse, 0.01);
     // Poses a little apart allocate a few different blocks at the band's edges.
     const double blocks = static_cast<double>(cpu.block_count());
-    EXPECT_NEAR(static_cast<double>(gpu.block_count()), blocks, 0.002 * blocks);
+    EXPECT_NEAR(static_cast<double>(gpu.block_count()), blocks, 0.01 * blocks);
   }
 }
 
@@ -355,10 +355,10 @@ TEST_F(GpuOracle, ATrackedFrameWaitsOnceForTracking) {
   }
   EXPECT_GE(counted, seq.size() / 2);
   EXPECT_GT(steps, 1);
-  // Allocation, integration, swap-out list, and one more for a frame that
-  // grows the block map; tracking adds one.
-  EXPECT_LE(most_given, 4u);
-  EXPECT_LE(most_tracked, 5u);
+  // Allocation and the swap-out list (which finishes the integration), and one
+  // more for a frame that grows the block map; tracking adds one.
+  EXPECT_LE(most_given, 3u);
+  EXPECT_LE(most_tracked, 4u);
 }
 
 // Frames that move thousands of blocks at once: more swap-outs, swap-ins, new

@@ -303,6 +303,7 @@ class CpuBackend final : public Backend {
   }
 
   void integrate(const Pose& pose) override {
+    const Stopwatch watch;
     IntegrationInputs in;
     in.depth = depth_view();
     in.color = color_;
@@ -315,7 +316,10 @@ class CpuBackend final : public Backend {
         if (integrate_block(blocks()[e.slot], e.key.coord(), in)) dirty_[e.slot] = 1;
       }
     });
+    integration_ms_ = watch.elapsed_ms();
   }
+
+  double integration_ms() override { return integration_ms_; }
 
   // --- swapping -------------------------------------------------------------
 
@@ -646,6 +650,7 @@ class CpuBackend final : public Backend {
   std::vector<float> ref_depth_;
   IcpReference reference_;
   std::vector<double> row_sums_;  // ICP sums per image row
+  double integration_ms_ = 0;
 
   int tiles_x_ = 0, tiles_y_ = 0;
   std::vector<float> range_near_, range_far_;

@@ -8,11 +8,12 @@
 // method waits for the stream only where it returns device data (counts,
 // lists, the tracking outcome, voxels). The frame upload (with its range
 // filter), the slot updates and the swap-out's map updates do not wait; the
-// placement of new blocks is finished by integrate()'s wait (or by any other
-// call first). Tracking waits once: the whole ICP schedule is enqueued, its
-// loop state lives on the device (common/icp_loop.h). A frame waits 4 times in
-// the backend (tracking, allocation, integration, swap-out list with its
-// voxels), 3 without tracking, plus the first frames' long lists.
+// placement of new blocks and the integration are finished by the swap-out
+// selection's wait (or by any other call first). Tracking waits once: the
+// whole ICP schedule is enqueued, its loop state lives on the device
+// (common/icp_loop.h). A frame waits 3 times in the backend (tracking,
+// allocation, swap-out list with its voxels), 2 without tracking, plus the
+// first frames' long lists.
 //
 // Allocation: each pixel walks the blocks of its truncation band (the same walk
 // as the CPU) and offers every block once to a per-frame candidate map through
@@ -880,14 +881,23 @@ class CudaBackend final : public Backend {
       in.intrinsics = intrinsics_;
       in.world_to_camera = pose.inverse();
       in.volume = volume_;
+      integrate_started_.record(stream_);
       integrate_kernel<<<visible_count_, kBlockVoxels, 0, stream_>>>(visible_.data(), in, pool_.data(),
                                                                      dirty_.data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
+      integrate_done_.record(stream_);
     }
-    // Finished here, so that the stage timings of process() measure it; the
-    // same wait finishes the placement before it.
-    wait_stream();
-    settle(true);
+    integrated_blocks_ = visible_count_;
+    // No wait: swap_out_candidates() (next on the stream, and what the pipeline
+    // calls next) waits for it and the placement before it.
+  }
+
+  double integration_ms() override {
+    if (integrated_blocks_ == 0) return 0.0;
+    wait(integrate_done_);
+    float ms = 0.0f;
+    SLAMCAST_CUDA_CHECK(cudaEventElapsedTime(&ms, integrate_started_.get(), integrate_done_.get()));
+    return ms;
   }
 
   // --- swapping -------------------------------------------------------------
@@ -896,9 +906,11 @@ class CudaBackend final : public Backend {
   // read_blocks() that follows) on the device, then one readback.
   std::vector<SlotBlock> swap_out_candidates(const ViewFrustum& frustum, uint32_t frame, uint32_t frames) override {
     const DeviceScope scope(device_);
-    settle();
     prefetch_valid_ = false;
-    if (high_water_ == 0) return {};
+    if (high_water_ == 0) {
+      settle();
+      return {};
+    }
     const uint32_t n = high_water_;
     swap_out_flags_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(
         n, slot_key_.data(), last_seen_.data(), frustum, volume_.voxel_size, frame, frames, select_flags_.data());
@@ -912,7 +924,9 @@ class CudaBackend final : public Backend {
         n, select_flags_.data(), select_positions_.data(), slot_key_.data(), dirty_.data(), slot_blocks_.data(),
         selected_count_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
-    return read_selection(n);
+    std::vector<SlotBlock> selected = read_selection(n);
+    settle(true);  // the placement and integration before it are done too
+    return selected;
   }
 
   // Only when the pool is full: the CPU's order (longest unseen, then highest
@@ -1344,6 +1358,8 @@ class CudaBackend final : public Backend {
   IcpReference reference_;
   TileRanges tracking_ranges_;
   Event raycast_started_{true}, raycast_done_{true};
+  Event integrate_started_{true}, integrate_done_{true};
+  uint32_t integrated_blocks_ = 0;
 
   // Preview.
   TileRanges preview_ranges_;

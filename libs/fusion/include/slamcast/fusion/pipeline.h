@@ -42,8 +42,8 @@ struct StageTimings {
   double raycast_ms = 0;      // model raycast at the previous pose (tracking only; device time on CUDA)
   double icp_ms = 0;          // depth pyramid and the ICP loop (tracking only): the rest of tracking's wall time
   double allocation_ms = 0;   // visible blocks, new blocks, swap-in
-  double integration_ms = 0;
-  double swap_out_ms = 0;     // swap-out, stream-set queueing, prefetch
+  double integration_ms = 0;  // device time on CUDA
+  double swap_out_ms = 0;     // swap-out, stream-set queueing, prefetch (CUDA: and integration's launch and wait)
   double total_ms = 0;
 };
 
