@@ -4,6 +4,7 @@ slamcast_library(rpc
     src/auth.cpp
     src/cli.cpp
     src/client.cpp
+    src/client_identity.cpp
     src/metrics.cpp
     src/routing.cpp
     src/scene_id.cpp

@@ -9,6 +9,7 @@
 #include <spdlog/spdlog.h>
 
 #include "slamcast/core/error.h"
+#include "slamcast/rpc/client_identity.h"
 #include "slamcast/rpc/tls.h"
 
 namespace slamcast::rpc {
@@ -67,6 +68,16 @@ void CommandLine::add_server_flags(ServerFlags& flags) {
             }
           },
           "FILE"));
+  add_duration_option("--tls-reload-interval", server.tls_reload_interval,
+                      "How often the TLS files are re-read for rotated certificates: new connections use them once "
+                      "they pass the start checks, broken ones are logged and ignored; 0: read once");
+  app_.add_option("--tls-client-allow", server.tls_client_allow,
+                  "Client identities admitted (needs --tls-client-ca; repeatable or comma-separated): "
+                  "[pkg.Service[/Method]=]PATTERN, PATTERN = dns:NAME, uri:URI, cn:NAME or NAME, '*' a wildcard; "
+                  "other clients get PERMISSION_DENIED (health checks: only rules scoped to grpc.health.v1.Health)")
+      ->delimiter(',')
+      ->check(CLI::Validator(
+          [](std::string& rule) -> std::string { return ClientAllowList::rule_error(rule).value_or(""); }, "RULE"));
   add_duration_option("--drain-timeout", server.drain_timeout,
                       "On SIGTERM/SIGINT: how long running calls may take to finish");
   app_.add_option("--max-message-bytes", server.max_message_bytes, "Largest gRPC message received or sent")

@@ -6,6 +6,7 @@
 
 #include <grpcpp/create_channel.h>
 #include <grpcpp/security/credentials.h>
+#include <grpcpp/security/tls_credentials_options.h>
 #include <grpcpp/support/channel_arguments.h>
 #include <grpcpp/support/client_interceptor.h>
 
@@ -54,6 +55,25 @@ std::shared_ptr<grpc::ChannelCredentials> make_credentials(const ChannelOptions&
   if (!options.tls) {
     if (!options.tls_cert_file.empty()) throw Error(ErrorCode::kInvalidArgument, "a client certificate needs TLS");
     return grpc::InsecureChannelCredentials();
+  }
+  if (options.tls_reload_interval.count() < 0) {
+    throw Error(ErrorCode::kInvalidArgument, "a TLS reload interval must not be negative");
+  }
+  const bool has_files = !options.tls_ca_file.empty() || !options.tls_cert_file.empty();
+  if (has_files && options.tls_reload_interval.count() > 0) {
+    TlsFiles files;
+    files.cert_file = options.tls_cert_file;
+    files.key_file = options.tls_key_file;
+    files.ca_file = options.tls_ca_file;
+    files.cert_setting = "TLS client certificate";
+    files.key_setting = "TLS client key";
+    const std::shared_ptr<TlsFileWatcher> watcher = TlsFileWatcher::watch(files, options.tls_reload_interval);
+    grpc::experimental::TlsChannelCredentialsOptions tls;
+    tls.set_certificate_provider(watcher->provider());
+    // Roots not watched: gRPC's default (system) roots.
+    if (!files.ca_file.empty()) tls.watch_root_certs();
+    if (!files.cert_file.empty()) tls.watch_identity_key_cert_pairs();
+    return grpc::experimental::TlsCredentials(tls);
   }
   grpc::SslCredentialsOptions ssl;
   if (!options.tls_ca_file.empty()) ssl.pem_root_certs = read_pem_certificates(options.tls_ca_file, "TLS CA file");

@@ -6,11 +6,15 @@
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/security/auth_metadata_processor.h>
 #include <grpcpp/security/server_credentials.h>
+#include <grpcpp/security/tls_credentials_options.h>
 #include <spdlog/spdlog.h>
 
 #include "slamcast/core/error.h"
 #include "slamcast/rpc/address.h"
+#include "slamcast/rpc/client_identity.h"
+#include "slamcast/rpc/metrics.h"
 #include "slamcast/rpc/tls.h"
 
 namespace slamcast::rpc {
@@ -33,9 +37,37 @@ void enable_health_and_reflection() {
 
 int to_int_ms(std::chrono::milliseconds ms) { return static_cast<int>(ms.count()); }
 
+double to_seconds(std::chrono::system_clock::time_point t) {
+  return static_cast<double>(std::chrono::duration_cast<std::chrono::seconds>(t.time_since_epoch()).count());
+}
+
+// tls_client_allow, checked when a call's headers arrive, before any service sees the call.
+class ClientIdentityCheck : public grpc::AuthMetadataProcessor {
+ public:
+  ClientIdentityCheck(ClientAllowList allow, prometheus::Counter* denied) : allow_(std::move(allow)), denied_(denied) {}
+
+  bool IsBlocking() const override { return false; }  // no I/O: run inline
+
+  grpc::Status Process(const InputMetadata& metadata, grpc::AuthContext* context, OutputMetadata*,
+                       OutputMetadata*) override {
+    const auto path = metadata.find(":path");
+    const std::string method = path == metadata.end() ? "" : std::string(path->second.data(), path->second.size());
+    auto denial = allow_.check(method, PeerIdentity::from(*context));
+    if (!denial) return grpc::Status::OK;
+    if (denied_ != nullptr) denied_->Increment();
+    spdlog::warn("call refused: {}", *denial);
+    return grpc::Status(grpc::StatusCode::PERMISSION_DENIED, *denial);
+  }
+
+ private:
+  const ClientAllowList allow_;
+  prometheus::Counter* const denied_;
+};
+
 }  // namespace
 
-ServerRunner::ServerRunner(ServerOptions options) : options_(std::move(options)) {}
+ServerRunner::ServerRunner(ServerOptions options, Metrics* metrics)
+    : options_(std::move(options)), metrics_(metrics) {}
 
 ServerRunner::~ServerRunner() { drain(std::chrono::milliseconds(0)); }
 
@@ -65,19 +97,15 @@ void ServerRunner::start() {
                 "client certificates (--tls-client-ca) need the server's own TLS certificate and key (--tls-cert, "
                 "--tls-key)");
   }
-  if (options_.max_message_bytes <= 0) throw Error(ErrorCode::kInvalidArgument, "max message bytes must be > 0");
-
-  std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
-  if (!options_.tls_cert_file.empty()) {
-    PemKeyPair own = read_pem_key_pair(options_.tls_cert_file, "--tls-cert", options_.tls_key_file, "--tls-key");
-    grpc::SslServerCredentialsOptions ssl;
-    ssl.pem_key_cert_pairs.push_back({std::move(own.private_key), std::move(own.certificate_chain)});
-    if (!options_.tls_client_ca_file.empty()) {
-      ssl.pem_root_certs = read_pem_certificates(options_.tls_client_ca_file, "--tls-client-ca");
-      ssl.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
-    }
-    credentials = grpc::SslServerCredentials(ssl);
+  if (!options_.tls_client_allow.empty() && options_.tls_client_ca_file.empty()) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "--tls-client-allow names client certificate identities: it needs --tls-client-ca");
   }
+  if (options_.tls_reload_interval.count() < 0) {
+    throw Error(ErrorCode::kInvalidArgument, "--tls-reload-interval must not be negative");
+  }
+  if (options_.max_message_bytes <= 0) throw Error(ErrorCode::kInvalidArgument, "max message bytes must be > 0");
+  std::shared_ptr<grpc::ServerCredentials> credentials = make_credentials();
 
   enable_health_and_reflection();
   grpc::ServerBuilder builder;
@@ -116,10 +144,74 @@ void ServerRunner::start() {
   if (options_.announce) {
     std::cout << "listening on " << address_ << std::endl;  // endl: tests and scripts wait for it
   }
-  const char* security = options_.tls_cert_file.empty()         ? "plaintext"
+  std::string security = options_.tls_cert_file.empty()         ? "plaintext"
                          : options_.tls_client_ca_file.empty() ? "TLS"
-                                                               : "TLS, client certificates required";
+                         : options_.tls_client_allow.empty()   ? "TLS, client certificates required"
+                                                               : "TLS, client certificates of listed identities required";
+  if (tls_watcher_) security += ", files re-read every " + std::to_string(options_.tls_reload_interval.count()) + " ms";
   spdlog::info("gRPC server on {} ({})", address_, security);
+}
+
+std::shared_ptr<grpc::ServerCredentials> ServerRunner::make_credentials() {
+  if (options_.tls_cert_file.empty()) return grpc::InsecureServerCredentials();
+  const bool mutual = !options_.tls_client_ca_file.empty();
+  const ClientAllowList allow(options_.tls_client_allow, "--tls-client-allow");
+  prometheus::Gauge* expiry = nullptr;
+  if (metrics_ != nullptr) {
+    expiry = &metrics_->gauge("slamcast_tls_certificate_expiry_timestamp_seconds",
+                              "notAfter of the server certificate in use (Unix time)");
+  }
+
+  std::shared_ptr<grpc::ServerCredentials> credentials;
+  if (options_.tls_reload_interval.count() > 0) {
+    TlsFiles files;
+    files.cert_file = options_.tls_cert_file;
+    files.key_file = options_.tls_key_file;
+    files.ca_file = options_.tls_client_ca_file;
+    files.cert_setting = "--tls-cert";
+    files.key_setting = "--tls-key";
+    files.ca_setting = "--tls-client-ca";
+    tls_watcher_ = TlsFileWatcher::watch(files, options_.tls_reload_interval);
+    grpc::experimental::TlsServerCredentialsOptions tls(tls_watcher_->provider());
+    tls.watch_identity_key_cert_pairs();
+    if (mutual) {
+      tls.watch_root_certs();
+      tls.set_cert_request_type(GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY);
+    } else {
+      tls.set_cert_request_type(GRPC_SSL_DONT_REQUEST_CLIENT_CERTIFICATE);
+    }
+    credentials = grpc::experimental::TlsServerCredentials(tls);
+    if (metrics_ != nullptr) {
+      expiry->Set(to_seconds(tls_watcher_->certificate_expiry()));
+      auto& reloads = metrics_->counter_family("slamcast_tls_reloads_total",
+                                               "Changed TLS files taken (applied) or refused as broken (rejected)");
+      prometheus::Counter* applied = &reloads.Add({{"result", "applied"}});
+      prometheus::Counter* rejected = &reloads.Add({{"result", "rejected"}});
+      tls_subscription_ = tls_watcher_->subscribe([=](const TlsReloadEvent& event) {
+        (event.applied ? applied : rejected)->Increment();
+        expiry->Set(to_seconds(event.certificate_expiry));
+      });
+    }
+  } else {
+    PemKeyPair own = read_pem_key_pair(options_.tls_cert_file, "--tls-cert", options_.tls_key_file, "--tls-key");
+    if (expiry != nullptr) expiry->Set(to_seconds(certificate_expiry(own.certificate_chain)));
+    grpc::SslServerCredentialsOptions ssl;
+    ssl.pem_key_cert_pairs.push_back({std::move(own.private_key), std::move(own.certificate_chain)});
+    if (mutual) {
+      ssl.pem_root_certs = read_pem_certificates(options_.tls_client_ca_file, "--tls-client-ca");
+      ssl.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
+    }
+    credentials = grpc::SslServerCredentials(ssl);
+  }
+  if (!allow.empty()) {
+    prometheus::Counter* denied = nullptr;
+    if (metrics_ != nullptr) {
+      denied = &metrics_->counter("slamcast_tls_client_denied_total",
+                                  "Calls refused because the client certificate's identity is not allowed");
+    }
+    credentials->SetAuthMetadataProcessor(std::make_shared<ClientIdentityCheck>(allow, denied));
+  }
+  return credentials;
 }
 
 void ServerRunner::set_serving(const std::string& service, bool serving) {

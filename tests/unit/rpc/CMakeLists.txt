@@ -14,12 +14,14 @@ slamcast_test(rpc_tests
   SOURCES
     auth_test.cpp
     cli_test.cpp
+    client_identity_test.cpp
     client_test.cpp
     metrics_test.cpp
     routing_test.cpp
     server_test.cpp
     status_test.cpp
     stream_test.cpp
+    tls_reload_test.cpp
     token_tool_test.cpp
   DEPS rpc_test_support slamcast::protos
   LABELS unit)

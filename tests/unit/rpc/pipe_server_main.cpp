@@ -25,7 +25,7 @@ int main(int argc, char** argv) {
     std::optional<slamcast::rpc::MetricsExposer> exposer;
     if (!flags.metrics_listen.empty()) exposer.emplace(flags.metrics_listen, metrics.registry());
 
-    slamcast::rpc::ServerRunner server(flags.server);
+    slamcast::rpc::ServerRunner server(flags.server, &metrics);  // TLS reload and identity counters
     server.add_service(&service, slamcast::test::Pipe::service_full_name());
     server.add_drain_hook([&] {
       service.streams.finish_all(grpc::Status(grpc::StatusCode::UNAVAILABLE, "server shutting down"));

@@ -467,7 +467,7 @@ TEST(ServerProcess, BadClientCaStopsTheServerAtStart) {
   const std::string missing = dir.path() + "/no-such-ca.pem";
   const std::string garbage = dir.write("garbage.pem", "-----BEGIN CERTIFICATE-----\nnot base64\n");
   for (const auto& [ca, reason] : {std::pair{missing, "cannot read '" + missing + "'"},
-                                   std::pair{garbage, "'" + garbage + "' holds no PEM certificate"}}) {
+                                   std::pair{garbage, "'" + garbage + "' holds a PEM certificate that does not parse"}}) {
     // stderr into the captured stdout; the server must never get to "listening on".
     const test::CommandResult result = test::run_command(
         {"/bin/sh", "-c", std::string(RPC_TEST_SERVER) + " 2>&1"},

@@ -49,6 +49,13 @@ std::string TempDir::write(const std::string& name, const std::string& content) 
   return file;
 }
 
+std::string TempDir::replace(const std::string& name, const std::string& content) const {
+  const std::string staged = write("." + name + ".new", content);
+  const std::string file = path_ + "/" + name;
+  std::filesystem::rename(staged, file);
+  return file;
+}
+
 HttpResponse http_get(const std::string& host, int port, const std::string& path) {
   addrinfo hints{};
   hints.ai_socktype = SOCK_STREAM;
@@ -122,9 +129,10 @@ X509Ptr certificate_from_pem(const std::string& pem) {
   return certificate;
 }
 
-// A certificate for `common_name` signed by `issuer` (self-signed when null), with the names
-// "localhost" and 127.0.0.1.
-Certificate make_certificate(const std::string& common_name, const Certificate* issuer, bool is_ca) {
+// A certificate for `common_name` signed by `issuer` (self-signed when null), with the subject
+// alternative names `alt_names`.
+Certificate make_certificate(const std::string& common_name, const Certificate* issuer, bool is_ca,
+                             const std::string& alt_names = "DNS:localhost,IP:127.0.0.1") {
   Key key(EVP_EC_gen("P-256"), EVP_PKEY_free);
   X509Ptr cert(X509_new(), X509_free);
   if (!key || !cert) throw std::runtime_error("OpenSSL allocation failed");
@@ -149,7 +157,7 @@ Certificate make_certificate(const std::string& common_name, const Certificate* 
   X509V3_CTX ctx;
   X509V3_set_ctx_nodb(&ctx);
   X509V3_set_ctx(&ctx, signer_cert, cert.get(), nullptr, nullptr, 0);
-  for (const auto& [nid, value] : {std::pair{NID_subject_alt_name, "DNS:localhost,IP:127.0.0.1"},
+  for (const auto& [nid, value] : {std::pair{NID_subject_alt_name, alt_names.c_str()},
                                    std::pair{NID_basic_constraints, is_ca ? "critical,CA:TRUE" : "critical,CA:FALSE"}}) {
     X509_EXTENSION* ext = X509V3_EXT_conf_nid(nullptr, &ctx, nid, value);
     if (ext == nullptr) throw std::runtime_error("X509 extension failed");
@@ -169,8 +177,8 @@ Certificate make_self_signed_certificate() { return make_certificate("localhost"
 
 CertificateAuthority::CertificateAuthority(const std::string& name) : own_(make_certificate(name, nullptr, true)) {}
 
-Certificate CertificateAuthority::issue(const std::string& common_name) const {
-  return make_certificate(common_name, &own_, false);
+Certificate CertificateAuthority::issue(const std::string& common_name, const std::string& subject_alt_names) const {
+  return make_certificate(common_name, &own_, false, subject_alt_names);
 }
 
 Subprocess::Subprocess(const std::vector<std::string>& argv, const std::vector<std::string>& extra_env) {

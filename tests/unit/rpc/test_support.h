@@ -19,6 +19,9 @@ class TempDir {
   const std::string& path() const { return path_; }
   // Writes `content` to path()/name and returns the full path.
   std::string write(const std::string& name, const std::string& content) const;
+  // The same through a temporary file renamed over path()/name: readers see the old or the new
+  // content, never a part (how a rotated secret should be written).
+  std::string replace(const std::string& name, const std::string& content) const;
 
  private:
   std::string path_;
@@ -46,13 +49,16 @@ struct Certificate {
 Certificate make_self_signed_certificate();
 
 // A certificate authority of its own (self-signed, EC P-256, valid one day) and the leaf
-// certificates it signs: for "localhost" and 127.0.0.1, fit for a server or a client (mutual TLS).
+// certificates it signs: for "localhost" and 127.0.0.1 (or the given subject alternative names,
+// OpenSSL's syntax: "DNS:a.example,URI:spiffe://x/a"), fit for a server or a client (mutual
+// TLS). Every certificate gets a new serial number.
 class CertificateAuthority {
  public:
   explicit CertificateAuthority(const std::string& name = "slamcast test CA");
   // The CA's certificate: the roots a peer trusts.
   const std::string& cert_pem() const { return own_.cert_pem; }
-  Certificate issue(const std::string& common_name) const;
+  Certificate issue(const std::string& common_name,
+                    const std::string& subject_alt_names = "DNS:localhost,IP:127.0.0.1") const;
 
  private:
   Certificate own_;

@@ -2,7 +2,8 @@
 // Command lines of the slamcast binaries: CLI11, where every long flag --foo-bar can also be set
 // through the environment variable SLAMCAST_FOO_BAR (the command line wins), and --help lists
 // each flag with its variable. Common server flags: --listen, --metrics-listen, --log-level,
-// --tls-cert, --tls-key, --tls-client-ca, --drain-timeout, --max-message-bytes.
+// --tls-cert, --tls-key, --tls-client-ca, --tls-reload-interval, --tls-client-allow,
+// --drain-timeout, --max-message-bytes.
 //
 //   slamcast::rpc::CommandLine cli("slamcast-model-server", "Keeps the models of scenes.");
 //   slamcast::rpc::ServerFlags flags;             // defaults may be changed before add_*
@@ -38,7 +39,8 @@ class CommandLine {
   CLI::App& app() { return app_; }
 
   // --listen, --metrics-listen, --log-level, --tls-cert, --tls-key, --tls-client-ca (a file that
-  // is unreadable or holds no PEM certificate is a usage error), --drain-timeout,
+  // is unreadable or holds no PEM certificate is a usage error), --tls-reload-interval,
+  // --tls-client-allow (a malformed rule is a usage error), --drain-timeout,
   // --max-message-bytes, defaulting to the values `flags` holds now.
   void add_server_flags(ServerFlags& flags);
   // Only --log-level (for tools and clients).

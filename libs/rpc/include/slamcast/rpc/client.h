@@ -29,6 +29,10 @@ struct ChannelOptions {
   // TLS); both or neither, and only with tls.
   std::string tls_cert_file;
   std::string tls_key_file;
+  // How often tls_ca_file, tls_cert_file and tls_key_file are re-read (certificate rotation):
+  // new connections use new files once they pass the checks of rpc/tls.h; broken versions are
+  // logged and ignored. 0 = read once. Files are watched once per process (rpc/tls.h).
+  std::chrono::milliseconds tls_reload_interval{std::chrono::seconds(60)};
   // Sent as "authorization: Bearer <token>" on every call when not empty.
   std::string bearer_token;
   int max_message_bytes = 64 << 20;
@@ -49,8 +53,8 @@ struct ChannelOptions {
 std::shared_ptr<grpc::Channel> make_channel(const ChannelOptions& options);
 
 // make_channel for many channels of the same settings (a pool of connections): the TLS files
-// are read and checked once, by the constructor, which throws what make_channel throws (an
-// empty options.target is allowed here).
+// are checked by the constructor, which throws what make_channel throws (an empty
+// options.target is allowed here), and then read once or re-read (tls_reload_interval).
 class ChannelMaker {
  public:
   explicit ChannelMaker(ChannelOptions options);

@@ -1,6 +1,8 @@
 #pragma once
 // The gRPC server bootstrap every slamcast service uses: listening address (port 0 picks a free
-// port), optional TLS (and mutual TLS: client certificates required), message size limits, keepalive, the standard health service
+// port), optional TLS (and mutual TLS: client certificates required, optionally of listed
+// identities only; TLS files re-read while running, for certificate rotation), message size
+// limits, keepalive, the standard health service
 // (grpc.health.v1, one serving status per registered service), server reflection, and a
 // graceful drain: health turns NOT_SERVING, drain hooks ask long-lived streams to finish, the
 // server stops accepting calls and gives running calls until the drain deadline, then cancels
@@ -21,7 +23,11 @@
 #include <grpcpp/server.h>
 #include <grpcpp/server_builder.h>
 
+#include "slamcast/rpc/tls.h"
+
 namespace slamcast::rpc {
+
+class Metrics;
 
 struct ServerOptions {
   // HOST:PORT to listen on; port 0 picks a free port (see ServerRunner::port()).
@@ -33,6 +39,15 @@ struct ServerOptions {
   // present a certificate signed by them or its handshake fails (UNAVAILABLE); empty = no client
   // certificate asked for.
   std::string tls_client_ca_file;
+  // How often the three files above are re-read while serving (certificate rotation): new
+  // handshakes use new files once they pass the start checks; a broken version (half-written,
+  // key of another certificate) is logged, counted and ignored, the last good one stays in use.
+  // 0 = read once at start.
+  std::chrono::milliseconds tls_reload_interval{std::chrono::seconds(60)};
+  // Client identities admitted (rules of client_identity.h; needs tls_client_ca_file): a call
+  // from another certificate of the client CA fails with PERMISSION_DENIED. Empty: every
+  // certificate the client CA signed.
+  std::vector<std::string> tls_client_allow;
   // Largest message received or sent.
   int max_message_bytes = 64 << 20;
   // Server-initiated keepalive pings on idle connections, and how long to wait for the ack.
@@ -48,7 +63,10 @@ struct ServerOptions {
 
 class ServerRunner {
  public:
-  explicit ServerRunner(ServerOptions options);
+  // With metrics: slamcast_tls_reloads_total{result="applied"|"rejected"},
+  // slamcast_tls_certificate_expiry_timestamp_seconds and slamcast_tls_client_denied_total
+  // (calls refused by tls_client_allow). `metrics` must outlive the runner.
+  explicit ServerRunner(ServerOptions options, Metrics* metrics = nullptr);
   // Shuts down with no drain time if still running.
   ~ServerRunner();
   ServerRunner(const ServerRunner&) = delete;
@@ -66,8 +84,8 @@ class ServerRunner {
   void configure(std::function<void(grpc::ServerBuilder&)> configure);
 
   // Builds and starts the server, then prints "listening on HOST:PORT" (announce) with the
-  // bound port. Throws Error(kInvalidArgument) for bad options or TLS files that are unreadable
-  // or hold no PEM certificate / key (rpc/tls.h), and
+  // bound port. Throws Error(kInvalidArgument) for bad options (a malformed tls_client_allow
+  // rule) or TLS files that are unreadable or hold no PEM certificate / key (rpc/tls.h), and
   // Error(kUnavailable) when the address cannot be bound.
   void start();
 
@@ -90,8 +108,12 @@ class ServerRunner {
 
  private:
   void drain(std::chrono::milliseconds timeout);
+  std::shared_ptr<grpc::ServerCredentials> make_credentials();
 
   ServerOptions options_;
+  Metrics* metrics_ = nullptr;
+  std::shared_ptr<TlsFileWatcher> tls_watcher_;
+  TlsFileWatcher::Subscription tls_subscription_;
   struct Registration {
     grpc::Service* service;
     std::string health_name;
