@@ -68,12 +68,13 @@ int main(int argc, char** argv) {
     }
     options.token_secret = std::make_shared<const rpc::TokenSecret>(rpc::TokenSecret::from_file(token_secret_file));
     options.max_message_bytes = flags.server.max_message_bytes;
+    options.tls_reload_interval = flags.server.tls_reload_interval;
 
     rpc::Metrics metrics;
     slamcast::gateway::Gateway gateway(options, metrics);
     std::optional<rpc::MetricsExposer> exposer;
     if (!flags.metrics_listen.empty()) exposer.emplace(flags.metrics_listen, metrics.registry());
-    rpc::ServerRunner server(flags.server);
+    rpc::ServerRunner server(flags.server, &metrics);
     gateway.add_to(server);
     server.start();
     gateway.report_health(server);

@@ -65,6 +65,7 @@ int main(int argc, char** argv) {
     if (channel.tls_cert_file.empty() != channel.tls_key_file.empty()) {
       throw slamcast::Error(slamcast::ErrorCode::kInvalidArgument, "--tls-cert and --tls-key go together");
     }
+    channel.tls_reload_interval = std::chrono::milliseconds(0);  // one call: the files are read once
     const std::string what = channel.target + (service.empty() ? "" : " (service " + service + ")");
     auto stub = grpc::health::v1::Health::NewStub(rpc::make_channel(channel));
     grpc::ClientContext context;

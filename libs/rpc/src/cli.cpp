@@ -69,8 +69,9 @@ void CommandLine::add_server_flags(ServerFlags& flags) {
           },
           "FILE"));
   add_duration_option("--tls-reload-interval", server.tls_reload_interval,
-                      "How often the TLS files are re-read for rotated certificates: new connections use them once "
-                      "they pass the start checks, broken ones are logged and ignored; 0: read once");
+                      "How often the TLS files (--tls-*, and a service's certificates for its backends) are re-read "
+                      "for rotated certificates: new connections use them once they pass the start checks, broken "
+                      "ones are logged and ignored; 0: read once");
   app_.add_option("--tls-client-allow", server.tls_client_allow,
                   "Client identities admitted (needs --tls-client-ca; repeatable or comma-separated): "
                   "[pkg.Service[/Method]=]PATTERN, PATTERN = dns:NAME, uri:URI, cn:NAME or NAME, '*' a wildcard; "

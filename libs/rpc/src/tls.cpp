@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <ctime>
 #include <fstream>
@@ -16,6 +17,7 @@
 #include <utility>
 
 #include <openssl/bio.h>
+#include <openssl/crypto.h>
 #include <openssl/err.h>
 #include <openssl/evp.h>
 #include <openssl/pem.h>
@@ -155,6 +157,28 @@ struct CheckedIdentity {
   std::chrono::system_clock::time_point expiry;
 };
 
+// The watchers' checks stop when the process exits: an atexit handler registered after OpenSSL's
+// and spdlog's set-up (so it runs before their clean-up) waits for a check in progress and lets
+// no other start.
+struct ExitGuard {
+  std::mutex mutex;
+  bool exiting = false;
+};
+
+ExitGuard& exit_guard() {
+  static ExitGuard* guard = [] {
+    OPENSSL_init_crypto(0, nullptr);
+    spdlog::default_logger_raw();
+    auto* g = new ExitGuard;  // never destroyed: detached threads use it until the end
+    std::atexit([] {
+      std::lock_guard lock(exit_guard().mutex);
+      exit_guard().exiting = true;
+    });
+    return g;
+  }();
+  return *guard;
+}
+
 CheckedIdentity check_identity(const TlsFiles& files) {
   PemKeyPair pair = read_pem_key_pair(files.cert_file, files.cert_setting, files.key_file, files.key_setting);
   CheckedIdentity identity;
@@ -187,9 +211,12 @@ std::shared_ptr<TlsFileWatcher> TlsFileWatcher::watch(const TlsFiles& files, std
   auto& watcher = (*watchers)[{files, interval.count()}];
   if (!watcher) {
     watcher.reset(new TlsFileWatcher(files, interval));
-    std::thread([w = watcher.get()] {
+    ExitGuard& guard = exit_guard();
+    std::thread([w = watcher.get(), &guard] {
       while (true) {
         std::this_thread::sleep_for(w->interval_);
+        std::lock_guard exit_lock(guard.mutex);
+        if (guard.exiting) return;
         try {
           w->check();
         } catch (const std::exception& e) {

@@ -120,6 +120,7 @@ struct Gateway::Impl {
     channel.tls_server_name = tls.server_name;
     channel.tls_cert_file = tls.cert_file;
     channel.tls_key_file = tls.key_file;
+    channel.tls_reload_interval = options.tls_reload_interval;
     // Checked here for messages that name the flags; the ChannelMaker reads them once more.
     if (!tls.ca_file.empty()) rpc::read_pem_certificates(tls.ca_file, service + "-tls-ca");
     if (!tls.cert_file.empty()) {

@@ -152,7 +152,7 @@ void ModelServer::start() {
   if (!s.config.flags.metrics_listen.empty()) {
     s.exposer.emplace(s.config.flags.metrics_listen, s.registry.registry(), s.config.flags.server.announce);
   }
-  s.runner = std::make_unique<rpc::ServerRunner>(s.config.flags.server);
+  s.runner = std::make_unique<rpc::ServerRunner>(s.config.flags.server, &s.registry);
   s.runner->add_service(&s.ingest, v1::Ingest::service_full_name());
   s.runner->add_service(&s.explore, v1::Explore::service_full_name());
   s.runner->add_service(&s.admin, v1::Admin::service_full_name());

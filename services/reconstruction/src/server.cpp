@@ -89,6 +89,7 @@ struct ReconstructionServer::Impl final : SessionHost {
     options.tls_server_name = config.model_server_tls_server_name;
     options.tls_cert_file = config.model_server_tls_cert;
     options.tls_key_file = config.model_server_tls_key;
+    options.tls_reload_interval = config.flags.server.tls_reload_interval;
     // The channel pool checks these files too, but its errors do not name the flags.
     if (!options.tls_ca_file.empty()) rpc::read_pem_certificates(options.tls_ca_file, "--model-server-tls-ca");
     if (!options.tls_cert_file.empty()) {
@@ -257,7 +258,7 @@ void ReconstructionServer::start() {
   if (!s.cfg.flags.metrics_listen.empty()) {
     s.exposer.emplace(s.cfg.flags.metrics_listen, s.registry.registry(), s.cfg.flags.server.announce);
   }
-  s.runner = std::make_unique<rpc::ServerRunner>(s.cfg.flags.server);
+  s.runner = std::make_unique<rpc::ServerRunner>(s.cfg.flags.server, &s.registry);
   s.runner->add_service(&s.service, v1::Capture::service_full_name());
   s.runner->start();
   s.housekeeper = std::thread([&s] { s.housekeeping_loop(); });

@@ -70,6 +70,7 @@ TEST_F(GatewayProcessTest, HelpNamesEveryFlagOfTheContract) {
   const CommandResult help = run_command({kGateway, "--help"});
   EXPECT_EQ(help.exit_code, 0);
   for (const char* flag : {"--listen", "--metrics-listen", "--log-level", "--drain-timeout", "--tls-cert", "--tls-key",
+                           "--tls-client-ca", "--tls-reload-interval", "--tls-client-allow",
                            "--model-server", "--reconstruction", "--resolve-interval", "--token-secret-file",
                            "--max-message-bytes", "--max-requests-per-second", "SLAMCAST_MODEL_SERVER",
                            "SLAMCAST_RESOLVE_INTERVAL", "SLAMCAST_MAX_REQUESTS_PER_SECOND", "50051", "9101"}) {
@@ -276,6 +277,39 @@ TEST(Healthcheck, MutualTls) {
   EXPECT_NE(r.out.find("--tls-cert and --tls-key go together"), std::string::npos) << r.out;
   r = run_shell(tls + " --tls-cert " + dir.path() + "/missing.pem --tls-key " + dir.path() + "/probe.key");
   EXPECT_NE(r.exit_code, 0) << "a missing certificate file: " << r.out;
+}
+
+// --tls-client-allow leaves health checks out of its unscoped rules: a probe needs a certificate
+// of the client CA, not a listed identity; a rule scoped to grpc.health.v1.Health limits probes.
+TEST(Healthcheck, ClientAllowListAndProbes) {
+  TempDir dir;
+  const CertificateAuthority ca("internal CA");
+  const Certificate server_certificate = ca.issue("localhost");
+  const Certificate probe_certificate = ca.issue("kubelet-probe");
+  TestBackend backend;
+  rpc::ServerOptions server;
+  server.tls_cert_file = dir.write("cert.pem", server_certificate.cert_pem);
+  server.tls_key_file = dir.write("key.pem", server_certificate.key_pem);
+  server.tls_client_ca_file = dir.write("client-ca.pem", ca.cert_pem());
+  const std::string probe = " --timeout 1s --tls --tls-ca " + dir.write("ca.pem", ca.cert_pem()) +
+                            " --tls-server-name localhost --tls-cert " +
+                            dir.write("probe.pem", probe_certificate.cert_pem) + " --tls-key " +
+                            dir.write("probe.key", probe_certificate.key_pem);
+  {
+    server.tls_client_allow = {"cn:gateway-*"};
+    GatewayUnderTest gateway(GatewayUnderTest::options(backend.address()), server);
+    const CommandResult r = run_shell(kHealthcheck + " --address " + gateway.address() + probe);
+    EXPECT_EQ(r.exit_code, 0) << r.out;
+    EXPECT_NE(r.out.find("SERVING"), std::string::npos) << r.out;
+  }
+  server.tls_client_allow = {"cn:gateway-*", "grpc.health.v1.Health=cn:monitoring"};
+  GatewayUnderTest gateway(GatewayUnderTest::options(backend.address()), server);
+  const CommandResult r = run_shell(kHealthcheck + " --address " + gateway.address() + probe);
+  EXPECT_EQ(r.exit_code, 1) << r.out;
+  EXPECT_NE(r.out.find("(code 7): the client certificate (CN=kubelet-probe, DNS:localhost) may not call "
+                       "/grpc.health.v1.Health/Check"),
+            std::string::npos)
+      << r.out;
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <csignal>
+#include <thread>
 
 #include "fixture.h"
 #include "slamcast/core/error.h"
@@ -39,7 +40,7 @@ struct InternalPki {
     foreign_key = dir.write("foreign.key", foreign.key_pem);
   }
   // A backend server that requires client certificates of `ca`.
-  TestBackendTls backend_tls() const { return {backend_cert, backend_key, roots}; }
+  TestBackendTls backend_tls() const { return {backend_cert, backend_key, roots, {}}; }
   // The gateway's settings towards such backends, presenting `cert` / `key` when given.
   gateway::BackendTls gateway_tls(const std::string& cert = "", const std::string& key = "") const {
     gateway::BackendTls tls;
@@ -127,7 +128,7 @@ TEST(GatewayBackendTls, EachBackendServiceHasItsOwnSettings) {
   ASSERT_TRUE(camera.read().has_value());
   EXPECT_TRUE(camera.finish().ok());
 
-  TestBackend tls_only(100, 0, {pki.backend_cert, pki.backend_key, ""});
+  TestBackend tls_only(100, 0, {pki.backend_cert, pki.backend_key, "", {}});
   auto server_auth = GatewayUnderTest::options(tls_only.address());
   server_auth.model_server_tls = pki.gateway_tls();
   GatewayUnderTest server_auth_gateway(server_auth);
@@ -173,6 +174,37 @@ TEST(GatewayBackendTls, BadSettingsAreRefusedAtStart) {
             std::string::npos);
   // A certificate alone implies TLS.
   EXPECT_EQ(error_of(with_model_server_tls(pki.gateway_tls(pki.gateway_cert, pki.gateway_key))), "accepted");
+}
+
+// The gateway re-reads its backend client certificate (--tls-reload-interval): after a rotation,
+// new backend connections present the new one. The backend admits only the rotated identity and
+// restarts on its port after the rotation, as a replica rolled with the new policy would.
+TEST(GatewayBackendTls, NewBackendConnectionsPresentTheRotatedClientCertificate) {
+  InternalPki pki;
+  TestBackendTls backend_tls = pki.backend_tls();
+  backend_tls.client_allow = {"cn:gateway-1"};
+  auto model_server = std::make_unique<TestBackend>(100, 0, backend_tls);
+  const int port = model_server->port();
+  auto options = GatewayUnderTest::options(model_server->address());
+  options.model_server_tls = pki.gateway_tls(pki.gateway_cert, pki.gateway_key);  // gateway-0
+  options.tls_reload_interval = 200ms;
+  GatewayUnderTest gateway(options);
+  EXPECT_FALSE(explore_joins(gateway)) << "the backend admits gateway-1 only";
+  EXPECT_EQ(model_server->stats.explore_streams.load(), 0);
+
+  const Certificate rotated = pki.ca.issue("gateway-1");
+  pki.dir.replace("gateway.key", rotated.key_pem);
+  pki.dir.replace("gateway.crt", rotated.cert_pem);
+  std::this_thread::sleep_for(1500ms);  // the gateway's check, then gRPC's refresh of its copy
+  model_server.reset();
+  model_server = std::make_unique<TestBackend>(100, port, backend_tls);
+  bool joined = false;
+  for (const auto deadline = std::chrono::steady_clock::now() + 15s;
+       !joined && std::chrono::steady_clock::now() < deadline; std::this_thread::sleep_for(100ms)) {
+    joined = explore_joins(gateway);
+  }
+  EXPECT_TRUE(joined) << "the gateway did not present its rotated certificate";
+  EXPECT_GE(model_server->stats.explore_streams.load(), 1);
 }
 
 // The binary, configured through the environment as a chart would: relays to a backend that

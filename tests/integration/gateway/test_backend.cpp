@@ -302,6 +302,7 @@ TestBackend::TestBackend(uint64_t blocks, int port, const TestBackendTls& tls)
   options.tls_cert_file = tls.cert_file;
   options.tls_key_file = tls.key_file;
   options.tls_client_ca_file = tls.client_ca_file;
+  options.tls_client_allow = tls.client_allow;
   server_ = std::make_unique<rpc::ServerRunner>(options);
   server_->add_service(explore_.get(), v1::Explore::service_full_name());
   server_->add_service(capture_.get(), v1::Capture::service_full_name());

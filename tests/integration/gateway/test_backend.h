@@ -60,6 +60,7 @@ struct TestBackendTls {
   std::string cert_file;
   std::string key_file;
   std::string client_ca_file;
+  std::vector<std::string> client_allow;  // rpc::ServerOptions::tls_client_allow
 };
 
 class TestBackend {

@@ -416,8 +416,9 @@ struct TlsFiles {
 };
 
 // Over mutual TLS (real handshakes: the reconstruction checks the model server's certificate,
-// the model server requires the reconstruction's) with an ingest token that the model server
-// checks, the model server still ends with exactly the reconstruction's model.
+// the model server requires the reconstruction's and admits only reconstruction identities to
+// Ingest) with an ingest token that the model server checks, the model server still ends with
+// exactly the reconstruction's model.
 TEST_F(ReconstructionTest, MutualTlsUplinkDeliversTheWholeModel) {
   TlsFiles files;
   model_server_.reset();
@@ -425,17 +426,12 @@ TEST_F(ReconstructionTest, MutualTlsUplinkDeliversTheWholeModel) {
   tls.flags.server.tls_cert_file = files.cert;
   tls.flags.server.tls_key_file = files.key;
   tls.flags.server.tls_client_ca_file = files.client_roots;
+  tls.flags.server.tls_client_allow = {"slamcast.v1.Ingest=cn:reconstruction-*"};
   tls.ingest_token_secret_file = files.secret;
   model_server_ = std::make_unique<model_server::ModelServer>(tls);
   model_server_->start();
-  // It does require a client certificate: without one, a call fails at the handshake.
-  rpc::ChannelOptions anonymous;
-  anonymous.target = "127.0.0.1:" + std::to_string(model_server_->port());
-  anonymous.tls = true;
-  anonymous.tls_ca_file = files.cert;
-  anonymous.tls_server_name = "localhost";
-  {
-    auto stub = v1::Ingest::NewStub(rpc::make_channel(anonymous));
+  const auto ingest_status = [](const rpc::ChannelOptions& options) {
+    auto stub = v1::Ingest::NewStub(rpc::make_channel(options));
     grpc::ClientContext context;
     context.set_deadline(std::chrono::system_clock::now() + 10s);
     v1::IngestResponse response;
@@ -443,9 +439,23 @@ TEST_F(ReconstructionTest, MutualTlsUplinkDeliversTheWholeModel) {
     stream->WritesDone();
     while (stream->Read(&response)) {
     }
-    const grpc::Status status = stream->Finish();
-    EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE) << status.error_message();
-  }
+    return stream->Finish();
+  };
+  // It does require a client certificate: without one, a call fails at the handshake.
+  rpc::ChannelOptions anonymous;
+  anonymous.target = "127.0.0.1:" + std::to_string(model_server_->port());
+  anonymous.tls = true;
+  anonymous.tls_ca_file = files.cert;
+  anonymous.tls_server_name = "localhost";
+  grpc::Status status = ingest_status(anonymous);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE) << status.error_message();
+  // Another identity of the same client CA may not ingest.
+  const Certificate gateway = files.client_ca.issue("gateway-0");
+  rpc::ChannelOptions other_identity = anonymous;
+  other_identity.tls_cert_file = files.dir.write("gateway.crt", gateway.cert_pem);
+  other_identity.tls_key_file = files.dir.write("gateway.key", gateway.key_pem);
+  status = ingest_status(other_identity);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::PERMISSION_DENIED) << status.error_message();
 
   reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
   config.model_server_tls_ca = files.cert;

@@ -58,6 +58,8 @@ struct GatewayOptions {
   // Plaintext by default (an internal network).
   BackendTls model_server_tls;
   BackendTls reconstruction_tls;
+  // How often the backend TLS files are re-read (rotation; --tls-reload-interval); 0 = once.
+  std::chrono::milliseconds tls_reload_interval{std::chrono::seconds(60)};
   // How often dns:/// names are resolved again.
   std::chrono::milliseconds resolve_interval{std::chrono::seconds(10)};
   // Verifies the bearer tokens.
