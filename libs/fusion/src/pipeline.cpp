@@ -258,6 +258,15 @@ class FusionPipeline::Impl {
     return stream_set_.size();
   }
 
+  size_t queue_all_blocks() {
+    // Under the storage lock, like all queueing: a host block is dirty exactly while it
+    // waits in the stream set, and a resident one's flag clears when it is extracted.
+    std::lock_guard lock(storage_mutex_);
+    const std::vector<BlockKey> keys = map_.keys();
+    if (!keys.empty()) stream_set_.insert(keys);
+    return stream_set_.size();
+  }
+
   // `selected` empty: every visible block.
   std::vector<BlockKey> reset_visible(const std::function<bool(BlockKey)>& selected) {
     std::lock_guard lock(storage_mutex_);
@@ -568,6 +577,7 @@ Package FusionPipeline::extract_package(size_t max_blocks) {
 }
 size_t FusionPipeline::extract_package(size_t max_blocks, Package& out) { return impl_->extract_package(max_blocks, out); }
 size_t FusionPipeline::finish() { return impl_->finish(); }
+size_t FusionPipeline::queue_all_blocks() { return impl_->queue_all_blocks(); }
 std::vector<BlockKey> FusionPipeline::reset_visible() { return impl_->reset_visible({}); }
 std::vector<BlockKey> FusionPipeline::reset_visible(const std::function<bool(BlockKey)>& selected) {
   return impl_->reset_visible(selected);

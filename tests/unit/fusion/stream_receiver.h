@@ -27,6 +27,11 @@ class StreamReceiver {
     }
   }
 
+  // Blocks deleted by a reset.
+  void remove(const std::vector<BlockKey>& keys) {
+    for (BlockKey key : keys) model_.erase(key);
+  }
+
   // The receiver holds exactly these blocks with these voxels.
   void expect_model(const std::vector<BlockRecord>& blocks) const {
     EXPECT_EQ(model_.size(), blocks.size());

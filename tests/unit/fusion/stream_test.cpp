@@ -1,6 +1,7 @@
 // The stream set: swapped-out blocks and prefetched visible blocks are queued
 // once per change; extraction hands out their state at that moment; after
-// finish() a receiver has exactly the reconstruction's blocks.
+// finish() a receiver has exactly the reconstruction's blocks; queue_all_blocks()
+// hands out the whole model again.
 
 #include <gtest/gtest.h>
 
@@ -50,6 +51,54 @@ TEST(StreamSet, EveryChangeReachesTheStreamSetOnce) {
   EXPECT_EQ(pipeline.stats().extracted, receiver.received());
   // Nothing changed since: nothing more to send.
   EXPECT_EQ(pipeline.finish(), 0u);
+}
+
+// A capture whose scene moves to another model server: queue_all_blocks() makes extraction
+// hand out the whole model once more (resident and swapped-out blocks, streamed before or
+// not), so a receiver that starts then ends with exactly the reconstruction's blocks.
+TEST(StreamSet, QueueAllBlocksHandsOutTheWholeModel) {
+  const size_t frames = test::small_scale() ? 40 : 120;
+  const dataset::SyntheticSequence seq(looping_path(frames));
+  FusionOptions o = test::cpu_options(0.02f);
+  o.swap_out_frames = 4;
+  FusionPipeline pipeline(o);
+  test::StreamReceiver old_owner, new_owner, snapshot;
+  test::StreamReceiver* receiver = &old_owner;
+  std::mt19937 rng(7);
+  bool reset_done = false;
+  for (size_t i = 0; i < seq.size(); ++i) {
+    const dataset::Frame f = seq.render(i);
+    ASSERT_TRUE(pipeline.process(f, f.ground_truth).integrated);
+    if (i % 3 == 0) receiver->receive(pipeline.extract_package(std::uniform_int_distribution<size_t>(1, 300)(rng)));
+    if (i == frames / 2) {
+      // Most blocks were streamed to the old owner already; some are in host storage.
+      const PipelineStats s = pipeline.stats();
+      ASSERT_GT(s.host_blocks, 0u);
+      ASSERT_GT(s.resident_blocks, 0u);
+      ASSERT_GT(old_owner.received(), 0u);
+      EXPECT_EQ(pipeline.queue_all_blocks(), pipeline.block_count());
+      receiver = &new_owner;
+    }
+    if (i == frames / 2 + 5) {
+      // A reset after the move: its blocks must not survive at the new owner.
+      const std::vector<BlockKey> removed = pipeline.reset_visible();
+      ASSERT_FALSE(removed.empty());
+      new_owner.remove(removed);
+      reset_done = true;
+    }
+  }
+  ASSERT_TRUE(reset_done);
+  pipeline.finish();
+  while (pipeline.stream_set_size() > 0) new_owner.receive(pipeline.extract_package(113));
+  new_owner.expect_model(pipeline.blocks());
+
+  // With nothing changed since, the whole model comes out again, block for block.
+  EXPECT_EQ(pipeline.stream_set_size(), 0u);
+  EXPECT_EQ(pipeline.queue_all_blocks(), pipeline.block_count());
+  while (pipeline.stream_set_size() > 0) snapshot.receive(pipeline.extract_package(251));
+  EXPECT_EQ(snapshot.received(), pipeline.block_count()) << "each block once";
+  snapshot.expect_model(pipeline.blocks());
+  EXPECT_EQ(pipeline.finish(), 0u) << "extraction cleared what queue_all_blocks queued";
 }
 
 TEST(StreamSet, BlocksChangedAfterStreamingAreQueuedAgain) {

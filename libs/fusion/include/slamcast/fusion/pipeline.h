@@ -6,10 +6,11 @@
 // algorithm (libs/fusion/README.md).
 //
 // Threads: process(), finish(), reset_visible() and raycast() are called by one
-// thread at a time (the session's owner). extract_package(), stream_set_size(),
-// block_count(), blocks(), for_each_block() and stats() may be called from any
-// other thread at the same time as those: extraction and block reads see every
-// block in the state of one moment between two frames' integration steps.
+// thread at a time (the session's owner). extract_package(), queue_all_blocks(),
+// stream_set_size(), block_count(), blocks(), for_each_block() and stats() may
+// be called from any other thread at the same time as those: extraction and
+// block reads see every block in the state of one moment between two frames'
+// integration steps.
 
 #include <cstddef>
 #include <cstdint>
@@ -139,6 +140,12 @@ class FusionPipeline {
   // End of capture: queues every block changed since it was last extracted,
   // visible or not. Returns how many keys are in the stream set then.
   size_t finish();
+
+  // Queues every block of the model, in the pool or in host storage, extracted
+  // before or not, so that extraction hands out the whole model once more (a
+  // capture whose scene moved to another model server sends it all there).
+  // Returns how many keys are in the stream set then.
+  size_t queue_all_blocks();
 
   // Deletes the blocks visible in the last processed frame (pool, host storage
   // and stream set) and returns their keys, sorted.
