@@ -5,7 +5,9 @@
 #include <sys/socket.h>
 
 #include <algorithm>
+#include <fstream>
 #include <memory>
+#include <sstream>
 
 #include <fmt/ranges.h>
 #include <spdlog/spdlog.h>
@@ -17,6 +19,7 @@ namespace slamcast::rpc {
 namespace {
 
 constexpr std::string_view kDnsPrefix = "dns:///";
+constexpr std::string_view kFilePrefix = "file:";
 
 std::string_view trim(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
@@ -27,6 +30,38 @@ std::string_view trim(std::string_view s) {
 void sort_unique(std::vector<std::string>& v) {
   std::sort(v.begin(), v.end());
   v.erase(std::unique(v.begin(), v.end()), v.end());
+}
+
+std::string checked_backend(std::string_view item) {
+  const HostPort hp = parse_host_port(item);
+  if (hp.port == 0) throw Error(ErrorCode::kInvalidArgument, "backend '" + std::string(item) + "' needs a port");
+  return format_host_port(hp.host, hp.port);
+}
+
+// The entries of a backends file: separated by commas, blanks or newlines, '#' to the end of
+// the line is a comment.
+std::vector<std::string> read_backends_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw Error(ErrorCode::kUnavailable, "cannot read the backends file '" + path + "'");
+  std::vector<std::string> addresses;
+  std::string line;
+  while (std::getline(in, line)) {
+    line = line.substr(0, line.find('#'));
+    std::replace_if(line.begin(), line.end(), [](char c) { return c == ',' || c == '\t' || c == '\r'; }, ' ');
+    std::istringstream items(line);
+    std::string item;
+    while (items >> item) {
+      try {
+        addresses.push_back(checked_backend(item));
+      } catch (const Error& e) {
+        throw Error(ErrorCode::kInvalidArgument, "backends file '" + path + "': " + e.what());
+      }
+    }
+  }
+  if (in.bad()) throw Error(ErrorCode::kUnavailable, "cannot read the backends file '" + path + "'");
+  sort_unique(addresses);
+  if (addresses.empty()) throw Error(ErrorCode::kUnavailable, "the backends file '" + path + "' lists no backends");
+  return addresses;
 }
 
 }  // namespace
@@ -41,15 +76,16 @@ BackendSpec parse_backend_spec(std::string_view text) {
     spec.dns_port = hp.port;
     return spec;
   }
+  if (text.substr(0, kFilePrefix.size()) == kFilePrefix) {
+    spec.file = std::string(trim(text.substr(kFilePrefix.size())));
+    if (spec.file.empty()) throw Error(ErrorCode::kInvalidArgument, "'file:' needs a path");
+    return spec;
+  }
   size_t start = 0;
   while (start <= text.size()) {
     const size_t comma = text.find(',', start);
     const std::string_view item = trim(text.substr(start, comma == std::string_view::npos ? comma : comma - start));
-    if (!item.empty()) {
-      const HostPort hp = parse_host_port(item);
-      if (hp.port == 0) throw Error(ErrorCode::kInvalidArgument, "backend '" + std::string(item) + "' needs a port");
-      spec.addresses.push_back(format_host_port(hp.host, hp.port));
-    }
+    if (!item.empty()) spec.addresses.push_back(checked_backend(item));
     if (comma == std::string_view::npos) break;
     start = comma + 1;
   }
@@ -59,6 +95,7 @@ BackendSpec parse_backend_spec(std::string_view text) {
 }
 
 std::vector<std::string> resolve_backends(const BackendSpec& spec) {
+  if (spec.uses_file()) return read_backends_file(spec.file);
   if (!spec.uses_dns()) return spec.addresses;
   addrinfo hints{};
   hints.ai_family = AF_UNSPEC;
@@ -118,7 +155,7 @@ const std::string& HashRing::owner(std::string_view key) const {
 BackendDirectory::BackendDirectory(BackendSpec spec, std::chrono::milliseconds resolve_interval)
     : spec_(std::move(spec)), interval_(resolve_interval) {
   ring_ = std::make_shared<const HashRing>(resolve_backends(spec_));
-  if (spec_.uses_dns() && interval_.count() > 0) resolver_ = std::thread([this] { resolve_loop(); });
+  if (spec_.refreshable() && interval_.count() > 0) resolver_ = std::thread([this] { resolve_loop(); });
 }
 
 BackendDirectory::~BackendDirectory() {
@@ -157,7 +194,7 @@ bool BackendDirectory::refresh() {
     ring = ring_;
     callback = on_change_;
   }
-  spdlog::info("backends of {} now: {}", spec_.dns_host, fmt::join(ring->backends(), ", "));
+  spdlog::info("backends of {} now: {}", spec_.uses_file() ? spec_.file : spec_.dns_host, fmt::join(ring->backends(), ", "));
   if (callback) callback(*ring);
   return true;
 }

@@ -1,10 +1,15 @@
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <filesystem>
+#include <fstream>
 #include <map>
+#include <optional>
 #include <set>
 
 #include "slamcast/core/error.h"
 #include "slamcast/rpc/routing.h"
+#include "test_support.h"
 
 namespace slamcast::rpc {
 namespace {
@@ -25,7 +30,12 @@ TEST(Routing, ParseSpecs) {
   EXPECT_TRUE(dns.uses_dns());
   EXPECT_EQ(dns.dns_host, "model-server-headless");
   EXPECT_EQ(dns.dns_port, 50052);
-  for (const char* bad : {"", " , ", "a", "a:0", "dns:///name", "dns:///name:0", "a:1,b"}) {
+  const BackendSpec file = parse_backend_spec("file: /etc/slamcast/model-servers ");
+  EXPECT_TRUE(file.uses_file());
+  EXPECT_TRUE(file.refreshable());
+  EXPECT_FALSE(list.refreshable());
+  EXPECT_EQ(file.file, "/etc/slamcast/model-servers");
+  for (const char* bad : {"", " , ", "a", "a:0", "dns:///name", "dns:///name:0", "a:1,b", "file:", "file:  "}) {
     EXPECT_THROW(parse_backend_spec(bad), Error) << bad;
   }
 }
@@ -108,6 +118,55 @@ TEST(Routing, DirectoryKeepsItsRingAndRefreshes) {
   std::this_thread::sleep_for(100ms);  // the resolver thread runs a few rounds without changes
   EXPECT_FALSE(dns.refresh());
   EXPECT_THROW(BackendDirectory(parse_backend_spec("dns:///no-such-host.invalid:1"), 1s), Error);
+}
+
+// Replaces a file the way a mounted ConfigMap changes: a new file renamed over the old one.
+void replace_file(const std::string& path, const std::string& content) {
+  {
+    std::ofstream out(path + ".new");
+    out << content;
+  }
+  std::filesystem::rename(path + ".new", path);
+}
+
+TEST(Routing, BackendsFileIsReadAndFollowed) {
+  const test::TempDir dir;
+  const std::string path = dir.write("replicas", "# model servers\n m2:50052, m1:50052\n\tm1:50052 # again\n\n");
+  const BackendSpec spec = parse_backend_spec("file:" + path);
+  EXPECT_EQ(resolve_backends(spec), (std::vector<std::string>{"m1:50052", "m2:50052"}));
+
+  auto code_of = [](const BackendSpec& s) -> std::optional<ErrorCode> {
+    try {
+      resolve_backends(s);
+    } catch (const Error& e) {
+      return e.code();
+    }
+    return std::nullopt;
+  };
+  EXPECT_EQ(code_of(parse_backend_spec("file:" + dir.path() + "/missing")), ErrorCode::kUnavailable);
+  EXPECT_EQ(code_of(parse_backend_spec("file:" + dir.write("empty", "# nothing yet\n"))), ErrorCode::kUnavailable);
+  EXPECT_EQ(code_of(parse_backend_spec("file:" + dir.write("bad", "m1:50052 m2\n"))), ErrorCode::kInvalidArgument);
+  EXPECT_THROW(BackendDirectory(parse_backend_spec("file:" + dir.path() + "/missing"), 1s), Error);
+
+  // The resolver thread follows the file; a file that breaks keeps the last ring.
+  BackendDirectory directory(spec, 20ms);
+  std::atomic<int> changes{0};
+  directory.on_change([&](const HashRing& ring) {
+    if (ring.backends() == std::vector<std::string>{"m1:50052", "m2:50052", "m3:50052"}) ++changes;
+  });
+  replace_file(path, "m3:50052\nm2:50052\nm1:50052\n");
+  const auto deadline = std::chrono::steady_clock::now() + 5s;
+  while (changes.load() == 0 && std::chrono::steady_clock::now() < deadline) std::this_thread::sleep_for(5ms);
+  EXPECT_EQ(changes.load(), 1);
+  EXPECT_EQ(directory.ring()->backends().size(), 3u);
+  replace_file(path, "broken\n");
+  EXPECT_FALSE(directory.refresh());
+  std::filesystem::remove(path);
+  EXPECT_FALSE(directory.refresh());
+  EXPECT_EQ(directory.ring()->backends().size(), 3u);
+  replace_file(path, "m1:50052");
+  EXPECT_TRUE(directory.refresh() || directory.ring()->backends().size() == 1u);  // or the thread was first
+  EXPECT_EQ(directory.ring()->backends(), std::vector<std::string>{"m1:50052"});
 }
 
 TEST(Routing, ChannelPool) {

@@ -4,9 +4,10 @@
 // service for Ingest), so all of them pick the same model server for a scene; adding or
 // removing a replica moves only the scenes that replica gains or loses.
 //
-// Backends are a static list ("HOST:PORT,HOST:PORT") or a DNS name ("dns:///NAME:PORT", e.g. a
-// Kubernetes headless service) whose address records are the replicas, re-resolved
-// periodically.
+// Backends are a static list ("HOST:PORT,HOST:PORT"), a DNS name ("dns:///NAME:PORT", e.g. a
+// Kubernetes headless service) whose address records are the replicas, or a file
+// ("file:PATH", e.g. a mounted ConfigMap) listing HOST:PORT entries (separated by commas,
+// blanks or newlines; '#' starts a comment); names and files are re-read periodically.
 
 #include <chrono>
 #include <condition_variable>
@@ -31,15 +32,20 @@ struct BackendSpec {
   std::vector<std::string> addresses;  // the static list
   std::string dns_host;                // or: every address of this name
   int dns_port = 0;
+  std::string file;                    // or: the entries of this file
   bool uses_dns() const { return !dns_host.empty(); }
+  bool uses_file() const { return !file.empty(); }
+  // Whether the addresses can change (and are re-resolved).
+  bool refreshable() const { return uses_dns() || uses_file(); }
 };
 
-// "HOST:PORT[,HOST:PORT...]" or "dns:///NAME:PORT"; throws Error(kInvalidArgument).
+// "HOST:PORT[,HOST:PORT...]", "dns:///NAME:PORT" or "file:PATH"; throws Error(kInvalidArgument).
 BackendSpec parse_backend_spec(std::string_view text);
 
-// The addresses a spec stands for now, sorted and without duplicates: the static list, or one
-// "IP:PORT" per address record of the name. Throws Error(kUnavailable) when the name does not
-// resolve (or resolves to nothing).
+// The addresses a spec stands for now, sorted and without duplicates: the static list, one
+// "IP:PORT" per address record of the name, or the file's entries. Throws Error(kUnavailable)
+// when the name does not resolve (or resolves to nothing) or the file cannot be read or lists
+// nothing, Error(kInvalidArgument) for a malformed entry of the file.
 std::vector<std::string> resolve_backends(const BackendSpec& spec);
 
 // 64-bit FNV-1a followed by the splitmix64 finalizer: the same value on every machine and
@@ -64,9 +70,9 @@ class HashRing {
   std::vector<std::pair<uint64_t, uint32_t>> points_;  // (hash, backend index), sorted
 };
 
-// The current ring of a spec. Static specs resolve once; DNS specs are resolved again every
-// `resolve_interval` on a background thread (a failed or empty resolution keeps the last ring),
-// so owner() never blocks on DNS. Thread-safe.
+// The current ring of a spec. Static specs resolve once; DNS and file specs are resolved again
+// every `resolve_interval` on a background thread (a failed or empty resolution keeps the last
+// ring), so owner() never blocks on DNS. Thread-safe.
 class BackendDirectory {
  public:
   // Resolves once before returning; throws what resolve_backends throws.
