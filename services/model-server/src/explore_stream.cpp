@@ -159,6 +159,7 @@ void ExploreStream::hello(const v1::ExploreHello& hello) {
     if (!service_.config.compress_once) codec = codec::CodecId::kMcZstd;
     auto scene = service_.scenes.find(hello.scene_id());
     if (!scene) throw Error(ErrorCode::kNotFound, "scene '" + hello.scene_id() + "' is not held by this server");
+    if (scene->relay().moved()) throw Error(ErrorCode::kUnavailable, kSceneMoved);
     const auto metrics = service_.metrics.scene(scene->id());
     if (metrics.explore_in) metrics.explore_in->Increment(static_cast<double>(hello.ByteSizeLong()));
 
@@ -216,7 +217,11 @@ void ExploreStream::hello(const v1::ExploreHello& hello) {
     name_ = hello.client_name();
     peer_id_ = session->peer_id();
     scene_->use_codec(codec_, +1);
-    scene_->relay().viewer_joined(peer_id_, name_, self);
+    if (!scene_->relay().viewer_joined(peer_id_, name_, self)) {
+      // The scene moved away since the check above; on_done detaches the session.
+      finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, kSceneMoved));
+      return;
+    }
     ready_ = true;
     deliver(std::move(response));
     serve_waiting_locked();

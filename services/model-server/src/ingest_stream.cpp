@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 
 #include <spdlog/spdlog.h>
@@ -30,6 +31,7 @@ uint64_t sequence_of(const v1::IngestRequest& request) {
     case v1::IngestRequest::kBlocks: return request.blocks().sequence();
     case v1::IngestRequest::kRemoval: return request.removal().sequence();
     case v1::IngestRequest::kEnd: return request.end().sequence();
+    case v1::IngestRequest::kClear: return request.clear().sequence();
     default: return 0;
   }
 }
@@ -134,7 +136,8 @@ void IngestStream::on_message(v1::IngestRequest& request) {
     switch (request.message_case()) {
       case v1::IngestRequest::kBlocks:
       case v1::IngestRequest::kRemoval:
-      case v1::IngestRequest::kEnd: sequenced(request, received); return;
+      case v1::IngestRequest::kEnd:
+      case v1::IngestRequest::kClear: sequenced(request, received); return;
       default: break;
     }
     scene = scene_;
@@ -161,6 +164,7 @@ void IngestStream::on_message(v1::IngestRequest& request) {
         }
         return;
       }
+      case v1::IngestRequest::kMoved: moved(*scene, request.moved()); return;
       case v1::IngestRequest::kHello: throw Error(ErrorCode::kInvalidArgument, "a second IngestHello in one call");
       default: throw Error(ErrorCode::kInvalidArgument, "an empty IngestRequest");
     }
@@ -313,6 +317,17 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
         if (removal.reset_id() != 0) scene.relay().reset_done(removal.reset_id(), static_cast<uint32_t>(removed));
         break;
       }
+      case v1::IngestRequest::kClear: {
+        // Logged as the removal of every stored key, so that recovery (snapshot + log) needs
+        // nothing new and ends the same way.
+        record.type = LogRecord::Type::kRemoval;
+        record.keys = scene.tsdf_keys();
+        std::sort(record.keys.begin(), record.keys.end());
+        if (storage != nullptr) storage->append(record);
+        const size_t removed = scene.apply_removal(record.keys);
+        spdlog::info("scene {}: cleared {} blocks for source {}", scene.id(), removed, source_id_);
+        break;
+      }
       default:
         record.type = LogRecord::Type::kEnd;
         if (storage != nullptr) storage->append(record);
@@ -342,6 +357,16 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
   } catch (...) {
     fail(rpc::to_status(std::current_exception()));
   }
+}
+
+void IngestStream::moved(Scene& scene, const v1::SceneMoved& notice) {
+  // In the reaction, before the half-close that follows it ends this call: the scene counts as
+  // moved before another source can claim it (which clears the mark again).
+  const auto viewers = scene.relay().scene_moved(this);
+  if (!viewers) return;  // not the scene's source (any more)
+  service_.metrics.scenes_moved.Increment();
+  spdlog::info("scene {}: the capture moved to {}; {} viewers sent there, the stored model stays", scene.id(),
+               notice.new_owner().empty() ? "another model server" : notice.new_owner(), *viewers);
 }
 
 void IngestStream::commit() {

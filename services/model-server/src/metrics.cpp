@@ -19,6 +19,8 @@ ServerMetrics::ServerMetrics(rpc::Metrics& metrics)
       ingest_lag(metrics.histogram("slamcast_model_server_ingest_lag_seconds",
                                    "From a sequenced ingest message's arrival to its changes being in the stream sets",
                                    rpc::Metrics::latency_buckets())),
+      scenes_moved(metrics.counter("slamcast_model_server_scenes_moved_total",
+                                   "Scenes whose capture moved to another model server (their viewers were sent there)")),
       metrics_(metrics) {}
 
 SceneMetrics ServerMetrics::scene(const std::string& scene_id) {

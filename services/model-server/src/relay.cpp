@@ -43,8 +43,33 @@ std::shared_ptr<IngestStream> SceneRelay::claim_source(const std::shared_ptr<Ing
   }
   camera_.set_kind(v1::PEER_KIND_CAPTURE_CAMERA);
   camera_.set_name(device_name);
+  moved_ = false;  // the capture (came) back here
   ++peers_version_;
   return current;
+}
+
+std::optional<size_t> SceneRelay::scene_moved(const IngestStream* stream) {
+  std::vector<std::shared_ptr<ExploreStream>> viewers;
+  std::map<uint64_t, Waiting> textures, resets;
+  {
+    std::lock_guard lock(mutex_);
+    if (source_ptr_ != stream) return std::nullopt;
+    moved_ = true;
+    for (const auto& [id, viewer] : viewers_) {
+      if (auto stream = viewer.stream.lock()) viewers.push_back(std::move(stream));
+    }
+    textures.swap(textures_);
+    resets.swap(resets_);
+  }
+  fail_waiting(textures, kSceneMoved);
+  fail_waiting(resets, kSceneMoved);
+  for (const auto& viewer : viewers) viewer->finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, kSceneMoved));
+  return viewers.size();
+}
+
+bool SceneRelay::moved() const {
+  std::lock_guard lock(mutex_);
+  return moved_;
 }
 
 void SceneRelay::release_source(const IngestStream* stream) {
@@ -94,8 +119,9 @@ void SceneRelay::update_camera(const v1::CameraUpdate& camera) {
 
 // ---- Viewers -----------------------------------------------------------------------------------
 
-void SceneRelay::viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream) {
+bool SceneRelay::viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream) {
   std::lock_guard lock(mutex_);
+  if (moved_) return false;
   Viewer& viewer = viewers_[peer_id];
   viewer.stream = stream;
   viewer.ptr = stream.get();
@@ -106,6 +132,7 @@ void SceneRelay::viewer_joined(uint64_t peer_id, const std::string& name, const 
   viewer.peer.set_name(name);
   ++peers_version_;
   if (scene_.metrics().active_sessions) scene_.metrics().active_sessions->Set(static_cast<double>(viewers_.size()));
+  return true;
 }
 
 void SceneRelay::viewer_left(uint64_t peer_id, const ExploreStream* stream) {

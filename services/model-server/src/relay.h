@@ -11,6 +11,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,9 @@ class Scene;
 class ExploreStream;
 class IngestStream;
 
+// The status a scene's Explore calls end with once its capture moved to another model server.
+inline constexpr const char* kSceneMoved = "scene moved to another model server; reconnect through the gateway";
+
 class SceneRelay {
  public:
   explicit SceneRelay(Scene& scene);
@@ -36,12 +40,19 @@ class SceneRelay {
                                              const std::string& device_name, uint64_t camera_peer_id);
   // The call ended; waiting viewers are told no capture is running.
   void release_source(const IngestStream* stream);
+  // The capture moved to another model server (SceneMoved from the source `stream`): every
+  // viewer's call ends with UNAVAILABLE kSceneMoved, and so do new ones until a source claims
+  // the scene again. Returns how many viewers were connected; nullopt (nothing changes) when
+  // `stream` is not the scene's source.
+  std::optional<size_t> scene_moved(const IngestStream* stream);
+  bool moved() const;
   std::shared_ptr<IngestStream> source() const;
   bool capture_active() const;
   void update_camera(const v1::CameraUpdate& camera);
 
   // ---- Viewers ----
-  void viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream);
+  // False (and nothing joined) once the scene moved away.
+  bool viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream);
   void viewer_left(uint64_t peer_id, const ExploreStream* stream);
   void viewer_pose(uint64_t peer_id, const v1::ViewerPose& pose);
   size_t viewers() const;
@@ -84,6 +95,7 @@ class SceneRelay {
   std::string source_id_;
   v1::Peer camera_;
   bool camera_known_ = false;
+  bool moved_ = false;
   std::map<uint64_t, Viewer> viewers_;
   uint64_t peers_version_ = 1;
   uint64_t next_request_id_ = 1;

@@ -257,7 +257,10 @@ size_t Scene::reconvert(const std::vector<BlockKey>& keys) {
       mc::convert_block(mc::gather_neighbourhood(key, lookup), block);
       const bool surface = !block.empty();
       if (old && (old->surface() ? surface && old->block() == block : !surface)) continue;  // unchanged
-      const uint64_t surface_until = surface ? 0 : old ? (old->surface() ? version : old->surface_until()) : 0;
+      // A key deleted before (a reset, a clear) keeps the version up to which sessions may
+      // hold its surface, or a session that still shows it would never be told it is gone.
+      const uint64_t before = old ? (old->surface() ? version : old->surface_until()) : erased_surface_until(key);
+      const uint64_t surface_until = surface ? 0 : before;
       auto record = std::make_shared<const McRecord>(key, version, surface_until, block);
       if (surface) {
         for (size_t c = 0; c < kMcCodecCount; ++c) {
@@ -276,6 +279,11 @@ size_t Scene::reconvert(const std::vector<BlockKey>& keys) {
   return published.size();
 }
 
+uint64_t Scene::erased_surface_until(BlockKey key) const {
+  const auto it = erased_surface_until_.find(key.packed());
+  return it == erased_surface_until_.end() ? 0 : it->second;
+}
+
 void Scene::publish(std::vector<Change>& changes) {
   std::vector<std::shared_ptr<Session>> sessions;
   {
@@ -289,6 +297,7 @@ void Scene::publish(std::vector<Change>& changes) {
         if (old && old->surface()) --surface_delta;
       }
       if (change.record) {
+        erased_surface_until_.erase(change.key.packed());
         if (change.record->surface()) ++surface_delta;
         if (slot) {
           mc_store_[*slot].store(change.record, std::memory_order_release);
@@ -298,6 +307,7 @@ void Scene::publish(std::vector<Change>& changes) {
           mc_index_.insert_one(change.key, fresh);
         }
       } else if (slot) {
+        if (change.surface_until > 0) erased_surface_until_[change.key.packed()] = change.surface_until;
         mc_index_.erase_one(change.key);
         mc_store_[*slot].store(nullptr, std::memory_order_release);
         mc_store_.release(*slot);

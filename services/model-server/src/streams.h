@@ -111,6 +111,8 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   void sequenced(v1::IngestRequest& request, Clock::time_point received);
   // On the strand.
   void apply(v1::IngestRequest& request, Clock::time_point received);
+  // SceneMoved: the scene's viewers are sent to the new owner.
+  void moved(Scene& scene, const v1::SceneMoved& notice);
   // On the strand, after jobs that were queued when a sequence was applied without a sync.
   void commit();
   void job_done();

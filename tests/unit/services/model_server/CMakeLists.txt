@@ -8,6 +8,7 @@ slamcast_test(model_server_tests
     bad_input_test.cpp
     bench_client_test.cpp
     concurrency_test.cpp
+    migration_test.cpp
     parts_test.cpp
     persistence_test.cpp
     service_test.cpp

@@ -32,6 +32,7 @@ class ServerMetrics {
   prometheus::Gauge& scenes;
   prometheus::Histogram& request_latency;
   prometheus::Histogram& ingest_lag;
+  prometheus::Counter& scenes_moved;
 
  private:
   rpc::Metrics& metrics_;

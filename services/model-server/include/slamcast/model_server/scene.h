@@ -26,6 +26,7 @@
 #include <span>
 #include <string>
 #include <thread>
+#include <unordered_map>
 #include <vector>
 
 #include "slamcast/codec/block_batch.h"
@@ -153,6 +154,8 @@ class Scene {
   // Converts `keys` again and publishes the changed MC blocks; returns how many.
   size_t reconvert(const std::vector<BlockKey>& keys);
   void publish(std::vector<Change>& changes);
+  // For a key without MC record: the surface_until of its deleted record, 0 when none.
+  uint64_t erased_surface_until(BlockKey key) const;
   void compact_journal();
 
   void run_strand();
@@ -175,6 +178,9 @@ class Scene {
   std::array<std::atomic<int>, kMcCodecCount> codec_users_{};
 
   GenerationJournal journal_;
+  // Keys whose MC record was deleted while it (had) had a surface -> that record's
+  // surface_until; written by publish(), read by reconvert(), both on the strand.
+  std::unordered_map<uint64_t, uint64_t> erased_surface_until_;
 
   // Publishing and session creation exclude each other, so that a new session either sees a
   // change in the maps or gets its key inserted (and its base version is right for both).
