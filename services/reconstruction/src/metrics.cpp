@@ -33,6 +33,8 @@ ServiceMetrics::ServiceMetrics(rpc::Metrics& m)
       sent_blocks(m.counter("slamcast_reconstruction_sent_blocks_total", "TSDF blocks packaged for the model server")),
       reconnects(m.counter("slamcast_reconstruction_model_server_reconnects_total",
                            "Ingest calls opened again after the previous one failed")),
+      migrations(m.counter("slamcast_reconstruction_migrations_total",
+                           "Capture sessions moved to another model server because the scene's owner changed")),
       ack_latency(m.histogram("slamcast_reconstruction_ack_latency_seconds",
                               "From the arrival of the newest frame in a package to the model server's durable ack",
                               rpc::Metrics::latency_buckets())),

@@ -26,6 +26,7 @@ struct ServiceMetrics {
   prometheus::Counter& sent_bytes;
   prometheus::Counter& sent_blocks;
   prometheus::Counter& reconnects;
+  prometheus::Counter& migrations;
   prometheus::Histogram& ack_latency;
   prometheus::Gauge& stream_set_blocks;
   prometheus::Gauge& unacked_bytes;

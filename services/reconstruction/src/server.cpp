@@ -68,6 +68,7 @@ struct ReconstructionServer::Impl final : SessionHost {
       : cfg(std::move(c)), metrics(registry), channels(channel_options(cfg)), service(*this) {
     model_servers = std::make_unique<rpc::BackendDirectory>(rpc::parse_backend_spec(cfg.model_server),
                                                             cfg.resolve_interval);
+    model_servers->on_change([this](const rpc::HashRing& ring) { follow_ring(ring); });
     if (cfg.device != "cpu") {
       if (cuda_available()) {
         gpus = probe_gpus(cfg.gpu_reserve_bytes);
@@ -110,6 +111,9 @@ struct ReconstructionServer::Impl final : SessionHost {
 
   const ReconstructionConfig& config() const override { return cfg; }
   std::shared_ptr<CaptureSession> open_session(const v1::CaptureHello& hello) override;
+  // The model-server ring changed (on the resolver thread): sessions whose scene has another
+  // owner now move there.
+  void follow_ring(const rpc::HashRing& ring);
   void housekeeping_loop();
   // Removes sessions that are done, giving back their GPU memory.
   void reap();
@@ -180,7 +184,9 @@ std::shared_ptr<CaptureSession> ReconstructionServer::Impl::open_session(const v
     f.cuda_device = *params.cuda_device;
     params.cpu_fallback = cfg.device == "auto";
   }
-  params.model_server = channels.get(model_servers->owner(hello.scene_id()));
+  // Under the mutex: a ring change either shows in this owner or finds the session in the map.
+  params.model_server_address = model_servers->owner(hello.scene_id());
+  params.model_server = channels.get(params.model_server_address);
   auto session = std::make_shared<CaptureSession>(std::move(params), cfg, metrics);
   sessions[session->id()] = session;
   scene_owner[hello.scene_id()] = session->id();
@@ -188,6 +194,26 @@ std::shared_ptr<CaptureSession> ReconstructionServer::Impl::open_session(const v
   spdlog::info("session {}: scene '{}' from '{}' on {}, voxel {} m", session->id(), hello.scene_id(),
                hello.device_name(), session->backend(), session->params().fusion.voxel_size);
   return session;
+}
+
+void ReconstructionServer::Impl::follow_ring(const rpc::HashRing& ring) {
+  std::vector<std::pair<std::shared_ptr<CaptureSession>, std::string>> moves;
+  {
+    std::lock_guard lock(mutex);
+    for (const auto& [id, session] : sessions) {
+      if (session->done() || ring.empty()) continue;
+      std::string owner = ring.owner(session->scene());
+      if (owner != session->model_server()) moves.emplace_back(session, std::move(owner));
+    }
+  }
+  for (auto& [session, owner] : moves) {
+    if (!session->move_to(owner, channels.get(owner))) {
+      spdlog::info("session {}: scene '{}' now belongs to {}, but the capture has delivered everything", session->id(),
+                   session->scene(), owner);
+    }
+  }
+  // Old uplinks keep their channels while they leave.
+  channels.retain(ring.backends());
 }
 
 void ReconstructionServer::Impl::reap() {
@@ -239,6 +265,7 @@ ReconstructionServer::ReconstructionServer(ReconstructionConfig config)
 ReconstructionServer::~ReconstructionServer() {
   Impl& s = *impl_;
   s.runner.reset();  // no drain time
+  s.model_servers.reset();  // its resolver thread calls follow_ring
   std::vector<std::shared_ptr<CaptureSession>> all;
   {
     std::lock_guard lock(s.mutex);

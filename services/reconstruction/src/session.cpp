@@ -18,6 +18,8 @@ namespace {
 constexpr auto kRoomPoll = std::chrono::milliseconds(20);
 constexpr auto kDurablePoll = std::chrono::milliseconds(200);
 constexpr auto kCloseTimeout = std::chrono::seconds(5);
+// How long an old owner gets to take the SceneMoved notice and end its call.
+constexpr auto kLeaveTimeout = std::chrono::seconds(2);
 constexpr size_t kMaxLatencySamples = 1 << 20;
 
 double seconds_between(Clock::time_point from, Clock::time_point to) {
@@ -47,28 +49,33 @@ void set_error(v1::Error* error, grpc::StatusCode code, const std::string& messa
 }  // namespace
 
 CaptureSession::CaptureSession(SessionParams params, const ReconstructionConfig& config, ServiceMetrics& metrics)
-    : params_(std::move(params)), config_(config), metrics_(metrics), backend_(backend_label(params_.cuda_device)) {}
+    : params_(std::move(params)),
+      config_(config),
+      metrics_(metrics),
+      backend_(backend_label(params_.cuda_device)),
+      owner_(params_.model_server_address) {}
 
 CaptureSession::~CaptureSession() {
   stop();
   if (fusion_thread_.joinable()) fusion_thread_.join();
   if (stream_thread_.joinable()) stream_thread_.join();
+  std::vector<std::thread> departures;
+  {
+    std::lock_guard lock(uplink_mutex_);
+    departures.swap(departures_);
+  }
+  for (auto& departure : departures) departure.join();
 }
 
-void CaptureSession::start(std::shared_ptr<CaptureStream> call, std::function<void(const grpc::Status&)> ready) {
-  {
-    std::lock_guard lock(mutex_);
-    call_ = std::move(call);
-    ready_ = std::move(ready);
-  }
+std::shared_ptr<IngestUplink> CaptureSession::make_uplink(uint64_t epoch, std::shared_ptr<grpc::Channel> channel) {
   IngestUplink::Options options;
   auto& hello = options.hello;
   hello.set_scene_id(params_.hello.scene_id());
-  hello.set_source_id(params_.id);
+  hello.set_source_id(epoch == 0 ? params_.id : params_.id + ".moved-" + std::to_string(epoch));
   hello.set_voxel_size(params_.fusion.voxel_size);
   hello.set_truncation_distance(params_.fusion.truncation);
   hello.set_device_name(params_.hello.device_name());
-  options.channel = params_.model_server;
+  options.channel = std::move(channel);
   options.max_unacked_bytes = config_.max_unacked_bytes;
   options.backoff.initial = config_.reconnect_initial;
   options.backoff.max = config_.reconnect_max;
@@ -80,11 +87,12 @@ void CaptureSession::start(std::shared_ptr<CaptureStream> call, std::function<vo
   handlers.reset_request = [weak](const v1::ResetRequest& r) {
     if (auto s = weak.lock()) s->on_reset_request(r);
   };
-  handlers.acknowledged = [weak](uint64_t durable) {
-    if (auto s = weak.lock()) s->on_acknowledged(durable);
+  // An uplink that has left (the scene moved on) neither acknowledges nor ends the session.
+  handlers.acknowledged = [weak, epoch](uint64_t durable) {
+    if (auto s = weak.lock()) s->on_acknowledged(epoch, durable);
   };
-  handlers.failed = [weak](const grpc::Status& status) {
-    if (auto s = weak.lock()) s->on_uplink_failed(status);
+  handlers.failed = [weak, epoch](const grpc::Status& status) {
+    if (auto s = weak.lock(); s && s->epoch() == epoch) s->on_uplink_failed(status);
   };
   ServiceMetrics* metrics = &metrics_;
   handlers.sent_bytes = [metrics](uint64_t bytes) { metrics->sent_bytes.Increment(static_cast<double>(bytes)); };
@@ -92,8 +100,79 @@ void CaptureSession::start(std::shared_ptr<CaptureStream> call, std::function<vo
     metrics->reconnects.Increment();
     if (auto s = weak.lock()) s->reconnects_.fetch_add(1);
   };
-  uplink_ = std::make_shared<IngestUplink>(std::move(options), std::move(handlers));
+  return std::make_shared<IngestUplink>(std::move(options), std::move(handlers));
+}
+
+std::shared_ptr<IngestUplink> CaptureSession::uplink() const {
+  std::lock_guard lock(uplink_mutex_);
+  return uplink_;
+}
+
+uint64_t CaptureSession::epoch() const {
+  std::lock_guard lock(uplink_mutex_);
+  return epoch_;
+}
+
+std::string CaptureSession::model_server() const {
+  std::lock_guard lock(uplink_mutex_);
+  return owner_;
+}
+
+void CaptureSession::start(std::shared_ptr<CaptureStream> call, std::function<void(const grpc::Status&)> ready) {
+  {
+    std::lock_guard lock(mutex_);
+    call_ = std::move(call);
+    ready_ = std::move(ready);
+  }
+  {
+    std::lock_guard lock(uplink_mutex_);
+    // A move before the start already chose the channel (and the epoch).
+    if (!uplink_) uplink_ = make_uplink(epoch_, params_.model_server);
+  }
   fusion_thread_ = std::thread([this] { fusion_loop(); });
+}
+
+bool CaptureSession::move_to(const std::string& address, std::shared_ptr<grpc::Channel> channel) {
+  if (done()) return false;
+  std::optional<v1::CameraUpdate> camera;
+  {
+    std::lock_guard lock(mutex_);
+    camera = last_camera_;
+  }
+  std::shared_ptr<IngestUplink> old;
+  uint64_t epoch = 0;
+  {
+    // Ordered with package extraction and resets: what they send from here on goes to the
+    // new owner, and the whole model is queued again for it.
+    std::lock_guard order(order_mutex_);
+    std::lock_guard lock(uplink_mutex_);
+    if (address == owner_ || delivered_ || done()) return false;
+    owner_ = address;
+    if (!uplink_) {
+      // Not started yet: the first uplink goes to the new owner, as if it had been chosen.
+      uplink_ = make_uplink(epoch_, std::move(channel));
+      return true;
+    }
+    old = uplink_;
+    epoch = ++epoch_;
+    uplink_ = make_uplink(epoch, std::move(channel));
+    // Whatever the new owner holds of the scene (an earlier stay of this capture, another
+    // capture's model) goes first, so that it ends with exactly this session's model.
+    uplink_->send_clear();
+    if (camera) uplink_->send_camera(*camera);
+    if (pipeline_ready_.load(std::memory_order_acquire)) pipeline_->queue_all_blocks();
+    if (uplink_started_) uplink_->start();
+    departures_.emplace_back([old, address] { old->leave(address, kLeaveTimeout); });
+  }
+  {
+    // Packages not acknowledged by the old owner never will be: their blocks go out again.
+    std::lock_guard timing(timing_mutex_);
+    timings_.clear();
+  }
+  metrics_.migrations.Increment();
+  stream_wake_.notify_all();
+  spdlog::info("session {}: scene '{}' moves to {} (migration {})", params_.id, scene(), address, epoch);
+  return true;
 }
 
 bool CaptureSession::build_pipeline() {
@@ -129,12 +208,19 @@ void CaptureSession::fusion_loop() {
     finish_session(false, status.error_message());
     return;
   }
-  pipeline_ready_.store(true, std::memory_order_release);
-  uplink_->start();
-  if (uplink_->wait_welcome(config_.welcome_timeout) == IngestUplink::WelcomeWait::kFailed) {
-    const grpc::Status status = *uplink_->failure();
+  std::shared_ptr<IngestUplink> first;
+  {
+    std::lock_guard lock(uplink_mutex_);
+    pipeline_ready_.store(true, std::memory_order_release);
+    uplink_started_ = true;
+    first = uplink_;
+    first->start();
+  }
+  // A failure of an uplink that has left already (the scene moved meanwhile) does not count.
+  if (first->wait_welcome(config_.welcome_timeout) == IngestUplink::WelcomeWait::kFailed && first == uplink()) {
+    const grpc::Status status = *first->failure();
     ready(status);
-    uplink_->stop();
+    first->stop();
     finish_session(false, status.error_message());
     return;
   }
@@ -256,7 +342,12 @@ void CaptureSession::fuse(QueuedFrame& queued) {
   rpc::to_proto(params_.camera.depth, *camera.mutable_intrinsics());
   camera.set_tracking(tracking);
   camera.set_timestamp(frame.timestamp);
-  uplink_->send_camera(camera);
+  {
+    // Kept before it is sent: a move in between gives the new owner this camera.
+    std::lock_guard lock(mutex_);
+    last_camera_ = camera;
+  }
+  uplink()->send_camera(camera);
 
   {
     std::lock_guard lock(mutex_);
@@ -424,7 +515,7 @@ void CaptureSession::submit(v1::RgbdFrame&& frame, Clock::time_point arrival) {
   deliver_outbox();
 }
 
-void CaptureSession::texture_answer(v1::TextureImage&& image) { uplink_->send_texture(image); }
+void CaptureSession::texture_answer(v1::TextureImage&& image) { uplink()->send_texture(image); }
 
 void CaptureSession::end_of_capture(uint64_t last_sequence) {
   std::lock_guard lock(mutex_);
@@ -462,7 +553,7 @@ void CaptureSession::on_texture_request(const v1::TextureRequest& request) {
   // Without a fused colour frame there is nothing to answer; the request expires at the server.
   if (!image) return;
   image->set_request_id(request.request_id());
-  uplink_->send_texture(*image);
+  uplink()->send_texture(*image);
 }
 
 void CaptureSession::on_reset_request(const v1::ResetRequest& request) {
@@ -492,7 +583,7 @@ void CaptureSession::run_reset(const v1::ResetRequest& request) {
       keys = pipeline_->reset_visible([&](BlockKey key) { return region->contains(key); });
     }
     removed = keys.size();
-    uplink_->send_removal(request.reset_id(), keys);
+    uplink()->send_removal(request.reset_id(), keys);
   }
   spdlog::info("session {}: reset {} by '{}' removed {} blocks", params_.id, request.reset_id(),
                request.requested_by(), removed);
@@ -529,7 +620,7 @@ bool CaptureSession::send_package() {
     batch.set_block_count(static_cast<uint32_t>(package.size()));
     batch.set_payload(reinterpret_cast<const char*>(bytes.data()), bytes.size());
     const uint64_t payload = bytes.size();
-    const uint64_t sequence = uplink_->send_blocks(std::move(batch));
+    const uint64_t sequence = uplink()->send_blocks(std::move(batch));
     {
       std::lock_guard timing(timing_mutex_);
       timings_.push_back(PackageTiming{sequence, newest});
@@ -542,8 +633,11 @@ bool CaptureSession::send_package() {
   return true;
 }
 
-void CaptureSession::on_acknowledged(uint64_t durable) {
+void CaptureSession::on_acknowledged(uint64_t epoch, uint64_t durable) {
   const auto now = Clock::now();
+  // The timings are those of the current uplink's packages (epoch() before timing_mutex_, as
+  // in move_to).
+  if (epoch != this->epoch()) return;
   std::lock_guard lock(timing_mutex_);
   while (!timings_.empty() && timings_.front().sequence <= durable) {
     const double latency = seconds_between(timings_.front().newest_arrival, now);
@@ -574,24 +668,43 @@ void CaptureSession::stream_loop() {
       finish_session(false, *reason);
       return;
     }
-    if (!uplink_->has_room()) {
-      uplink_->wait_for_room(kRoomPoll);
+    const std::shared_ptr<IngestUplink> up = uplink();
+    if (!up->has_room()) {
+      up->wait_for_room(kRoomPoll);
       continue;
     }
     const bool sent = send_package();
-    if (finished && !sent) break;
     if (!finished) {
       next = std::max(next + period, Clock::now() - period);
       if (!sent) next = Clock::now() + std::max<Clock::duration>(period, std::chrono::milliseconds(5));
+      continue;
     }
-  }
-  // Everything fused is in the uplink: mark the end and wait until the model server has it all.
-  const uint64_t end = uplink_->send_end();
-  while (!uplink_->wait_durable(end, kDurablePoll)) {
-    if (const auto reason = stop_reason()) {
-      finish_session(false, *reason);
-      return;
+    if (sent) continue;
+    // Everything fused is in the uplink: mark the end and wait until the model server has it
+    // all. A move meanwhile queued the whole model for the new owner: flush it there and end
+    // there instead.
+    const uint64_t end = up->send_end();
+    bool moved = false;
+    while (!up->wait_durable(end, kDurablePoll)) {
+      if (const auto reason = stop_reason()) {
+        finish_session(false, *reason);
+        return;
+      }
+      if (uplink() != up) {
+        moved = true;
+        break;
+      }
     }
+    if (moved) continue;
+    // The model server ends the Ingest call once it has everything; then the scene is free for
+    // the next capture.
+    up->wait_closed(kCloseTimeout);
+    {
+      std::lock_guard lock(uplink_mutex_);
+      if (uplink_ != up) continue;
+      delivered_ = true;  // no more moves: the owner has the whole model
+    }
+    break;
   }
   std::shared_ptr<CaptureStream> stream;
   bool wanted = false;
@@ -608,10 +721,7 @@ void CaptureSession::stream_loop() {
     complete->set_blocks_sent(blocks_sent_);
     complete->set_bytes_sent(payload_bytes_);
   }
-  // The model server ends the Ingest call once it has everything; then the scene is free for
-  // the next capture.
-  uplink_->wait_closed(kCloseTimeout);
-  uplink_->stop();
+  uplink()->stop();
   // Done before the client hears of it: a capture of the same scene may follow at once.
   finish_session(true, "");
   if (stream && wanted) {
@@ -681,7 +791,7 @@ void CaptureSession::stop() {
     wake_.notify_all();
   }
   stream_wake_.notify_all();
-  if (uplink_) uplink_->stop();
+  if (const auto up = uplink()) up->stop();
 }
 
 bool CaptureSession::wait_done(std::chrono::milliseconds timeout) {
@@ -693,6 +803,9 @@ size_t CaptureSession::stream_set_size() const {
   return pipeline_ready_.load(std::memory_order_acquire) && !done_.load() ? pipeline_->stream_set_size() : 0;
 }
 
-uint64_t CaptureSession::unacked_bytes() const { return uplink_ ? uplink_->unacked_bytes() : 0; }
+uint64_t CaptureSession::unacked_bytes() const {
+  const auto up = uplink();
+  return up ? up->unacked_bytes() : 0;
+}
 
 }  // namespace slamcast::reconstruction

@@ -8,6 +8,13 @@
 // runs resets; the streamer thread takes packages out of the stream set at the package rate,
 // encodes them and gives them to the uplink (which keeps them until they are durable), and at
 // the end flushes everything and waits for the model server's last acknowledgement.
+//
+// Migration: move_to() (the model-server ring gave the scene to another replica) opens a new
+// uplink to the new owner that starts with ClearScene, queues the pipeline's whole model into
+// the stream set (so the streamer sends all of it there, then the changes as before) and lets
+// the old uplink leave with a SceneMoved notice. Package extraction, resets and the switch are
+// ordered by one mutex, so every block and removal after the switch goes to the new owner; an
+// end of capture in progress starts over there.
 
 #include <atomic>
 #include <chrono>
@@ -47,6 +54,7 @@ struct SessionParams {
   std::optional<int> cuda_device;  // nullopt: CPU backend
   bool cpu_fallback = false;       // --device auto: use the CPU when the CUDA pipeline cannot be built
   uint64_t gpu_bytes = 0;          // reserved on cuda_device
+  std::string model_server_address;  // the scene's owner when the session started
   std::shared_ptr<grpc::Channel> model_server;
 };
 
@@ -69,6 +77,12 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   // The call is gone (cancelled, broken, or half-closed without EndOfCapture): the session
   // still fuses what it accepted and delivers every block, but sends nothing more.
   void detach();
+
+  // The scene's owner is now `address`: the uplink moves there (see the top of this file).
+  // False when it is there already or the session delivered everything (or ended). Any thread.
+  bool move_to(const std::string& address, std::shared_ptr<grpc::Channel> channel);
+  // The address of the model server the session streams to now.
+  std::string model_server() const;
 
   // Stops everything now (server shutdown); blocks that are not durable are lost.
   void stop();
@@ -100,6 +114,11 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
     Clock::time_point newest_arrival;
   };
 
+  // An uplink to `channel` for the session's epoch'th owner (source id per epoch, so that
+  // sequence numbers at an owner never mix with those of an earlier stay there).
+  std::shared_ptr<IngestUplink> make_uplink(uint64_t epoch, std::shared_ptr<grpc::Channel> channel);
+  std::shared_ptr<IngestUplink> uplink() const;
+  uint64_t epoch() const;
   void fusion_loop();
   void decode_loop();
   void stream_loop();
@@ -112,7 +131,7 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   bool send_package();
   // Why the session cannot deliver any more (uplink failure, stop); nullopt while it can.
   std::optional<std::string> stop_reason() const;
-  void on_acknowledged(uint64_t durable);
+  void on_acknowledged(uint64_t epoch, uint64_t durable);
   void on_uplink_failed(const grpc::Status& status);
   void on_texture_request(const v1::TextureRequest& request);
   void on_reset_request(const v1::ResetRequest& request);
@@ -135,8 +154,16 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   ServiceMetrics& metrics_;
   std::string backend_;
   std::unique_ptr<fusion::FusionPipeline> pipeline_;
-  std::shared_ptr<IngestUplink> uplink_;
   std::function<void(const grpc::Status&)> ready_;
+
+  // The uplink to the scene's current owner; taken after order_mutex_, before mutex_.
+  mutable std::mutex uplink_mutex_;
+  std::shared_ptr<IngestUplink> uplink_;
+  std::string owner_;
+  uint64_t epoch_ = 0;             // migrations so far
+  bool uplink_started_ = false;    // the fusion thread started the uplinks (pipeline built)
+  bool delivered_ = false;         // the end of scene is durable at the owner: no more moves
+  std::vector<std::thread> departures_;  // old uplinks leaving their servers
 
   std::mutex delivery_mutex_;  // taken before mutex_, never while holding it
   mutable std::mutex mutex_;
@@ -159,6 +186,7 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   bool last_pose_valid_ = false;
   std::string failure_;
   Pose last_pose_;
+  std::optional<v1::CameraUpdate> last_camera_;  // for a new owner
   v1::TrackingState tracking_ = v1::TRACKING_STATE_INITIALIZING;
   bool first_frame_ = true;
   // The newest fused frame's colour, for texture requests the service answers.

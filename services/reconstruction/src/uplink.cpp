@@ -92,6 +92,7 @@ uint64_t IngestUplink::enqueue(v1::IngestRequest&& request, uint64_t payload_byt
     switch (request.message_case()) {
       case v1::IngestRequest::kBlocks: request.mutable_blocks()->set_sequence(sequence); break;
       case v1::IngestRequest::kRemoval: request.mutable_removal()->set_sequence(sequence); break;
+      case v1::IngestRequest::kClear: request.mutable_clear()->set_sequence(sequence); break;
       default:
         request.mutable_end()->set_sequence(sequence);
         end_sequence_ = sequence;
@@ -128,11 +129,18 @@ uint64_t IngestUplink::send_end() {
   return enqueue(std::move(request), 0);
 }
 
+uint64_t IngestUplink::send_clear() {
+  v1::IngestRequest request;
+  request.mutable_clear();
+  return enqueue(std::move(request), 0);
+}
+
 void IngestUplink::send_unsequenced(v1::IngestRequest&& request) {
   std::shared_ptr<IngestCall> call;
   {
     std::lock_guard lock(mutex_);
-    if (!ready_ || call_done_ || !call_) return;
+    if (request.has_camera()) latest_camera_ = request.camera();
+    if (!ready_ || call_done_ || !call_ || leaving_) return;
     call = call_;
   }
   const uint64_t bytes = request.ByteSizeLong();
@@ -160,7 +168,7 @@ void IngestUplink::pump(uint64_t generation) {
   pumping_ = true;
   while (true) {
     pump_again_ = false;
-    if (generation != generation_ || !ready_ || call_done_ || stopping_ || !call_ || unacked_.empty()) break;
+    if (generation != generation_ || !ready_ || call_done_ || stopping_ || leaving_ || !call_ || unacked_.empty()) break;
     const uint64_t front = unacked_.front().sequence;
     if (next_send_ < front) next_send_ = front;
     if (next_send_ - front >= unacked_.size()) break;
@@ -216,6 +224,12 @@ void IngestUplink::on_response(uint64_t generation, v1::IngestResponse& response
       changed_.notify_all();
       if (handlers_.acknowledged) handlers_.acknowledged(response.welcome().last_durable_sequence());
       pump(generation);
+      std::optional<v1::CameraUpdate> camera;
+      {
+        std::lock_guard lock(mutex_);
+        camera = latest_camera_;
+      }
+      if (camera) send_camera(*camera);
       return;
     }
     case v1::IngestResponse::kAck: {
@@ -258,7 +272,7 @@ void IngestUplink::on_call_done(uint64_t generation, const grpc::Status& status)
     // a short while before it counts.
     const bool settling = status.error_code() == grpc::StatusCode::ALREADY_EXISTS &&
                           std::chrono::steady_clock::now() - started_ < kSourceSettleTime;
-    if (!stopping_ && permanent(status.error_code()) && !settling && !end_acknowledged_) fail_locked(status);
+    if (!stopping_ && !leaving_ && permanent(status.error_code()) && !settling && !end_acknowledged_) fail_locked(status);
   }
   changed_.notify_all();
 }
@@ -300,12 +314,13 @@ void IngestUplink::connection_loop() {
       changed_.wait(lock, [&] { return call_done_ || stopping_; });
       break;
     }
-    if (stopping_) break;
+    if (stopping_ || leaving_) break;
     if (end_acknowledged_) break;
     // A call that was welcomed worked: start the backoff from the beginning.
     if (ever_welcomed_ && welcomed_generation_ == generation) backoff.reset();
     const auto delay = backoff.next();
-    changed_.wait_for(lock, delay, [&] { return stopping_; });
+    changed_.wait_for(lock, delay, [&] { return stopping_ || leaving_; });
+    if (leaving_) break;
   }
   std::shared_ptr<IngestCall> call = call_;
   const std::optional<grpc::Status> failure = failure_;
@@ -334,6 +349,33 @@ void IngestUplink::connection_loop() {
   }
   changed_.notify_all();
   if (failure && handlers_.failed) handlers_.failed(*failure);
+}
+
+void IngestUplink::leave(const std::string& new_owner, std::chrono::milliseconds timeout) {
+  std::shared_ptr<IngestCall> call;
+  {
+    std::lock_guard lock(mutex_);
+    leaving_ = true;
+    if (ready_ && !call_done_ && !stopping_) call = call_;
+  }
+  changed_.notify_all();
+  if (call) {
+    v1::IngestRequest notice;
+    notice.mutable_moved()->set_new_owner(new_owner);
+    // Behind the packages still queued on the call; wait for room rather than drop it.
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    rpc::SendResult result = call->send(v1::IngestRequest(notice));
+    while (result == rpc::SendResult::kFull && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      result = call->send(v1::IngestRequest(notice));
+    }
+    if (result == rpc::SendResult::kQueued) {
+      call->writes_done();
+      std::unique_lock lock(mutex_);
+      changed_.wait_until(lock, deadline, [&] { return call_done_ || stopping_; });
+    }
+  }
+  stop();
 }
 
 bool IngestUplink::wait_closed(std::chrono::milliseconds timeout) {

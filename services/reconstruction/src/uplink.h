@@ -6,6 +6,10 @@
 // errors (bad hello, voxel size mismatch, sequence gap, another source, data loss) end the
 // uplink and are reported once.
 //
+// When the scene moves to another model server, the session opens a new uplink there (which
+// starts with ClearScene) and the old one leaves: it tells its server (SceneMoved), half-closes
+// and stops, dropping what was not acknowledged (the new owner gets the whole model anyway).
+//
 // Threads: a connection thread (connect, wait, back off); sends from any thread; the call's
 // reactions run on gRPC threads and never block.
 
@@ -60,12 +64,19 @@ class IngestUplink : public std::enable_shared_from_this<IngestUplink> {
   void start();
   // Cancels the call and stops reconnecting; unacknowledged messages are dropped.
   void stop();
+  // The scene moved to `new_owner`: sends nothing more but a SceneMoved notice (when the call
+  // is up), half-closes, waits up to `timeout` for the server to end the call, then stops.
+  // Blocks; not on a gRPC thread.
+  void leave(const std::string& new_owner, std::chrono::milliseconds timeout);
 
   // Sequenced messages: numbered 1, 2, ... in the order of these calls; returns the number.
   uint64_t send_blocks(v1::BlockBatch batch);
   uint64_t send_removal(uint64_t reset_id, const std::vector<BlockKey>& keys);
   uint64_t send_end();
+  uint64_t send_clear();
   // Unsequenced, best effort (dropped while disconnected or when the call's queue is full).
+  // The latest camera is also sent again after every welcome, so a new call (a reconnect, a
+  // new owner) shows the camera at once.
   void send_camera(const v1::CameraUpdate& camera);
   void send_texture(const v1::TextureImage& image);
 
@@ -122,6 +133,8 @@ class IngestUplink : public std::enable_shared_from_this<IngestUplink> {
   bool pumping_ = false;
   bool pump_again_ = false;
   bool stopping_ = false;
+  bool leaving_ = false;  // leave(): no more sends, no reconnects
+  std::optional<v1::CameraUpdate> latest_camera_;
   bool end_acknowledged_ = false;
   uint64_t end_sequence_ = 0;
   std::optional<grpc::Status> failure_;

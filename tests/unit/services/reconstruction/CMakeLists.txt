@@ -26,6 +26,14 @@ slamcast_test(reconstruction_tests
   LABELS integration
   TIMEOUT 300)
 
+# reconstruction_migration_tests: two model servers behind a backends file that changes during
+# a capture; the scene moves between them (label integration).
+slamcast_test(reconstruction_migration_tests
+  SOURCES migration_test.cpp
+  DEPS reconstruction_test_support
+  LABELS integration
+  TIMEOUT 300)
+
 slamcast_test(reconstruction_process_tests
   SOURCES restart_test.cpp cli_test.cpp
   DEPS reconstruction_test_support

@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <condition_variable>
+#include <cstdint>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -66,6 +67,35 @@ class ModelServerProcess {
   std::string data_dir_;
   int port_;
   std::unique_ptr<Subprocess> process_;
+};
+
+// Holds frames from position `hold` on back until release(), so that resets and ring changes
+// find the pipeline between frames.
+class HeldFeed final : public capture::FrameFeed {
+ public:
+  HeldFeed(std::unique_ptr<capture::FrameFeed> feed, size_t hold) : feed_(std::move(feed)), hold_(hold) {}
+  size_t size() const override { return feed_->size(); }
+  v1::CaptureHello hello() const override { return feed_->hello(); }
+  bool has_poses() const override { return feed_->has_poses(); }
+  v1::RgbdFrame frame(size_t i, bool with_pose) const override {
+    {
+      std::unique_lock lock(mutex_);
+      released_cv_.wait(lock, [&] { return i < hold_; });
+    }
+    return feed_->frame(i, with_pose);
+  }
+  // Lets the frames before `hold` go (all of them by default).
+  void release(size_t hold = SIZE_MAX) {
+    std::lock_guard lock(mutex_);
+    hold_ = hold;
+    released_cv_.notify_all();
+  }
+
+ private:
+  std::unique_ptr<capture::FrameFeed> feed_;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable released_cv_;
+  size_t hold_;
 };
 
 // A free TCP port on 127.0.0.1 (bound and released).

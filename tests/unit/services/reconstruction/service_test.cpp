@@ -276,34 +276,6 @@ TEST_F(ReconstructionTest, ResetsAndTexturesReachTheCapture) {
   expect_same_model(*report);
 }
 
-// Holds frame `hold` back until release(), so that resets find the pipeline between frames.
-class HeldFeed final : public capture::FrameFeed {
- public:
-  HeldFeed(std::unique_ptr<capture::FrameFeed> feed, size_t hold) : feed_(std::move(feed)), hold_(hold) {}
-  size_t size() const override { return feed_->size(); }
-  v1::CaptureHello hello() const override { return feed_->hello(); }
-  bool has_poses() const override { return feed_->has_poses(); }
-  v1::RgbdFrame frame(size_t i, bool with_pose) const override {
-    if (i >= hold_) {
-      std::unique_lock lock(mutex_);
-      released_cv_.wait(lock, [&] { return released_; });
-    }
-    return feed_->frame(i, with_pose);
-  }
-  void release() {
-    std::lock_guard lock(mutex_);
-    released_ = true;
-    released_cv_.notify_all();
-  }
-
- private:
-  std::unique_ptr<capture::FrameFeed> feed_;
-  size_t hold_;
-  mutable std::mutex mutex_;
-  mutable std::condition_variable released_cv_;
-  bool released_ = false;
-};
-
 v1::ExploreRequest box_reset(uint64_t id, Vec3f min, Vec3f max) {
   v1::ExploreRequest request;
   request.mutable_reset()->set_request_id(id);
