@@ -160,12 +160,6 @@ constexpr int padded(int x, int y, int z) { return (x + 1) + kPad * (y + 1) + kP
 constexpr int kCornerNeighbours[8][3] = {{1, 3, 4}, {0, 2, 5}, {3, 1, 6}, {2, 0, 7},
                                          {5, 7, 0}, {4, 6, 1}, {7, 5, 2}, {6, 4, 3}};
 
-constexpr int kCornerOffsetXYZ[8][3] = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0},
-                                        {0, 0, 1}, {1, 0, 1}, {1, 1, 1}, {0, 1, 1}};
-
-// Corner i lies in corner row kCornerRow[i] of its cube: dy + 2 * dz.
-constexpr int kCornerRow[8] = {0, 0, 1, 1, 2, 2, 3, 3};
-
 // The eight corner bits of cube x from the four corner rows (dy + 2 * dz), in case bit order.
 // Rows may carry a second lattice in bits 16-24 (inside signs beside known flags); its mask
 // comes out in bits 16-23.
@@ -203,10 +197,11 @@ const CornerContexts kCornerContextTable{};
 
 // Causal neighbours of a voxel (already coded in scan order), by distance; kSlice steps z.
 constexpr int kSlice = kPad * kPad;
-constexpr int kFaceNeighbours[3] = {-1, -kPad, -kSlice};
-constexpr int kEdgeNeighbours[6] = {-1 - kPad, 1 - kPad, -1 - kSlice, 1 - kSlice, -kPad - kSlice, kPad - kSlice};
-constexpr int kCornerNeighbourVoxels[4] = {-1 - kPad - kSlice, 1 - kPad - kSlice, -1 + kPad - kSlice,
-                                           1 + kPad - kSlice};
+constexpr std::array<int, 3> kFaceNeighbours = {-1, -kPad, -kSlice};
+constexpr std::array<int, 6> kEdgeNeighbours = {-1 - kPad, 1 - kPad, -1 - kSlice, 1 - kSlice, -kPad - kSlice,
+                                                kPad - kSlice};
+constexpr std::array<int, 4> kCornerNeighbourVoxels = {-1 - kPad - kSlice, 1 - kPad - kSlice, -1 + kPad - kSlice,
+                                                       1 + kPad - kSlice};
 
 // 2^16 / n rounded, for the neighbour means (n <= 13).
 constexpr std::array<uint32_t, 14> kReciprocal = {0,    65536, 32768, 21845, 16384, 13107, 10923,
@@ -223,7 +218,7 @@ struct Truth {
 
 // What encoder and decoder both know so far.
 struct State {
-  uint8_t cell[64];
+  uint64_t cells;  // bit ci: cell ci (x + 4y + 16z) is occupied
   uint8_t occupied[kPad * kPad * kPad];
   // Corner lattice as bit rows along x: [z][y] bit x known, bit 16 + x inside.
   uint32_t corners[9][9];
@@ -244,12 +239,13 @@ struct State {
 
 // Sets the corners of cube x in the four corner rows: the inverse of cube_corners, for masks
 // in bits 0-7 and 16-23.
-SLAMCAST_FORCEINLINE void set_cube_corners(uint32_t* const rows[4], int x, unsigned mask) {
+SLAMCAST_FORCEINLINE void set_cube_corners(uint32_t& row0, uint32_t& row1, uint32_t& row2, uint32_t& row3, int x,
+                                           unsigned mask) {
   constexpr uint32_t k1 = 0x00010001u, k2 = 0x00020002u;
-  *rows[0] |= (mask & (k1 | k2)) << x;
-  *rows[1] |= (((mask >> 3) & k1) | ((mask >> 1) & k2)) << x;
-  *rows[2] |= (((mask >> 4) & k1) | ((mask >> 4) & k2)) << x;
-  *rows[3] |= (((mask >> 7) & k1) | ((mask >> 5) & k2)) << x;
+  row0 |= (mask & (k1 | k2)) << x;
+  row1 |= (((mask >> 3) & k1) | ((mask >> 1) & k2)) << x;
+  row2 |= (((mask >> 4) & k1) | ((mask >> 4) & k2)) << x;
+  row3 |= (((mask >> 7) & k1) | ((mask >> 5) & k2)) << x;
 }
 
 // Returns false when the block breaks the MC block conventions or its cases disagree on a
@@ -277,7 +273,7 @@ bool analyse(const McBlock& block, Truth& t) {
         const uint32_t current[4] = {*r[0], *r[1], *r[2], *r[3]};
         const unsigned both = cube_corners(current, x);
         if ((((both >> 16) ^ m.mc_case) & both & 0xFFu) != 0) return false;
-        set_cube_corners(r, x, 0xFFu | static_cast<unsigned>(m.mc_case) << 16);
+        set_cube_corners(*r[0], *r[1], *r[2], *r[3], x, 0xFFu | static_cast<unsigned>(m.mc_case) << 16);
         // YCoCg-R, lossless on integers.
         const int co = m.r - m.b;
         const int tmp = m.b + (co >> 1);
@@ -355,6 +351,24 @@ struct Counter {
   uint32_t uniform(uint32_t v, int) { return v; }
 };
 
+// Per symbol: the residual's smallest value (signed), its sign (0 for the zero symbol) and the
+// extra bits of its class, so a decoder turns symbol and bits into a residual without branches.
+struct ResidualSymbol {
+  int16_t base;
+  int8_t sign;
+  uint8_t bits;
+};
+constexpr std::array<ResidualSymbol, kSymbols> make_residual_symbols() {
+  std::array<ResidualSymbol, kSymbols> r{};
+  for (int s = 1; s < kSymbols; ++s) {
+    const MagnitudeClass& cls = kClasses[(s - 1) >> 1];
+    const int sign = (s & 1) != 0 ? 1 : -1;
+    r[s] = {static_cast<int16_t>(sign * cls.base), static_cast<int8_t>(sign), static_cast<uint8_t>(cls.bits)};
+  }
+  return r;
+}
+constexpr std::array<ResidualSymbol, kSymbols> kResidualSymbols = make_residual_symbols();
+
 // A residual as symbol plus extra bits.
 template <class C>
 SLAMCAST_FORCEINLINE int code_residual(C& c, const Model& m, int table, int r) {
@@ -369,10 +383,8 @@ SLAMCAST_FORCEINLINE int code_residual(C& c, const Model& m, int table, int r) {
     }
   }
   s = c.symbol(m.tables[table], table, s);
-  if (s == 0) return 0;
-  const MagnitudeClass& cls = kClasses[(s - 1) >> 1];
-  const int magnitude = cls.base + static_cast<int>(c.uniform(static_cast<uint32_t>(offset), cls.bits));
-  return (s & 1) != 0 ? magnitude : -magnitude;
+  const ResidualSymbol& rs = kResidualSymbols[s];
+  return rs.base + rs.sign * static_cast<int>(c.uniform(static_cast<uint32_t>(offset), rs.bits));
 }
 
 // The colour of one surface voxel, predicted from its causal neighbours (earlier in scan order).
@@ -381,21 +393,24 @@ SLAMCAST_FORCEINLINE void code_colour(C& c, const Model& m, State& s, const Trut
                                       int& prev_co, int& prev_cg, bool& have_prev) {
   // Branch-free sums over the neighbour sets (colours of empty voxels are multiplied by 0).
   int n = 0, sum_l = 0, sum_co = 0, sum_cg = 0, lo = 255, hi = 0;
-  auto gather = [&](const int* offsets, int count) {
-    for (int j = 0; j < count; ++j) {
-      const int q = pv + offsets[j];
+  auto gather = [&](const auto& offsets) {
+#pragma GCC unroll 6
+    for (const int offset : offsets) {
+      const int q = pv + offset;
       const int o = s.occupied[q];
       n += o;
       sum_l += o * s.luma[q];
       sum_co += o * s.co[q];
       sum_cg += o * s.cg[q];
-      lo = std::min<int>(lo, o != 0 ? s.luma[q] : 255);
-      hi = std::max<int>(hi, o * s.luma[q]);
+      // Branch-free min and max (differences of values in 0..255 keep their sign bit).
+      const int l_lo = 255 + o * (s.luma[q] - 255), l_hi = o * s.luma[q];
+      lo += (l_lo - lo) & ((l_lo - lo) >> 31);
+      hi -= (hi - l_hi) & ((hi - l_hi) >> 31);
     }
   };
-  gather(kFaceNeighbours, 3);
-  if (n == 0) gather(kEdgeNeighbours, 6);
-  if (n == 0) gather(kCornerNeighbourVoxels, 4);
+  gather(kFaceNeighbours);
+  if (n == 0) gather(kEdgeNeighbours);
+  if (n == 0) gather(kCornerNeighbourVoxels);
   int pred_l, pred_co, pred_cg, activity;
   if (n > 0) {
     // Rounded means by a reciprocal instead of a division (exact for these sums).
@@ -403,7 +418,9 @@ SLAMCAST_FORCEINLINE void code_colour(C& c, const Model& m, State& s, const Trut
     pred_l = static_cast<int>((static_cast<uint32_t>(sum_l) * recip + (1u << 15)) >> 16);
     pred_co = static_cast<int>((static_cast<uint32_t>(sum_co) * recip + (1u << 15)) >> 16);
     pred_cg = static_cast<int>((static_cast<uint32_t>(sum_cg) * recip + (1u << 15)) >> 16);
-    activity = n >= 2 ? spread_bucket(hi - lo) : 5;
+    // A select, not a branch: 5 for a single neighbour.
+    const int spread = spread_bucket(hi - lo);
+    activity = spread + (5 - spread) * (n < 2);
   } else {
     pred_l = prev_luma;
     pred_co = prev_co;
@@ -429,21 +446,31 @@ SLAMCAST_FORCEINLINE void code_colour(C& c, const Model& m, State& s, const Trut
   have_prev = true;
 }
 
+// The x positions of a row's voxels from the occupied cells of that row (bits 0-3).
+constexpr std::array<uint8_t, 16> kCellRowVoxels = [] {
+  std::array<uint8_t, 16> r{};
+  for (int m = 0; m < 16; ++m) {
+    for (int cx = 0; cx < 4; ++cx) r[m] |= static_cast<uint8_t>(((m >> cx) & 1) * (3u << (2 * cx)));
+  }
+  return r;
+}();
+
 template <class C>
 void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
-  // Cells of 2x2x2 voxels; a non-empty block has at least one.
-  int cells = 0;
+  // Cells of 2x2x2 voxels; a non-empty block has at least one. Context: the -x, -y, -z
+  // neighbour cells (bit shifts of the mask; the x and y neighbours only inside the block).
+  uint64_t cells = 0;
   for (int ci = 0; ci < 64; ++ci) {
-    const int cx = ci & 3, cy = (ci >> 2) & 3, cz = ci >> 4;
-    int bit = 1;
+    uint64_t bit = 1;
     if (ci != 63 || cells != 0) {
-      const int ctx =
-          (cx > 0 ? s.cell[ci - 1] : 0) | (cy > 0 ? s.cell[ci - 4] : 0) << 1 | (cz > 0 ? s.cell[ci - 16] : 0) << 2;
-      bit = c.bit(p[kSlotCells + ctx], t != nullptr ? t->cell[ci] : 0);
+      const uint64_t x_in = (ci & 3) != 0, y_in = (ci & 12) != 0;
+      const uint64_t ctx = (((cells << 1) >> ci) & x_in) | (((cells << 4) >> ci) & y_in) << 1 |
+                           (((cells << 16) >> ci) & 1) << 2;
+      bit = static_cast<uint64_t>(c.bit(p[kSlotCells + ctx], t != nullptr ? t->cell[ci] : 0));
     }
-    s.cell[ci] = static_cast<uint8_t>(bit);
-    cells += bit;
+    cells |= bit << ci;
   }
+  s.cells = cells;
 
   // With the implied flag set, a cube whose known corners disagree is occupied (no cube of the
   // block lacks a case for want of an observed corner), and costs no decision.
@@ -455,10 +482,9 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
   for (int z = 0; z < kBlockSide; ++z) {
     for (int y = 0; y < kBlockSide; ++y) {
       const int row_cells = 4 * (y >> 1) + 16 * (z >> 1);
-      unsigned xs = 0;  // x positions whose cell is occupied
-      for (int cx = 0; cx < 4; ++cx) xs |= s.cell[row_cells + cx] * (3u << (2 * cx));
+      unsigned xs = kCellRowVoxels[(s.cells >> row_cells) & 15];  // x positions whose cell is occupied
       if (xs == 0) continue;
-      // The four corner rows that the cubes of this voxel row touch, by kCornerRow.
+      // The four corner rows that the cubes of this voxel row touch: dy + 2 * dz.
       uint32_t rows[4] = {s.corners[z][y], s.corners[z][y + 1], s.corners[z + 1][y], s.corners[z + 1][y + 1]};
       for (; xs != 0; xs &= xs - 1) {
         const int x = __builtin_ctz(xs);
@@ -469,7 +495,9 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
         unsigned inside_mask = both >> 16;
         const int corner_state = known_mask == 0 ? 0 : (inside_mask == 0 || inside_mask == known_mask) ? 1 : 2;
         int occupied = 1;
-        if (((x & y & z & 1) == 0 || cell_count[ci] != 0) && !(implied != 0 && corner_state == 2)) {
+        // One branch for the whole condition (bitwise, not short-circuit).
+        if ((static_cast<int>((x & y & z & 1) == 0) | static_cast<int>(cell_count[ci] != 0)) &
+            ~(implied & static_cast<int>(corner_state == 2))) {
           const int faces = s.occupied[pv - 1] + s.occupied[pv - kPad] + s.occupied[pv - kSlice];
           const int ctx = corner_state + 3 * (faces + 4 * (cell_count[ci] != 0));
           occupied = c.bit(p[kSlotOccupancy + ctx], t != nullptr ? t->occupied[voxel_index(x, y, z)] : 0);
@@ -482,7 +510,8 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
         for (unsigned unknown = ~known_mask & 0xFFu; unknown != 0; unknown &= unknown - 1) {
           const int i = __builtin_ctz(unknown);
           int bit;
-          if ((unknown & (unknown - 1)) == 0 && (inside_mask == 0 || inside_mask == known_mask)) {
+          if (static_cast<int>((unknown & (unknown - 1)) == 0) &
+              (static_cast<int>(inside_mask == 0) | static_cast<int>(inside_mask == known_mask))) {
             bit = inside_mask == 0 ? 1 : 0;  // the last corner: the case must be neither 0 nor 255
           } else {
             const int ctx =
@@ -490,11 +519,11 @@ void code_block(C& c, uint16_t* p, const Model& m, State& s, const Truth* t) {
                     .context[kCornerContextTable.pack[i][known_mask] | kCornerContextTable.pack[i][inside_mask] << 3];
             bit = c.bit(p[kSlotCorners + ctx], static_cast<int>((truth_case >> i) & 1));
           }
-          const uint32_t xbit = 1u << (x + kCornerOffsetXYZ[i][0]);
-          rows[kCornerRow[i]] |= xbit | (xbit << 16) * static_cast<uint32_t>(bit);
           known_mask |= 1u << i;
           inside_mask |= static_cast<unsigned>(bit) << i;
         }
+        // The contexts above need only the cube's masks: the rows take the whole case at once.
+        set_cube_corners(rows[0], rows[1], rows[2], rows[3], x, 0xFFu | inside_mask << 16);
         s.surface[s.surface_count++] = {static_cast<uint16_t>(voxel_index(x, y, z)), static_cast<uint16_t>(pv),
                                         static_cast<uint8_t>(inside_mask)};
       }

@@ -107,21 +107,19 @@ class RangeDecoder {
     for (int i = 0; i < 4; ++i) code_ = (code_ << 8) | next_byte();
   }
 
+  // Branch-free (masks, not conditionals the compiler may turn into branches): the bits of a
+  // surface are hard to predict.
   int decode(uint16_t& p) {
     const uint32_t bound = (range_ >> kProbBits) * p;
-    int bit;
-    if (code_ < bound) {
-      range_ = bound;
-      p = static_cast<uint16_t>(p + ((kProbOne - p) >> kAdaptShift));
-      bit = 0;
-    } else {
-      code_ -= bound;
-      range_ -= bound;
-      p = static_cast<uint16_t>(p - (p >> kAdaptShift));
-      bit = 1;
-    }
+    const uint32_t one = static_cast<uint32_t>(code_ >= bound);
+    const uint32_t mask = 0u - one;
+    code_ -= bound & mask;
+    range_ = bound + ((range_ - 2 * bound) & mask);  // range - bound for a 1, bound for a 0
+    const uint32_t q = p;
+    const uint32_t up = (kProbOne - q) >> kAdaptShift, down = q >> kAdaptShift;
+    p = static_cast<uint16_t>(q + up - ((up + down) & mask));
     normalize();
-    return bit;
+    return static_cast<int>(one);
   }
 
   uint32_t decode_uniform(int bits) {
