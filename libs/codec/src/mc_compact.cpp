@@ -403,7 +403,7 @@ SLAMCAST_FORCEINLINE void code_colour(C& c, const Model& m, State& s, const Trut
       sum_co += o * s.co[q];
       sum_cg += o * s.cg[q];
       // Branch-free min and max (differences of values in 0..255 keep their sign bit).
-      const int l_lo = 255 + o * (s.luma[q] - 255), l_hi = o * s.luma[q];
+      const int l_lo = s.luma[q] | ((o - 1) & 255), l_hi = s.luma[q] & -o;  // 255 and 0 where empty
       lo += (l_lo - lo) & ((l_lo - lo) >> 31);
       hi -= (hi - l_hi) & ((hi - l_hi) >> 31);
     }
@@ -641,7 +641,7 @@ void decode_mc_compact(std::span<const uint8_t> payload, McBlock& out) {
       const int g = cg + tmp;
       const int b = tmp - (co >> 1);
       const int r = b + co;
-      if ((r | g | b) < 0 || r > 255 || g > 255 || b > 255) fail("colour out of range");
+      if (((r | g | b) & ~255) != 0) fail("colour out of range");  // negative or above 255
       out.voxels[sv.voxel] =
           McVoxel{sv.mc_case, static_cast<uint8_t>(r), static_cast<uint8_t>(g), static_cast<uint8_t>(b)};
     }
