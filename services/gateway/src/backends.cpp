@@ -19,7 +19,9 @@ Backends::Backends(std::string what, std::string_view spec, std::chrono::millise
   try {
     adopt(std::make_unique<rpc::BackendDirectory>(spec_, interval_));
   } catch (const Error& e) {
-    if (!spec_.uses_dns()) throw;
+    // A name or backends file may list the replicas later (DNS records, a ConfigMap not yet
+    // mounted); a static list, or a file that lists nonsense, will not get better.
+    if (!spec_.refreshable() || e.code() != ErrorCode::kUnavailable) throw;
     spdlog::warn("{} replicas: {}; trying again every {} ms", what_, e.what(), interval_.count());
     retry_ = std::thread([this] { retry_loop(); });
   }
@@ -58,7 +60,7 @@ void Backends::retry_loop() {
     lock.unlock();
     try {
       auto directory = std::make_unique<rpc::BackendDirectory>(spec_, interval_);
-      spdlog::info("{} replicas: {} resolved", what_, spec_.dns_host);
+      spdlog::info("{} replicas: {} resolved", what_, spec_.uses_file() ? spec_.file : spec_.dns_host);
       adopt(std::move(directory));
       return;
     } catch (const Error& e) {

@@ -242,6 +242,35 @@ TEST(GatewayRouting, UnresolvableNameIsUnavailableNotFatal) {
   EXPECT_EQ(gateway.metric("slamcast_gateway_backend_errors_total", "service=\"explore\""), 1);
 }
 
+// A backends file that is not there yet (a ConfigMap mounted later) is waited for like a name
+// that does not resolve yet; once written, its replicas serve. A file that lists nonsense is a
+// configuration error and stops the gateway at start.
+TEST(GatewayRouting, BackendsFileWrittenLaterIsPickedUp) {
+  TempDir dir;
+  const std::string file = dir.path() + "/model-servers";
+  auto options = GatewayUnderTest::options("file:" + file);
+  options.resolve_interval = 100ms;
+  GatewayUnderTest gateway(options);
+  {
+    Viewer early(channel_to(gateway.address()), token("lab", Role::kExplore));
+    EXPECT_FALSE(early.join("lab").has_value());
+    EXPECT_EQ(early.finish().error_code(), StatusCode::UNAVAILABLE);
+  }
+  TestBackend backend;
+  dir.replace("model-servers", backend.address() + "\n");
+  bool joined = false;
+  for (int attempt = 0; attempt < 50 && !joined; ++attempt) {
+    Viewer viewer(channel_to(gateway.address()), token("lab", Role::kExplore));
+    joined = viewer.join("lab").has_value();
+    viewer.finish();
+    if (!joined) std::this_thread::sleep_for(100ms);
+  }
+  EXPECT_TRUE(joined);
+
+  dir.write("nonsense", "not an address\n");
+  EXPECT_THROW(GatewayUnderTest(GatewayUnderTest::options("file:" + dir.path() + "/nonsense")), Error);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Relaying
 
