@@ -54,11 +54,16 @@ if(SLAMCAST_HAVE_SERVICES)
       add_subdirectory(libs/${lib})
     endif()
   endforeach()
-  foreach(dir services/model-server services/reconstruction services/gateway clients/capture clients/explore)
+  foreach(dir services/model-server services/reconstruction services/gateway clients/capture clients/explore tools/token tools/healthcheck)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
       add_subdirectory(${dir})
     endif()
   endforeach()
+endif()
+
+# Dataset tools (slamcast-synth) need the image writers, hence OpenCV.
+if(SLAMCAST_HAVE_OPENCV AND CLI11_FOUND AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/dataset/CMakeLists.txt)
+  add_subdirectory(tools/dataset)
 endif()
 
 if(SLAMCAST_BUILD_TESTS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tests/CMakeLists.txt)

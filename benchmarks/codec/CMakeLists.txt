@@ -1,0 +1,6 @@
+find_package(draco CONFIG QUIET)
+if(TARGET slamcast_bench_blocks AND draco_FOUND)
+  slamcast_benchmark(codec_bench SOURCES codec_bench.cpp DEPS slamcast_bench_blocks draco::draco CLI11::CLI11)
+else()
+  message(STATUS "slamcast: draco or CLI11 not found, codec_bench not built")
+endif()
