@@ -16,6 +16,8 @@ tokenSecret:
   value: ""
 
 logLevel: info
+# DNS suffix of the cluster's services (<service>.<namespace>.svc.<clusterDomain>).
+clusterDomain: cluster.local
 # Seconds a server drains running streams on SIGTERM before it stops.
 drainTimeoutSeconds: 30
 
@@ -26,8 +28,13 @@ gateway:
   # Per-client limits.
   maxMessageBytes: 67108864
   maxRequestsPerSecond: 200
-  # Optional TLS: name of a kubernetes.io/tls Secret mounted at /etc/slamcast/tls.
+  # Optional TLS of the public endpoint: name of a kubernetes.io/tls Secret mounted at
+  # /etc/slamcast/tls (clients are not asked for certificates; they send bearer tokens).
   tlsSecret: ""
+  # With tlsSecret, the probes connect with TLS and check the certificate against this name
+  # (empty: gateway.ingress.host) and the Secret's key `tlsProbeCa` (empty: the system roots).
+  tlsServerName: ""
+  tlsProbeCa: ca.crt
   service:
     type: LoadBalancer
     annotations: {}
@@ -100,6 +107,43 @@ metrics:
     enabled: false
     interval: 15s
     labels: {}
+
+# Mutual TLS between the services inside the cluster (docs/deploy.md, "Internal TLS"): the model
+# servers and reconstruction replicas serve TLS and ask every client for a certificate of the
+# internal CA; the gateway and the reconstruction present their certificates; the probes present
+# the healthcheck certificate. Certificates are re-read while running, so renewals need no restart.
+internalTls:
+  enabled: false
+  # How often the services re-read the mounted files (a duration: 30s, 5m; 0 = once at start).
+  reloadInterval: 60s
+  # kubernetes.io/tls Secrets with tls.crt, tls.key and ca.crt (the internal CA), one per
+  # identity; empty: <release>-<service>-tls (the names certManager.enabled creates).
+  secrets:
+    gateway: ""
+    modelServer: ""
+    reconstruction: ""
+    healthcheck: ""
+  # Creates a cert-manager Certificate per identity (needs cert-manager's CRDs).
+  certManager:
+    enabled: false
+    # Issuer that signs them; empty name: the chart makes a self-signed CA (a Certificate
+    # <release>-internal-ca) and a CA Issuer of the same name.
+    issuerRef:
+      name: ""
+      kind: Issuer
+      group: cert-manager.io
+    duration: 2160h
+    renewBefore: 360h
+    caDuration: 87600h
+    privateKey:
+      algorithm: ECDSA
+      size: 256
+  # Further --tls-client-allow rules ([SCOPE=]PATTERN, docs/services.md) per server, added to the
+  # chart's: a model server admits Ingest only from the reconstruction and everything else only
+  # from the gateway; a reconstruction replica admits only the gateway.
+  clientAllow:
+    modelServer: []
+    reconstruction: []
 
 # Extra environment variables for all services (name/value pairs).
 extraEnv: []

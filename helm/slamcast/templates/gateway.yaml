@@ -1,5 +1,7 @@
 {{- $name := printf "%s-gateway" (include "slamcast.fullname" .) -}}
 {{- $sel := dict "root" . "component" "gateway" -}}
+{{- $tls := dict "root" . "identity" "gateway" "probe" false -}}
+{{- $probe := dict "root" . "port" .Values.gateway.port "tls" (not (empty .Values.gateway.tlsSecret)) "serverName" (.Values.gateway.tlsServerName | default .Values.gateway.ingress.host) "ca" (ternary (printf "/etc/slamcast/tls/%s" .Values.gateway.tlsProbeCa) "" (not (empty .Values.gateway.tlsProbeCa))) -}}
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -55,14 +57,20 @@ spec:
             - name: SLAMCAST_TLS_KEY
               value: /etc/slamcast/tls/tls.key
             {{- end }}
+            {{- if .Values.internalTls.enabled }}
+            {{- /* Model servers are dialled by pod name (in their certificate); reconstruction
+                   replicas by resolved IP, so their name is given. */}}
+            {{- include "slamcast.internalTls.clientEnv" (dict "prefix" "SLAMCAST_MODEL_SERVER_TLS") | nindent 12 }}
+            {{- include "slamcast.internalTls.clientEnv" (dict "prefix" "SLAMCAST_RECONSTRUCTION_TLS" "serverName" (include "slamcast.internalTls.identity" (dict "root" . "identity" "reconstruction"))) | nindent 12 }}
+            {{- end }}
           ports:
             - {name: grpc, containerPort: {{ .Values.gateway.port }}}
             - {name: metrics, containerPort: {{ .Values.gateway.metricsPort }}}
           readinessProbe:
-            grpc: {port: {{ .Values.gateway.port }}}
+            {{- include "slamcast.probe" $probe | nindent 12 }}
             periodSeconds: 5
           livenessProbe:
-            grpc: {port: {{ .Values.gateway.port }}}
+            {{- include "slamcast.probe" $probe | nindent 12 }}
             periodSeconds: 10
             failureThreshold: 6
           {{- include "slamcast.lifecycle" . | nindent 10 }}
@@ -73,6 +81,9 @@ spec:
             {{- if .Values.gateway.tlsSecret }}
             - {name: tls, mountPath: /etc/slamcast/tls, readOnly: true}
             {{- end }}
+            {{- if .Values.internalTls.enabled }}
+            {{- include "slamcast.internalTls.volumeMounts" $tls | nindent 12 }}
+            {{- end }}
       volumes:
         - name: token
           secret:
@@ -81,6 +92,9 @@ spec:
         - name: tls
           secret:
             secretName: {{ .Values.gateway.tlsSecret }}
+        {{- end }}
+        {{- if .Values.internalTls.enabled }}
+        {{- include "slamcast.internalTls.volumes" $tls | nindent 8 }}
         {{- end }}
       {{- with .Values.gateway.nodeSelector }}
       nodeSelector:

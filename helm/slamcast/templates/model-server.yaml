@@ -1,5 +1,7 @@
 {{- $name := printf "%s-model-server" (include "slamcast.fullname" .) -}}
 {{- $sel := dict "root" . "component" "model-server" -}}
+{{- $tls := dict "root" . "identity" "model-server" "probe" true -}}
+{{- $probe := dict "root" . "port" .Values.modelServer.port "mtls" .Values.internalTls.enabled "serverName" (include "slamcast.internalTls.identity" $tls) -}}
 # Headless service: gives every replica a stable DNS name, which the gateway
 # hashes scene ids over.
 apiVersion: v1
@@ -64,19 +66,24 @@ spec:
               value: {{ .Values.modelServer.snapshotIntervalSeconds | quote }}
             - name: SLAMCAST_CODEC
               value: {{ .Values.modelServer.codec | quote }}
+            {{- if .Values.internalTls.enabled }}
+            {{- $allow := list (printf "slamcast.v1.Ingest=dns:%s" (include "slamcast.internalTls.identity" (dict "root" . "identity" "reconstruction")))
+                               (printf "dns:%s" (include "slamcast.internalTls.identity" (dict "root" . "identity" "gateway"))) }}
+            {{- include "slamcast.internalTls.serverEnv" (dict "root" . "allow" (concat $allow .Values.internalTls.clientAllow.modelServer)) | nindent 12 }}
+            {{- end }}
           ports:
             - {name: grpc, containerPort: {{ .Values.modelServer.port }}}
             - {name: metrics, containerPort: {{ .Values.modelServer.metricsPort }}}
           startupProbe:
             # Recovery replays the block log; give large scenes time.
-            grpc: {port: {{ .Values.modelServer.port }}}
+            {{- include "slamcast.probe" $probe | nindent 12 }}
             periodSeconds: 5
             failureThreshold: 120
           readinessProbe:
-            grpc: {port: {{ .Values.modelServer.port }}}
+            {{- include "slamcast.probe" $probe | nindent 12 }}
             periodSeconds: 5
           livenessProbe:
-            grpc: {port: {{ .Values.modelServer.port }}}
+            {{- include "slamcast.probe" $probe | nindent 12 }}
             periodSeconds: 10
             failureThreshold: 6
           {{- include "slamcast.lifecycle" . | nindent 10 }}
@@ -84,6 +91,13 @@ spec:
             {{- toYaml .Values.modelServer.resources | nindent 12 }}
           volumeMounts:
             - {name: data, mountPath: /var/lib/slamcast/data}
+            {{- if .Values.internalTls.enabled }}
+            {{- include "slamcast.internalTls.volumeMounts" $tls | nindent 12 }}
+            {{- end }}
+      {{- if .Values.internalTls.enabled }}
+      volumes:
+        {{- include "slamcast.internalTls.volumes" $tls | nindent 8 }}
+      {{- end }}
       {{- with .Values.modelServer.nodeSelector }}
       nodeSelector:
         {{- toYaml . | nindent 8 }}

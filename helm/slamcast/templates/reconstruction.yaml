@@ -1,5 +1,7 @@
 {{- $name := printf "%s-reconstruction" (include "slamcast.fullname" .) -}}
 {{- $sel := dict "root" . "component" "reconstruction" -}}
+{{- $tls := dict "root" . "identity" "reconstruction" "probe" true -}}
+{{- $probe := dict "root" . "port" .Values.reconstruction.port "mtls" .Values.internalTls.enabled "serverName" (include "slamcast.internalTls.identity" $tls) -}}
 # Headless: the gateway resolves all pod addresses and hashes capture scenes over them.
 apiVersion: v1
 kind: Service
@@ -62,14 +64,20 @@ spec:
               value: {{ .Values.reconstruction.voxelSize | quote }}
             - name: SLAMCAST_PACKAGE_BLOCKS
               value: {{ .Values.reconstruction.packageBlocks | quote }}
+            {{- if .Values.internalTls.enabled }}
+            {{- $allow := list (printf "dns:%s" (include "slamcast.internalTls.identity" (dict "root" . "identity" "gateway"))) }}
+            {{- include "slamcast.internalTls.serverEnv" (dict "root" . "allow" (concat $allow .Values.internalTls.clientAllow.reconstruction)) | nindent 12 }}
+            {{- /* The Ingest uplink dials the model servers' pod names, which their certificate lists. */}}
+            {{- include "slamcast.internalTls.clientEnv" (dict "prefix" "SLAMCAST_MODEL_SERVER_TLS") | nindent 12 }}
+            {{- end }}
           ports:
             - {name: grpc, containerPort: {{ .Values.reconstruction.port }}}
             - {name: metrics, containerPort: {{ .Values.reconstruction.metricsPort }}}
           readinessProbe:
-            grpc: {port: {{ .Values.reconstruction.port }}}
+            {{- include "slamcast.probe" $probe | nindent 12 }}
             periodSeconds: 5
           livenessProbe:
-            grpc: {port: {{ .Values.reconstruction.port }}}
+            {{- include "slamcast.probe" $probe | nindent 12 }}
             periodSeconds: 10
             failureThreshold: 6
           {{- include "slamcast.lifecycle" . | nindent 10 }}
@@ -84,6 +92,14 @@ spec:
               {{- if gt (int .Values.reconstruction.gpus) 0 }}
               nvidia.com/gpu: {{ .Values.reconstruction.gpus }}
               {{- end }}
+          {{- if .Values.internalTls.enabled }}
+          volumeMounts:
+            {{- include "slamcast.internalTls.volumeMounts" $tls | nindent 12 }}
+          {{- end }}
+      {{- if .Values.internalTls.enabled }}
+      volumes:
+        {{- include "slamcast.internalTls.volumes" $tls | nindent 8 }}
+      {{- end }}
       {{- with .Values.reconstruction.nodeSelector }}
       nodeSelector:
         {{- toYaml . | nindent 8 }}
