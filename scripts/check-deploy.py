@@ -806,24 +806,32 @@ def run_services(where, bin_dir, services, tmp):
 
 
 def run_chart_services(bin_dir):
+    """The renderings with TLS whose secrets can be made here: cert-manager's Certificates (with
+    the chart's CA) and the gateway's public certificate (for gateway.tlsServerName)."""
     for case, values, docs in renderings():
-        if not values.get("internalTls", {}).get("certManager", {}).get("enabled"):
+        cert_manager = values.get("internalTls", {}).get("certManager", {})
+        if cert_manager.get("issuerRef", {}).get("name"):
+            continue  # the same services as the chart's-CA case, another issuer
+        if not cert_manager.get("enabled") and not values.get("gateway", {}).get("tlsSecret"):
             continue
-        if values["internalTls"]["certManager"].get("issuerRef", {}).get("name"):
-            continue  # the same services as the self-signed case, other issuer
         tmp = tempfile.mkdtemp(prefix="slamcast-deploy-run-")
         try:
             certs = {d["spec"]["secretName"]: d["spec"]["dnsNames"] for d in docs
                      if d.get("kind") == "Certificate" and not d["spec"].get("isCA")}
+            public = values.get("gateway", {}).get("tlsSecret")
+            if public:
+                certs[public] = [values["gateway"].get("tlsServerName") or "slamcast.example.com"]
             if not make_certs(os.path.join(tmp, "secrets"), certs):
                 return
-            for d in docs:
-                if d.get("kind") == "Secret":
-                    sdir = os.path.join(tmp, "secrets", d["metadata"]["name"])
-                    os.makedirs(sdir, exist_ok=True)
-                    for k, v in (d.get("stringData") or {}).items():
-                        with open(os.path.join(sdir, k), "w") as f:
-                            f.write(v)
+            token = values.get("tokenSecret", {}).get("existingSecret")
+            secrets = {token: {"token-secret": "check-deploy\n"}} if token else {}
+            secrets.update({d["metadata"]["name"]: d.get("stringData") or {} for d in docs if d.get("kind") == "Secret"})
+            for name, data in secrets.items():
+                sdir = os.path.join(tmp, "secrets", name)
+                os.makedirs(sdir, exist_ok=True)
+                for k, v in data.items():
+                    with open(os.path.join(sdir, k), "w") as f:
+                        f.write(v)
             services = {}
             for component, pod, _ in pods(docs):
                 c = pod["containers"][0]

@@ -20,7 +20,8 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev libcuckoo-dev
   libdraco-dev libopen3d-dev nlohmann-json3-dev
   clang libclang-rt-14-dev
-  docker-compose yamllint curl python3 python3-matplotlib
+  docker-compose yamllint curl python3 python3-matplotlib openssl
+  golang-go golang-github-masterminds-sprig-dev golang-github-ghodss-yaml-dev
 )
 
 if [ "${1:-}" = "--build-only" ]; then

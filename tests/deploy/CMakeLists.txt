@@ -2,22 +2,12 @@
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 add_test(NAME deploy_config_check
          COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/check-deploy.py)
-set_tests_properties(deploy_config_check PROPERTIES LABELS unit TIMEOUT 120)
+set_tests_properties(deploy_config_check PROPERTIES LABELS unit TIMEOUT 180)
 
-# Every flag, environment variable and port the deployment files give a binary is in its --help.
-# Registered once all binaries the files name are part of the build.
-set(deploy_binaries slamcast-gateway slamcast-model-server slamcast-reconstruction slamcast-healthcheck)
-set(have_deploy_binaries TRUE)
-foreach(binary IN LISTS deploy_binaries)
-  if(NOT TARGET ${binary})
-    set(have_deploy_binaries FALSE)
-  endif()
-endforeach()
-if(have_deploy_binaries)
-  add_test(NAME deploy_flags_check
-           COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/check-deploy.py
-                   --bin-dir $<TARGET_FILE_DIR:slamcast-gateway>)
-  set_tests_properties(deploy_flags_check PROPERTIES LABELS unit TIMEOUT 120)
-else()
-  message(STATUS "deploy_flags_check not registered: it needs the targets ${deploy_binaries}")
-endif()
+# The flags the compose files, the Dockerfile and the chart's renderings set are flags of the
+# binaries they go to, and the services start and answer their probes with exactly those
+# settings (internal mutual TLS included).
+add_test(NAME deploy_flags_check
+         COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/check-deploy.py
+                 --bin-dir $<TARGET_FILE_DIR:slamcast-gateway> --run)
+set_tests_properties(deploy_flags_check PROPERTIES LABELS unit TIMEOUT 300)
