@@ -237,9 +237,10 @@ def check_against_help(bin_dir):
 
 # --- The chart, rendered -------------------------------------------------------------------------
 
+TOKEN = "check-deploy-token-secret-of-32-bytes"
 # Value sets the chart is rendered with: (name, release, namespace, values).
 RENDER_CASES = [
-    ("defaults", "slamcast", "default", {"tokenSecret": {"value": "check"}}),
+    ("defaults", "slamcast", "default", {"tokenSecret": {"value": TOKEN}}),
     ("public-tls", "tele", "media", {
         "tokenSecret": {"existingSecret": "tele-token"},
         "gateway": {"tlsSecret": "tele-public-tls", "tlsServerName": "tele.example.org",
@@ -247,20 +248,25 @@ RENDER_CASES = [
                     "autoscaling": {"enabled": False}},
         "metrics": {"serviceMonitor": {"enabled": True, "labels": {"release": "prometheus"}}}}),
     ("internal-tls-cert-manager", "tele", "prod", {
-        "tokenSecret": {"value": "check"},
+        "tokenSecret": {"value": TOKEN},
         "modelServer": {"replicas": 3},
         "internalTls": {"enabled": True, "reloadInterval": "30s", "certManager": {"enabled": True}}}),
     ("internal-tls-cluster-issuer", "slamcast", "default", {
-        "tokenSecret": {"value": "check"}, "clusterDomain": "corp.internal",
+        "tokenSecret": {"value": TOKEN}, "clusterDomain": "corp.internal",
         "gateway": {"tlsSecret": "public-tls", "tlsProbeCa": ""},
         "internalTls": {"enabled": True, "certManager": {
             "enabled": True, "issuerRef": {"name": "corp-ca", "kind": "ClusterIssuer"}}}}),
     ("internal-tls-existing-secrets", "slamcast", "default", {
-        "tokenSecret": {"value": "check"},
+        "tokenSecret": {"value": TOKEN},
         "internalTls": {"enabled": True,
                         "secrets": {"gateway": "gw-mtls", "modelServer": "ms-mtls",
                                     "reconstruction": "rc-mtls", "healthcheck": "probe-mtls"},
                         "clientAllow": {"modelServer": ["slamcast.v1.Admin=cn:operator"]}}}),
+]
+# Value sets the chart must refuse, with (part of) its message.
+REFUSED_CASES = [
+    ("no token secret", {}, "set tokenSecret.value or tokenSecret.existingSecret"),
+    ("short token secret", {"tokenSecret": {"value": "short"}}, "at least 32 characters"),
 ]
 TLS_KEYS = {"tls.crt", "tls.key", "ca.crt"}
 # What each client calls on each backend, and what it must not be able to call.
@@ -340,6 +346,10 @@ def renderings():
                 problem(f"chart ({name}): {docs}")
                 continue
             _renderings.append((name, values, docs))
+        for name, values, message in REFUSED_CASES if _renderings else []:
+            out = render_chart("slamcast", "default", values)
+            if not isinstance(out, str) or message not in out:
+                problem(f"chart ({name}): rendered without the error '{message}'")
     return _renderings
 
 
@@ -473,6 +483,9 @@ def check_rendering(case, values, docs):
             for e in c.get("env") or []:
                 if "value" in e and not isinstance(e["value"], str):
                     problem(f"{cw}: {e['name']} is not a string ({e['value']!r}); Kubernetes wants strings")
+                elif re.fullmatch(r"[0-9.]+e[+-][0-9]+", e.get("value") or ""):
+                    problem(f"{cw}: {e['name']}={e['value']}: a number from the values printed as a float "
+                            "(| int64 before | quote)")
             mounts = {}
             for m in c.get("volumeMounts") or []:
                 if m["name"] not in volumes and m["name"] not in claims:
@@ -683,6 +696,7 @@ def settings_from_renderings():
 # --- The services started with the rendered settings (--run) ----------------------------------
 
 START_ORDER = ["model-server", "reconstruction", "gateway"]
+ran = []  # what --run started and what its probe answered
 
 
 def make_certs(out_dir, identities):
@@ -759,17 +773,13 @@ class Running:
                 self.proc.wait()
 
 
-def run_probe(where, bin_dir, argv, mounts, port, expect_serving):
+def run_probe(bin_dir, argv, mounts, port):
+    """(the command as run, exit code, output)."""
     argv = [localise_arg(a, mounts) for a in argv]
     argv = [re.sub(r"^127\.0\.0\.1:\d+$", f"127.0.0.1:{port}", a) for a in argv]
     exe = os.path.join(bin_dir, os.path.basename(argv[0]))
     r = subprocess.run([exe] + argv[1:], capture_output=True, text=True, timeout=30)
-    text = (r.stdout + r.stderr).strip()
-    if expect_serving and r.returncode != 0:
-        problem(f"{where}: the probe `{' '.join(argv)}` failed: {text}")
-    elif not expect_serving and "SERVING" not in text:  # answered (NOT_SERVING counts): TLS worked
-        problem(f"{where}: the probe `{' '.join(argv)}` got no answer: {text}")
-    return r.returncode == 0
+    return " ".join(argv), r.returncode, (r.stdout + r.stderr).strip()
 
 
 def run_services(where, bin_dir, services, tmp):
@@ -791,13 +801,18 @@ def run_services(where, bin_dir, services, tmp):
             if svc.port is None:
                 continue
             argv = probe or ["slamcast-healthcheck", "--address", "127.0.0.1:0"]
-            # The gateway's health follows its backends, which do not resolve here.
-            run_probe(sw, bin_dir, argv, mounts, svc.port, expect_serving=component != "gateway")
+            command, rc, text = run_probe(bin_dir, argv, mounts, svc.port)
+            ran.append(f"{sw}: {text.splitlines()[-1] if text else rc}")
+            # The gateway's health follows its backends, which do not resolve here: an answer
+            # (NOT_SERVING) shows that the connection and the TLS handshake worked.
+            if rc != 0 and not (component == "gateway" and text.endswith(": NOT_SERVING")):
+                problem(f"{sw}: the probe `{command}` failed: {text}")
             if "--tls-cert" in argv:
-                i = argv.index("--tls-cert")
-                anonymous = argv[:i] + argv[i + 4:]
-                if run_probe(sw + " (no client certificate)", bin_dir, anonymous, mounts, svc.port, False):
-                    problem(f"{sw}: a probe without a client certificate passed: mutual TLS is off")
+                drop = {i + d for i, a in enumerate(argv) if a in ("--tls-cert", "--tls-key") for d in (0, 1)}
+                anonymous = [a for i, a in enumerate(argv) if i not in drop]
+                command, rc, text = run_probe(bin_dir, anonymous, mounts, svc.port)
+                if rc == 0 or "SERVING" in text:
+                    problem(f"{sw}: `{command}` (no client certificate) was answered: {text}")
             if svc.proc.poll() is not None:
                 problem(f"{sw}: exited with {svc.proc.returncode} after its probe")
     finally:
@@ -824,7 +839,7 @@ def run_chart_services(bin_dir):
             if not make_certs(os.path.join(tmp, "secrets"), certs):
                 return
             token = values.get("tokenSecret", {}).get("existingSecret")
-            secrets = {token: {"token-secret": "check-deploy\n"}} if token else {}
+            secrets = {token: {"token-secret": TOKEN + "\n"}} if token else {}
             secrets.update({d["metadata"]["name"]: d.get("stringData") or {} for d in docs if d.get("kind") == "Secret"})
             for name, data in secrets.items():
                 sdir = os.path.join(tmp, "secrets", name)
@@ -851,7 +866,7 @@ def run_compose_services(bin_dir):
     tmp = tempfile.mkdtemp(prefix="slamcast-deploy-run-")
     try:
         with open(os.path.join(tmp, "token-secret"), "w") as f:
-            f.write("check-deploy\n")
+            f.write(TOKEN + "\n")
         cmd = ["docker-compose"] + sum([["-f", os.path.join(ROOT, f)] for f in files], []) + ["config"]
         with token_secret_placeholder():
             r = subprocess.run(cmd, capture_output=True, text=True)
@@ -900,6 +915,8 @@ def main():
     if args.run and not problems:
         run_chart_services(args.bin_dir)
         run_compose_services(args.bin_dir)
+    for line in ran:
+        print("check-deploy: ran", line)
     for p in problems:
         print("check-deploy:", p)
     if problems:

@@ -46,7 +46,7 @@ app.kubernetes.io/component: {{ .component }}
 - name: SLAMCAST_LOG_LEVEL
   value: {{ .Values.logLevel | quote }}
 - name: SLAMCAST_DRAIN_TIMEOUT
-  value: {{ .Values.drainTimeoutSeconds | quote }}
+  value: {{ .Values.drainTimeoutSeconds | int64 | quote }}
 {{- if .Values.internalTls.enabled }}
 - name: SLAMCAST_TLS_RELOAD_INTERVAL
   value: {{ .Values.internalTls.reloadInterval | quote }}

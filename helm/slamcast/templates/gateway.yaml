@@ -48,7 +48,7 @@ spec:
             - name: SLAMCAST_TOKEN_SECRET_FILE
               value: /etc/slamcast/token/token-secret
             - name: SLAMCAST_MAX_MESSAGE_BYTES
-              value: {{ .Values.gateway.maxMessageBytes | quote }}
+              value: {{ .Values.gateway.maxMessageBytes | int64 | quote }}
             - name: SLAMCAST_MAX_REQUESTS_PER_SECOND
               value: {{ .Values.gateway.maxRequestsPerSecond | quote }}
             {{- if .Values.gateway.tlsSecret }}

@@ -61,9 +61,9 @@ spec:
             - name: SLAMCAST_MODEL_DATA_DIR
               value: /var/lib/slamcast/data
             - name: SLAMCAST_SESSION_TTL
-              value: {{ .Values.modelServer.sessionTtlSeconds | quote }}
+              value: {{ .Values.modelServer.sessionTtlSeconds | int64 | quote }}
             - name: SLAMCAST_SNAPSHOT_INTERVAL
-              value: {{ .Values.modelServer.snapshotIntervalSeconds | quote }}
+              value: {{ .Values.modelServer.snapshotIntervalSeconds | int64 | quote }}
             - name: SLAMCAST_CODEC
               value: {{ .Values.modelServer.codec | quote }}
             {{- if .Values.internalTls.enabled }}

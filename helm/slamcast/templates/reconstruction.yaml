@@ -63,7 +63,7 @@ spec:
             - name: SLAMCAST_VOXEL_SIZE
               value: {{ .Values.reconstruction.voxelSize | quote }}
             - name: SLAMCAST_PACKAGE_BLOCKS
-              value: {{ .Values.reconstruction.packageBlocks | quote }}
+              value: {{ .Values.reconstruction.packageBlocks | int64 | quote }}
             {{- if .Values.internalTls.enabled }}
             {{- $allow := list (printf "dns:%s" (include "slamcast.internalTls.identity" (dict "root" . "identity" "gateway"))) }}
             {{- include "slamcast.internalTls.serverEnv" (dict "root" . "allow" (concat $allow .Values.internalTls.clientAllow.reconstruction)) | nindent 12 }}
