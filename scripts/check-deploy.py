@@ -12,12 +12,15 @@
                                            (templates and renderings) exists in the --help of
                                            the binary it is given to
   scripts/check-deploy.py --bin-dir DIR --run
-                                           also: starts each service of the internal-TLS
-                                           renderings and compose.tls.yaml with exactly their
-                                           settings (paths moved to a temporary folder with
-                                           certificates made by docker/make-dev-certs.sh for
-                                           the chart's Certificates, ports free ones) and runs
-                                           their probes' commands against them
+                                           also: starts the services of the TLS renderings and
+                                           of compose.tls.yaml with exactly their settings
+                                           (paths moved to a temporary folder with certificates
+                                           made by docker/make-dev-certs.sh for the chart's
+                                           Certificates, free ports, backends routed to the
+                                           local ports with the cluster names as TLS names),
+                                           runs their probes' commands against them, and with
+                                           internal TLS a capture through the gateway that a
+                                           viewer must receive
 
 Exits non-zero with one line per problem.
 """
@@ -782,10 +785,74 @@ def run_probe(bin_dir, argv, mounts, port):
     return " ".join(argv), r.returncode, (r.stdout + r.stderr).strip()
 
 
+def route_locally(env, ports):
+    """Backend addresses -> the ports of the services started here. The name the client checks
+    the backend's certificate for stays the one it dials in the cluster (the first replica's),
+    given as --…-tls-server-name."""
+    env = dict(env)
+    for prefix, backend in (("SLAMCAST_MODEL_SERVER", "model-server"), ("SLAMCAST_RECONSTRUCTION", "reconstruction")):
+        if not env.get(prefix) or backend not in ports:
+            continue
+        first = env[prefix].split(",")[0]
+        host = (first[len("dns:///"):] if first.startswith("dns:///") else first).rsplit(":", 1)[0]
+        env[prefix] = f"127.0.0.1:{ports[backend]}"
+        if any(k.startswith(prefix + "_TLS_") for k in env):
+            env.setdefault(prefix + "_TLS_SERVER_NAME", host)
+    return env
+
+
+def run_chain(where, bin_dir, gateway_env, gateway_port, tmp):
+    """A synthetic capture through the gateway, reconstruction and model server, and a viewer
+    that must receive the whole model: every internal link with the settings under test."""
+    tools = {t: os.path.join(bin_dir, t) for t in ("slamcast-token", "slamcast-capture", "slamcast-explore")}
+    for tool, exe in tools.items():
+        if not os.path.exists(exe):
+            problem(f"{where}: {tool} not found in {bin_dir} (needed for the capture-to-viewer run)")
+            return
+    scene = "deploy-check"
+    tokens = {}
+    for role in ("capture", "explore"):
+        r = subprocess.run([tools["slamcast-token"], "--secret-file", gateway_env["SLAMCAST_TOKEN_SECRET_FILE"],
+                            "--scene", scene, "--role", role, "--ttl", "600"], capture_output=True, text=True, timeout=30)
+        if r.returncode != 0:
+            problem(f"{where}: slamcast-token failed: {r.stderr.strip()}")
+            return
+        tokens[role] = os.path.join(tmp, f"{role}.token")
+        with open(tokens[role], "w") as f:
+            f.write(r.stdout.strip())
+    target = f"127.0.0.1:{gateway_port}"
+    summary = os.path.join(tmp, "explore.json")
+    steps = [
+        ("capture", [tools["slamcast-capture"], "--synthetic", "--frames", "10", "--rate", "0", "-q",
+                     "--target", target, "--token-file", tokens["capture"], "--scene", scene]),
+        ("explore", [tools["slamcast-explore"], "--target", target, "--token-file", tokens["explore"],
+                     "--scene", scene, "--wait-for-scene", "30s", "--timeout", "60s", "--progress-interval", "60s",
+                     "--summary-json", summary]),
+    ]
+    for name, argv in steps:
+        try:
+            r = subprocess.run(argv, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            problem(f"{where}: {name} did not finish within 120 s")
+            return
+        if r.returncode != 0:
+            problem(f"{where}: {name} through the gateway exited with {r.returncode}:\n    " +
+                    "\n    ".join((r.stdout + r.stderr).strip().splitlines()[-6:]))
+            return
+    with open(summary) as f:
+        blocks = json.load(f).get("local_blocks", 0)
+    if not blocks:
+        problem(f"{where}: the viewer received no blocks")
+    ran.append(f"{where}: capture -> gateway -> reconstruction -> model server -> gateway -> viewer: "
+               f"{blocks} blocks")
+
+
 def run_services(where, bin_dir, services, tmp):
-    """services: {component: (env, mounts, probe argv or None)}; starts them in START_ORDER, runs
-    each probe, and, for mutual TLS servers, a probe without a client certificate must fail."""
+    """services: {component: (env, mounts, probe argv or None)}; starts them in START_ORDER, each
+    one's backends routed to the ones started before, runs each probe (for mutual TLS servers a
+    probe without a client certificate must fail), then, with internal TLS, run_chain."""
     running = []
+    ports = {}
     try:
         for component in START_ORDER:
             if component not in services:
@@ -794,18 +861,17 @@ def run_services(where, bin_dir, services, tmp):
             sw = f"{where} {component}"
             data_dir = os.path.join(tmp, f"data-{component}")
             os.makedirs(data_dir, exist_ok=True)
-            local = localise(sw, env, mounts, data_dir)
+            local = route_locally(localise(sw, env, mounts, data_dir), ports)
             svc = Running(sw, os.path.join(bin_dir, BINARY_OF[component]), local,
                           os.path.join(tmp, f"{component}.log"))
             running.append(svc)
             if svc.port is None:
                 continue
+            ports[component] = svc.port
             argv = probe or ["slamcast-healthcheck", "--address", "127.0.0.1:0"]
             command, rc, text = run_probe(bin_dir, argv, mounts, svc.port)
             ran.append(f"{sw}: {text.splitlines()[-1] if text else rc}")
-            # The gateway's health follows its backends, which do not resolve here: an answer
-            # (NOT_SERVING) shows that the connection and the TLS handshake worked.
-            if rc != 0 and not (component == "gateway" and text.endswith(": NOT_SERVING")):
+            if rc != 0:
                 problem(f"{sw}: the probe `{command}` failed: {text}")
             if "--tls-cert" in argv:
                 drop = {i + d for i, a in enumerate(argv) if a in ("--tls-cert", "--tls-key") for d in (0, 1)}
@@ -815,6 +881,10 @@ def run_services(where, bin_dir, services, tmp):
                     problem(f"{sw}: `{command}` (no client certificate) was answered: {text}")
             if svc.proc.poll() is not None:
                 problem(f"{sw}: exited with {svc.proc.returncode} after its probe")
+        gateway_env = route_locally(localise(where, services["gateway"][0], services["gateway"][1], tmp), ports) \
+            if "gateway" in services else {}
+        if len(ports) == len(START_ORDER) and gateway_env.get("SLAMCAST_MODEL_SERVER_TLS_CERT"):
+            run_chain(where, bin_dir, gateway_env, ports["gateway"], tmp)
     finally:
         for svc in reversed(running):
             svc.stop()
