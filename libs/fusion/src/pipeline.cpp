@@ -223,10 +223,17 @@ class FusionPipeline::Impl {
   size_t queue_all_blocks() {
     // Under the storage lock, like all queueing: a host block is dirty exactly while it
     // waits in the stream set, and a resident one's flag clears when it is extracted.
+    // The size is counted from the insert's results, as everywhere (no device read).
     std::lock_guard lock(storage_mutex_);
+    backend_->finish_map_updates();
+    count_table_call();
     const std::vector<BlockKey> keys = map_.keys();
-    if (!keys.empty()) stream_set_.insert(keys);
-    return stream_set_.size();
+    if (keys.empty()) return queued_.load();
+    count_table_call();
+    size_t inserted = 0;
+    for (hashing::Status s : stream_set_.insert(keys)) inserted += s == hashing::Status::kInserted;
+    queued_ += inserted;
+    return queued_.load();
   }
 
   // `selected` empty: every visible block.
