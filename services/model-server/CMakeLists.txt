@@ -6,6 +6,7 @@ slamcast_library(model_server
     src/config.cpp
     src/explore_stream.cpp
     src/frustum.cpp
+    src/handoff.cpp
     src/ingest_stream.cpp
     src/journal.cpp
     src/mc_record.cpp

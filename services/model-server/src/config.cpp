@@ -1,5 +1,8 @@
 #include "slamcast/model_server/config.h"
 
+#include "slamcast/core/error.h"
+#include "slamcast/rpc/address.h"
+#include "slamcast/rpc/routing.h"
 
 namespace slamcast::model_server {
 
@@ -8,6 +11,32 @@ rpc::ServerFlags ServerConfig::default_flags() {
   flags.server.listen = "0.0.0.0:50052";
   flags.metrics_listen = "0.0.0.0:9102";
   return flags;
+}
+
+void ServerConfig::validate() const {
+  auto bad = [](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, what); };
+  if (!peers.empty()) {
+    try {
+      rpc::parse_backend_spec(peers);
+    } catch (const Error& e) {
+      bad(std::string("--peers: ") + e.what());
+    }
+  }
+  if (!advertise_address.empty()) {
+    try {
+      rpc::parse_host_port(advertise_address);
+    } catch (const Error& e) {
+      bad(std::string("--advertise-address: ") + e.what());
+    }
+  }
+  if (handoff_interval.count() <= 0) bad("--handoff-interval must be > 0");
+  if (handoff_batch_blocks == 0 || handoff_batch_blocks > 65536) bad("--handoff-batch-blocks must be in [1, 65536]");
+  if (peer_tls_cert.empty() != peer_tls_key.empty()) {
+    bad("--peer-tls-cert and --peer-tls-key go together (the client certificate and its key)");
+  }
+  if (!peer_tls_server_name.empty() && !peer_tls_used()) {
+    bad("--peer-tls-server-name needs --peer-tls, --peer-tls-ca or --peer-tls-cert");
+  }
 }
 
 void add_flags(rpc::CommandLine& cli, ServerConfig& config) {
@@ -45,6 +74,41 @@ void add_flags(rpc::CommandLine& cli, ServerConfig& config) {
   app.add_option("--worker-threads", config.worker_threads,
                  "Worker threads for conversion, persistence and per-request compression; 0: one per core (at least 2)")
       ->capture_default_str();
+  app.add_option("--peers", config.peers,
+                 "The model-server ring (HOST:PORT[,HOST:PORT...], dns:///NAME:PORT or file:PATH, the list the gateway "
+                 "and the reconstruction use): stored scenes this server no longer owns are handed to their owner; "
+                 "empty: no handoffs")
+      ->capture_default_str();
+  cli.add_duration_option("--resolve-interval", config.resolve_interval,
+                          "How often dns:/// names and file: lists of --peers are read again");
+  app.add_option("--advertise-address", config.advertise_address,
+                 "This server's entry in --peers (e.g. its StatefulSet pod name and port); empty: the --listen "
+                 "address with the bound port")
+      ->capture_default_str();
+  cli.add_duration_option("--handoff-interval", config.handoff_interval,
+                          "How often stored scenes are checked for ones owned by another server (also soon after the "
+                          "ring changed); failed handoffs back off up to 16 times this");
+  app.add_option("--handoff-max-bytes-per-second", config.handoff_max_bytes_per_second,
+                 "Bandwidth of the handoffs this server sends; 0: no limit")
+      ->capture_default_str();
+  app.add_option("--handoff-batch-blocks", config.handoff_batch_blocks, "TSDF blocks per message of a handoff")
+      ->check(CLI::Range(1u, 65536u))
+      ->capture_default_str();
+  cli.add_duration_option("--handoff-arrival-timeout", config.handoff_arrival_timeout,
+                          "How long a scene stays arriving (viewers told to retry) after its handoff call broke off, "
+                          "before it is served as it is");
+  app.add_flag("--peer-tls", config.peer_tls, "Connect to the other model servers with TLS");
+  app.add_option("--peer-tls-ca", config.peer_tls_ca,
+                 "PEM roots that sign the other model servers' certificates (implies --peer-tls; default: the system's)");
+  app.add_option("--peer-tls-server-name", config.peer_tls_server_name,
+                 "Name checked against the other model servers' certificates instead of the address's host");
+  app.add_option("--peer-tls-cert", config.peer_tls_cert,
+                 "PEM certificate chain presented to the other model servers (mutual TLS; implies --peer-tls; with "
+                 "--peer-tls-key)");
+  app.add_option("--peer-tls-key", config.peer_tls_key, "PEM private key of --peer-tls-cert");
+  app.add_option("--peer-token-file", config.peer_token_file,
+                 "File holding the bearer token sent on handoffs (an ingest token for '*' where the other model "
+                 "servers check ingest tokens)");
 }
 
 }  // namespace slamcast::model_server

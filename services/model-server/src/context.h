@@ -28,6 +28,9 @@ class IdSource {
   std::atomic<uint64_t> next_{1};
 };
 
+class PeerRing;
+class HandoffSender;
+
 struct ServiceContext {
   const ServerConfig& config;
   SceneRegistry& scenes;
@@ -36,6 +39,10 @@ struct ServiceContext {
   IdSource& ids;
   // Set: Ingest calls must carry an ingest token signed with it.
   const rpc::TokenSecret* ingest_secret = nullptr;
+  // Set with --peers: the model-server ring (handoff hellos need this server to own the scene),
+  // and the sender of this server's handoffs (told when an Ingest call ends).
+  const PeerRing* peers = nullptr;
+  HandoffSender* handoffs = nullptr;
 };
 
 }  // namespace slamcast::model_server

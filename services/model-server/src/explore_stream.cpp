@@ -158,8 +158,11 @@ void ExploreStream::hello(const v1::ExploreHello& hello) {
     // The paper's way compresses whole batches with mc-zstd.
     if (!service_.config.compress_once) codec = codec::CodecId::kMcZstd;
     auto scene = service_.scenes.find(hello.scene_id());
-    if (!scene) throw Error(ErrorCode::kNotFound, "scene '" + hello.scene_id() + "' is not held by this server");
-    if (scene->relay().moved()) throw Error(ErrorCode::kUnavailable, kSceneMoved);
+    if (!scene) {
+      if (service_.scenes.moved_away(hello.scene_id())) throw Error(ErrorCode::kUnavailable, kSceneMoved);
+      throw Error(ErrorCode::kNotFound, "scene '" + hello.scene_id() + "' is not held by this server");
+    }
+    if (const char* away = scene->relay().away()) throw Error(ErrorCode::kUnavailable, away);
     const auto metrics = service_.metrics.scene(scene->id());
     if (metrics.explore_in) metrics.explore_in->Increment(static_cast<double>(hello.ByteSizeLong()));
 
@@ -195,7 +198,8 @@ void ExploreStream::hello(const v1::ExploreHello& hello) {
     welcome->set_resumed(resumed);
     welcome->set_peer_id(session->peer_id());
     welcome->set_codec(to_proto(codec));
-    welcome->set_voxel_size(scene->meta().voxel_size);
+    const float voxel_size = scene->voxel_size();
+    welcome->set_voxel_size(voxel_size);
     welcome->set_model_blocks(scene->surface_block_count());
     welcome->set_pending_blocks(session->pending().size());
     welcome->set_model_version(scene->model_version());
@@ -217,9 +221,15 @@ void ExploreStream::hello(const v1::ExploreHello& hello) {
     name_ = hello.client_name();
     peer_id_ = session->peer_id();
     scene_->use_codec(codec_, +1);
-    if (!scene_->relay().viewer_joined(peer_id_, name_, self)) {
-      // The scene moved away since the check above; on_done detaches the session.
-      finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, kSceneMoved));
+    if (const char* away = scene_->relay().viewer_joined(peer_id_, name_, self)) {
+      // The scene moved away (or started arriving) since the check above; on_done detaches
+      // the session.
+      finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, away));
+      return;
+    }
+    if (scene_->voxel_size() != voxel_size) {
+      // Re-created since the welcome was made: its blocks would be of the old size.
+      finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, kSceneRecreated));
       return;
     }
     ready_ = true;
@@ -343,7 +353,7 @@ v1::ExploreResponse ExploreStream::make_batch(const v1::BlockRequest& request) {
   std::optional<BlockFrustum> view;
   if (strategy == Strategy::kVisibleFirst) {
     if (!request.has_view()) throw Error(ErrorCode::kInvalidArgument, "visible-first requests need a view");
-    view.emplace(to_frustum(request.view(), scene_->meta().voxel_size));
+    view.emplace(to_frustum(request.view(), scene_->voxel_size()));
   }
   session_->acknowledge(request.acknowledged_batch());
 

@@ -3,6 +3,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "handoff.h"
 #include "proto_convert.h"
 #include "relay.h"
 #include "slamcast/rpc/scene_id.h"
@@ -15,6 +16,7 @@ namespace {
 constexpr size_t kMaxOverflow = 1024;
 constexpr size_t kMaxSourceId = 128;
 constexpr size_t kMaxDeviceName = 256;
+constexpr size_t kMaxSender = 256;
 // Unsynced log bytes after which the strand syncs even with more work queued.
 constexpr uint64_t kSyncBytes = 16 << 20;
 
@@ -196,6 +198,21 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
     if (!std::isfinite(truncation) || truncation <= 0 || truncation > 10) {
       throw Error(ErrorCode::kInvalidArgument, "truncation_distance must be in (0, 10] metres");
     }
+    if (hello.has_handoff()) {
+      if (!hello.clears_scene()) throw Error(ErrorCode::kInvalidArgument, "a handoff hello must set clears_scene");
+      if (hello.handoff().revision() == 0) throw Error(ErrorCode::kInvalidArgument, "handoff.revision must be > 0");
+      check_length(hello.handoff().sender(), kMaxSender, "handoff.sender");
+      // Before the scene is created here: a handoff this server must not take leaves nothing.
+      const auto owner = service_.peers ? service_.peers->owner(hello.scene_id()) : std::nullopt;
+      if (!owner) {
+        throw Error(ErrorCode::kFailedPrecondition, service_.peers ? "this server has not resolved its --peers yet"
+                                                                   : "this server has no --peers ring; it takes no handoffs");
+      }
+      if (*owner != service_.peers->self()) {
+        throw Error(ErrorCode::kFailedPrecondition, "the ring of this server (" + service_.peers->self() +
+                                                        ") gives scene '" + hello.scene_id() + "' to " + *owner);
+      }
+    }
     auto scene = service_.scenes.get_or_create(SceneMeta{hello.scene_id(), voxel, truncation});
     auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
     // On the strand: ordered with the work of a call this one replaces.
@@ -204,21 +221,37 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
         if (self->closed()) return;
         const auto metrics = self->service_.metrics.scene(scene->id());
         if (metrics.ingest_in) metrics.ingest_in->Increment(static_cast<double>(hello.ByteSizeLong()));
-        auto previous =
-            scene->relay().claim_source(self, hello.source_id(), hello.device_name(), self->service_.ids.next());
+        const uint64_t revision = scene->revision();
+        if (!self->admit(*scene, hello)) return;
+        auto previous = scene->relay().claim_source(self, hello.source_id(), hello.device_name(),
+                                                    self->service_.ids.next(), hello.has_handoff());
         if (previous) {
           previous->fail(grpc::Status(grpc::StatusCode::ABORTED, "replaced by a new call of the same source"));
         }
+        const auto durable = scene->durable_sequences().find(hello.source_id());
+        const uint64_t last_durable = durable == scene->durable_sequences().end() ? 0 : durable->second;
         v1::IngestResponse response;
         auto* welcome = response.mutable_welcome();
-        const auto durable = scene->durable_sequences().find(hello.source_id());
-        welcome->set_last_durable_sequence(durable == scene->durable_sequences().end() ? 0 : durable->second);
+        welcome->set_last_durable_sequence(last_durable);
         welcome->set_scene_blocks(scene->tsdf_block_count());
         welcome->set_max_message_bytes(static_cast<uint64_t>(self->service_.config.flags.server.max_message_bytes));
+        welcome->set_scene_revision(revision);
+        if (hello.has_handoff()) {
+          // Viewers wait for the whole copy rather than see it arrive.
+          SceneState arriving = scene->state();
+          arriving.arriving = true;
+          scene->change_state(arriving);
+          spdlog::info("scene {}: handoff from {} (revision {}) begins; the copy here has revision {}", scene->id(),
+                       hello.handoff().sender(), hello.handoff().revision(), revision);
+        }
         std::lock_guard lock(self->mutex_);
         self->scene_ = scene;
         self->source_id_ = hello.source_id();
         self->metrics_ = metrics;
+        self->meta_ = SceneMeta{hello.scene_id(), hello.voxel_size(), hello.truncation_distance()};
+        if (hello.has_handoff()) self->handoff_ = hello.handoff();
+        self->clears_ = hello.clears_scene();
+        self->expect_clear_ = hello.clears_scene() && last_durable == 0;
         self->ready_ = true;
         self->send_locked(std::move(response));
         for (auto& early : self->before_welcome_) self->send_locked(std::move(early));
@@ -231,6 +264,80 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
     });
   } catch (...) {
     finish(rpc::to_status(std::current_exception()));
+  }
+}
+
+bool IngestStream::admit(Scene& scene, const v1::IngestHello& hello) {
+  if (scene.retired()) {
+    // Its copy moved away while this hello was on its way: the next hello creates it anew.
+    finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "scene '" + scene.id() + "' just moved away; retry"));
+    return false;
+  }
+  const SceneState state = scene.state();
+  const auto durable = scene.durable_sequences().find(hello.source_id());
+  const bool fresh_source = durable == scene.durable_sequences().end() || durable->second == 0;
+  if ((state.voxel_size != hello.voxel_size() || state.truncation != hello.truncation_distance()) &&
+      !(hello.clears_scene() && fresh_source)) {
+    finish(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
+                        "scene '" + scene.id() + "' exists with voxel size " + std::to_string(state.voxel_size) +
+                            " m and truncation " + std::to_string(state.truncation) + " m"));
+    return false;
+  }
+  if (hello.has_handoff()) {
+    const v1::SceneHandoff& handoff = hello.handoff();
+    // Equal revisions are the same copy; only an unfinished arrival takes it again (complete).
+    const bool newer = handoff.revision() > state.revision ||
+                       (handoff.revision() == state.revision && state.arriving && !handoff.partial());
+    if (!newer) {
+      service_.metrics.handoffs_declined.Increment();
+      spdlog::info("scene {}: handoff from {} refused: revision {} here, {} offered", scene.id(), handoff.sender(),
+                   state.revision, handoff.revision());
+      context()->AddTrailingMetadata(kRevisionMetadata, std::to_string(state.revision));
+      finish(grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
+                          "scene '" + scene.id() + "' is held here at revision " + std::to_string(state.revision) +
+                              ", not older than the handoff's " + std::to_string(handoff.revision())));
+      return false;
+    }
+    return true;
+  }
+  if (state.arriving && !hello.clears_scene()) {
+    // Blocks of a capture must go onto the whole handed-off model, not onto part of it.
+    finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, kSceneArriving));
+    return false;
+  }
+  return true;
+}
+
+void IngestStream::update_state(Scene& scene, const v1::IngestRequest& applied) {
+  SceneState next = scene.state();
+  if (applied.has_clear()) {
+    // The scene takes the voxel size of the call that clears it.
+    expect_clear_ = false;
+    if (clears_) {
+      next.voxel_size = meta_.voxel_size;
+      next.truncation = meta_.truncation;
+    }
+  }
+  if (handoff_) {
+    // A handoff sets the revision only once the whole copy is here.
+    if (applied.has_end()) {
+      next.revision = handoff_->revision();
+      next.arriving = handoff_->partial();
+    }
+  } else if (!stamped_) {
+    stamped_ = true;
+    const auto now = static_cast<uint64_t>(
+        std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+            .count());
+    next.revision = std::max(now, next.revision + 1);
+    next.arriving = false;
+  }
+  scene.change_state(next);
+  if (handoff_ && applied.has_end()) {
+    service_.metrics.handoffs_received.Increment();
+    spdlog::info("scene {}: handoff from {} complete: revision {}, {} blocks{}", scene.id(), handoff_->sender(),
+                 handoff_->revision(), scene.tsdf_block_count(),
+                 handoff_->partial() ? " (an unfinished arrival there: it stays arriving)" : "");
   }
 }
 
@@ -274,6 +381,12 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
   if (sequence != applied + 1) {
     fail(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
                       "sequence gap: expected " + std::to_string(applied + 1) + ", got " + std::to_string(sequence)));
+    return;
+  }
+  if (expect_clear_ && !request.has_clear()) {
+    fail(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
+                      "a hello with clears_scene must be followed by ClearScene (sequence " + std::to_string(sequence) +
+                          " is not one)"));
     return;
   }
   try {
@@ -333,6 +446,7 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
         if (storage != nullptr) storage->append(record);
         break;
     }
+    update_state(scene, request);
     applied = sequence;
     service_.metrics.ingest_lag.Observe(std::chrono::duration<double>(Clock::now() - received).count());
     // Group commit: one sync when the strand has no more work queued (or much is unsynced).
@@ -430,11 +544,17 @@ void IngestStream::on_reads_done() {
 
 void IngestStream::on_done() {
   std::shared_ptr<Scene> scene;
+  bool handoff = false;
   {
     std::lock_guard lock(mutex_);
     scene = scene_;
+    handoff = handoff_.has_value();
   }
-  if (scene) scene->relay().release_source(this);
+  if (!scene) return;
+  scene->relay().release_source(this);
+  if (handoff) scene->touch_arrival();
+  // The scene may be one this server holds but no longer owns: its handoff can begin.
+  if (service_.handoffs != nullptr) service_.handoffs->nudge();
 }
 
 }  // namespace slamcast::model_server

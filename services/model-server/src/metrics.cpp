@@ -21,6 +21,22 @@ ServerMetrics::ServerMetrics(rpc::Metrics& metrics)
                                    rpc::Metrics::latency_buckets())),
       scenes_moved(metrics.counter("slamcast_model_server_scenes_moved_total",
                                    "Scenes whose capture moved to another model server (their viewers were sent there)")),
+      handoffs_started(metrics.counter("slamcast_model_server_handoffs_started_total",
+                                       "Handoffs of a stored copy to the scene's owner begun by this server")),
+      handoffs_completed(metrics.counter("slamcast_model_server_handoffs_completed_total",
+                                         "Handoffs the owner acknowledged completely (the copy here was deleted)")),
+      handoffs_failed(metrics.counter("slamcast_model_server_handoffs_failed_total",
+                                      "Handoffs that broke off or were turned away for now (the copy stays; retried)")),
+      handoffs_refused(metrics.counter("slamcast_model_server_handoffs_refused_total",
+                                       "Handoffs the owner refused because it holds the scene at a revision as new")),
+      copies_dropped(metrics.counter("slamcast_model_server_copies_dropped_total",
+                                     "Stored copies of scenes this server deleted because their owner holds them")),
+      handoff_sent_bytes(metrics.counter("slamcast_model_server_handoff_sent_bytes_total",
+                                         "Bytes of the Ingest messages of handoffs sent by this server")),
+      handoffs_received(metrics.counter("slamcast_model_server_handoffs_received_total",
+                                        "Handoffs into this server that completed (EndOfScene applied)")),
+      handoffs_declined(metrics.counter("slamcast_model_server_handoffs_declined_total",
+                                        "Handoffs into this server refused: it holds the scene at a revision as new")),
       metrics_(metrics) {}
 
 SceneMetrics ServerMetrics::scene(const std::string& scene_id) {

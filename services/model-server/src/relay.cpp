@@ -24,11 +24,16 @@ SceneRelay::SceneRelay(Scene& scene) : scene_(scene) {}
 
 std::shared_ptr<IngestStream> SceneRelay::claim_source(const std::shared_ptr<IngestStream>& stream,
                                                        const std::string& source_id, const std::string& device_name,
-                                                       uint64_t camera_peer_id) {
+                                                       uint64_t camera_peer_id, bool handoff) {
   std::lock_guard lock(mutex_);
   auto current = source_.lock();
   if (current && current->closed()) current.reset();
   if (current && source_id_ != source_id) {
+    if (handoff || source_handoff_) {
+      throw Error(ErrorCode::kUnavailable, "scene '" + scene_.id() + "' is busy: " +
+                                               (source_handoff_ ? "a handoff" : "a capture") +
+                                               " streams into it; retry later");
+    }
     throw Error(ErrorCode::kAlreadyExists,
                 "scene '" + scene_.id() + "' already has a capture source streaming into it ('" + source_id_ + "')");
   }
@@ -36,40 +41,73 @@ std::shared_ptr<IngestStream> SceneRelay::claim_source(const std::shared_ptr<Ing
   source_ = stream;
   source_ptr_ = stream.get();
   source_id_ = source_id;
+  source_handoff_ = handoff;
   if (!same_capture) {
     camera_.Clear();
     camera_.set_peer_id(camera_peer_id);
     camera_known_ = false;
+    camera_ever_known_ = false;
   }
   camera_.set_kind(v1::PEER_KIND_CAPTURE_CAMERA);
   camera_.set_name(device_name);
-  moved_ = false;  // the capture (came) back here
+  if (away_ == kSceneMoved && !handoff) away_ = nullptr;  // the capture (came) back here
   ++peers_version_;
   return current;
 }
 
-std::optional<size_t> SceneRelay::scene_moved(const IngestStream* stream) {
+size_t SceneRelay::end_viewers(const char* why, bool refuse) {
   std::vector<std::shared_ptr<ExploreStream>> viewers;
   std::map<uint64_t, Waiting> textures, resets;
   {
     std::lock_guard lock(mutex_);
-    if (source_ptr_ != stream) return std::nullopt;
-    moved_ = true;
+    if (refuse) away_ = why;
     for (const auto& [id, viewer] : viewers_) {
       if (auto stream = viewer.stream.lock()) viewers.push_back(std::move(stream));
     }
     textures.swap(textures_);
     resets.swap(resets_);
   }
-  fail_waiting(textures, kSceneMoved);
-  fail_waiting(resets, kSceneMoved);
-  for (const auto& viewer : viewers) viewer->finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, kSceneMoved));
+  fail_waiting(textures, why);
+  fail_waiting(resets, why);
+  for (const auto& viewer : viewers) viewer->finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, why));
   return viewers.size();
 }
 
-bool SceneRelay::moved() const {
+void SceneRelay::end_viewers(const char* why) { end_viewers(why, false); }
+void SceneRelay::send_viewers_away(const char* why) { end_viewers(why, true); }
+
+void SceneRelay::welcome_viewers(const char* why) {
   std::lock_guard lock(mutex_);
-  return moved_;
+  if (away_ == why) away_ = nullptr;
+}
+
+const char* SceneRelay::away() const {
+  std::lock_guard lock(mutex_);
+  return away_;
+}
+
+std::string SceneRelay::device_name() const {
+  std::lock_guard lock(mutex_);
+  return camera_.name();
+}
+
+std::optional<v1::CameraUpdate> SceneRelay::last_camera() const {
+  std::lock_guard lock(mutex_);
+  if (!camera_ever_known_) return std::nullopt;
+  v1::CameraUpdate camera;
+  *camera.mutable_pose() = camera_.pose();
+  if (camera_.has_intrinsics()) *camera.mutable_intrinsics() = camera_.intrinsics();
+  camera.set_tracking(camera_.tracking());
+  camera.set_timestamp(camera_.timestamp());
+  return camera;
+}
+
+std::optional<size_t> SceneRelay::scene_moved(const IngestStream* stream) {
+  {
+    std::lock_guard lock(mutex_);
+    if (source_ptr_ != stream) return std::nullopt;
+  }
+  return end_viewers(kSceneMoved, true);
 }
 
 void SceneRelay::release_source(const IngestStream* stream) {
@@ -114,14 +152,16 @@ void SceneRelay::update_camera(const v1::CameraUpdate& camera) {
   camera_.set_tracking(camera.tracking());
   camera_.set_timestamp(camera.timestamp());
   camera_known_ = true;
+  camera_ever_known_ = true;
   ++peers_version_;
 }
 
 // ---- Viewers -----------------------------------------------------------------------------------
 
-bool SceneRelay::viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream) {
+const char* SceneRelay::viewer_joined(uint64_t peer_id, const std::string& name,
+                                      const std::shared_ptr<ExploreStream>& stream) {
   std::lock_guard lock(mutex_);
-  if (moved_) return false;
+  if (away_ != nullptr) return away_;
   Viewer& viewer = viewers_[peer_id];
   viewer.stream = stream;
   viewer.ptr = stream.get();
@@ -132,7 +172,7 @@ bool SceneRelay::viewer_joined(uint64_t peer_id, const std::string& name, const 
   viewer.peer.set_name(name);
   ++peers_version_;
   if (scene_.metrics().active_sessions) scene_.metrics().active_sessions->Set(static_cast<double>(viewers_.size()));
-  return true;
+  return nullptr;
 }
 
 void SceneRelay::viewer_left(uint64_t peer_id, const ExploreStream* stream) {

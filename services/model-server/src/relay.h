@@ -25,8 +25,13 @@ class Scene;
 class ExploreStream;
 class IngestStream;
 
-// The status a scene's Explore calls end with once its capture moved to another model server.
+// The texts of the UNAVAILABLE statuses a scene's Explore calls end with: its capture or its
+// stored copy moved to another model server; a handoff brings it here and is not finished;
+// a capture re-created it at another voxel size.
 inline constexpr const char* kSceneMoved = "scene moved to another model server; reconnect through the gateway";
+inline constexpr const char* kSceneArriving =
+    "scene is arriving from another model server; retry in a moment";
+inline constexpr const char* kSceneRecreated = "scene was re-created at another voxel size; reconnect";
 
 class SceneRelay {
  public:
@@ -35,9 +40,10 @@ class SceneRelay {
   // ---- Capture source ----
   // Makes `stream` the scene's source. The same source id replaces a previous call (returned,
   // for the caller to end with ABORTED); another source id while one streams is
-  // Error(kAlreadyExists).
+  // Error(kAlreadyExists), or Error(kUnavailable) when either of them is a handoff.
   std::shared_ptr<IngestStream> claim_source(const std::shared_ptr<IngestStream>& stream, const std::string& source_id,
-                                             const std::string& device_name, uint64_t camera_peer_id);
+                                             const std::string& device_name, uint64_t camera_peer_id,
+                                             bool handoff = false);
   // The call ended; waiting viewers are told no capture is running.
   void release_source(const IngestStream* stream);
   // The capture moved to another model server (SceneMoved from the source `stream`): every
@@ -45,14 +51,25 @@ class SceneRelay {
   // the scene again. Returns how many viewers were connected; nullopt (nothing changes) when
   // `stream` is not the scene's source.
   std::optional<size_t> scene_moved(const IngestStream* stream);
-  bool moved() const;
   std::shared_ptr<IngestStream> source() const;
+  // An Ingest call (capture or handoff) streams into the scene.
   bool capture_active() const;
   void update_camera(const v1::CameraUpdate& camera);
+  // The capture device's name and camera as last known (a handoff takes them along).
+  std::string device_name() const;
+  std::optional<v1::CameraUpdate> last_camera() const;
 
   // ---- Viewers ----
-  // False (and nothing joined) once the scene moved away.
-  bool viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream);
+  // Ends every viewer's call (and the texture and reset requests they wait for) with
+  // UNAVAILABLE `why`; send_viewers_away also refuses new ones with it until
+  // welcome_viewers(why) (which does nothing while they are away for another reason).
+  void end_viewers(const char* why);
+  void send_viewers_away(const char* why);
+  void welcome_viewers(const char* why);
+  // Why viewers are refused now; nullptr while they are welcome.
+  const char* away() const;
+  // nullptr when the viewer joined, else why it may not (nothing joined).
+  const char* viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream);
   void viewer_left(uint64_t peer_id, const ExploreStream* stream);
   void viewer_pose(uint64_t peer_id, const v1::ViewerPose& pose);
   size_t viewers() const;
@@ -87,15 +104,19 @@ class SceneRelay {
   };
 
   void fail_waiting(std::map<uint64_t, Waiting>& waiting, const std::string& why);
+  // Ends the viewers' calls; with `refuse`, later ones are refused with `why` too.
+  size_t end_viewers(const char* why, bool refuse);
 
   Scene& scene_;
   mutable std::mutex mutex_;
   std::weak_ptr<IngestStream> source_;
   const IngestStream* source_ptr_ = nullptr;
   std::string source_id_;
+  bool source_handoff_ = false;
   v1::Peer camera_;
   bool camera_known_ = false;
-  bool moved_ = false;
+  bool camera_ever_known_ = false;
+  const char* away_ = nullptr;
   std::map<uint64_t, Viewer> viewers_;
   uint64_t peers_version_ = 1;
   uint64_t next_request_id_ = 1;

@@ -9,13 +9,16 @@
 namespace slamcast::model_server {
 
 Scene::Scene(SceneMeta meta, const SceneOptions& options, ThreadPool& pool, SceneMetrics metrics)
-    : meta_(std::move(meta)),
+    : id_(std::move(meta.scene_id)),
       pool_(pool),
       metrics_(metrics),
       tsdf_index_(hashing::TableOptions{.capacity = 1 << 14}),
       mc_index_(hashing::TableOptions{.capacity = 1 << 14}),
       relay_(std::make_unique<SceneRelay>(*this)) {
   codec_users_[mc_codec_index(options.default_codec)] = 1;  // the default is always encoded
+  state_.voxel_size = meta.voxel_size;
+  state_.truncation = meta.truncation;
+  arrival_touched_ = Clock::now();
 }
 
 Scene::~Scene() {
@@ -23,23 +26,92 @@ Scene::~Scene() {
   wait_snapshot();
 }
 
+// ---- State ---------------------------------------------------------------------------------
+
+SceneMeta Scene::meta() const {
+  std::lock_guard lock(state_mutex_);
+  return SceneMeta{id_, state_.voxel_size, state_.truncation};
+}
+
+float Scene::voxel_size() const {
+  std::lock_guard lock(state_mutex_);
+  return state_.voxel_size;
+}
+
+SceneState Scene::state() const {
+  std::lock_guard lock(state_mutex_);
+  return state_;
+}
+
+void Scene::restore_state(const SceneState& state) {
+  std::lock_guard lock(state_mutex_);
+  state_ = state;
+}
+
+void Scene::change_state(const SceneState& next) {
+  SceneState previous;
+  {
+    std::lock_guard lock(state_mutex_);
+    previous = state_;
+  }
+  if (next == previous) return;
+  if (storage_ != nullptr) {
+    LogRecord record;
+    record.type = LogRecord::Type::kState;
+    record.state = next;
+    storage_->append(record);
+  }
+  {
+    std::lock_guard lock(state_mutex_);
+    state_ = next;
+  }
+  if (next.voxel_size != previous.voxel_size || next.truncation != previous.truncation) {
+    relay_->end_viewers(kSceneRecreated);
+    std::lock_guard lock(sessions_mutex_);
+    sessions_.clear();
+  }
+  if (next.arriving && !previous.arriving) relay_->send_viewers_away(kSceneArriving);
+  if (!next.arriving && previous.arriving) relay_->welcome_viewers(kSceneArriving);
+}
+
+Clock::time_point Scene::arrival_touched() const {
+  std::lock_guard lock(state_mutex_);
+  return arrival_touched_;
+}
+
+void Scene::touch_arrival() {
+  std::lock_guard lock(state_mutex_);
+  arrival_touched_ = Clock::now();
+}
+
+void Scene::retire() {
+  retired_.store(true, std::memory_order_release);
+  relay_->send_viewers_away(kSceneMoved);
+  {
+    std::lock_guard lock(sessions_mutex_);
+    sessions_.clear();
+  }
+  if (metrics_.model_blocks) metrics_.model_blocks->Set(0);
+  if (metrics_.active_sessions) metrics_.active_sessions->Set(0);
+}
+
 // ---- Snapshots -------------------------------------------------------------------------------
 
 bool Scene::snapshot() {
-  if (!storage_ || snapshot_running_.exchange(true)) return false;
+  if (retired() || snapshot_running_.exchange(true)) return false;
   post([this] {
     auto done = [this] {
       std::lock_guard lock(snapshot_mutex_);
       snapshot_running_ = false;
       snapshot_done_.notify_all();
     };
-    if (model_version() == snapshot_version_) {
+    if (!storage_ || retired() || model_version() == snapshot_version_) {
       done();
       return;
     }
     SceneStorage::SnapshotCut cut;
     try {
-      cut = storage_->start_snapshot(applied_);
+      cut = storage_->start_snapshot(applied_, state());
     } catch (const std::exception& e) {
       spdlog::error("scene {}: snapshot not started: {}", id(), e.what());
       done();

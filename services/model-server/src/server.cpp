@@ -8,9 +8,15 @@
 
 #include <spdlog/spdlog.h>
 
+#include <fstream>
+#include <iterator>
+
+#include "handoff.h"
 #include "relay.h"
 #include "services.h"
+#include "slamcast/rpc/address.h"
 #include "slamcast/rpc/server.h"
+#include "slamcast/rpc/tls.h"
 
 namespace slamcast::model_server {
 namespace {
@@ -54,8 +60,52 @@ std::string IdSource::session_id() {
 }
 
 std::optional<rpc::TokenSecret> ingest_secret_of(const ServerConfig& config) {
+  config.validate();  // the first thing built from the settings
   if (config.ingest_token_secret_file.empty()) return std::nullopt;
   return rpc::TokenSecret::from_file(config.ingest_token_secret_file);
+}
+
+bool binds_every_interface(const std::string& host) { return host.empty() || host == "0.0.0.0" || host == "::"; }
+
+std::unique_ptr<PeerRing> peers_of(const ServerConfig& config) {
+  if (config.peers.empty()) return nullptr;
+  if (config.advertise_address.empty() && binds_every_interface(rpc::parse_host_port(config.flags.server.listen).host)) {
+    throw Error(ErrorCode::kInvalidArgument,
+                "--peers needs --advertise-address (this server's entry in the ring) when --listen binds every "
+                "interface");
+  }
+  return std::make_unique<PeerRing>(config.peers, config.resolve_interval);
+}
+
+// The handoff calls' channels: TLS, client certificate and token as the flags say.
+rpc::ChannelOptions peer_channel_options(const ServerConfig& config) {
+  rpc::ChannelOptions options;
+  options.max_message_bytes = config.flags.server.max_message_bytes;
+  options.max_reconnect_backoff = std::chrono::seconds(2);
+  options.tls = config.peer_tls_used();
+  options.tls_ca_file = config.peer_tls_ca;
+  options.tls_server_name = config.peer_tls_server_name;
+  options.tls_cert_file = config.peer_tls_cert;
+  options.tls_key_file = config.peer_tls_key;
+  options.tls_reload_interval = config.flags.server.tls_reload_interval;
+  // Checked here for messages that name the flags; the channel pool reads them once more.
+  if (!options.tls_ca_file.empty()) rpc::read_pem_certificates(options.tls_ca_file, "--peer-tls-ca");
+  if (!options.tls_cert_file.empty()) {
+    rpc::read_pem_key_pair(options.tls_cert_file, "--peer-tls-cert", options.tls_key_file, "--peer-tls-key");
+  }
+  if (!config.peer_token_file.empty()) {
+    std::ifstream in(config.peer_token_file, std::ios::binary);
+    if (!in) throw Error(ErrorCode::kInvalidArgument, "--peer-token-file: cannot read " + config.peer_token_file);
+    const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+    // A token is one line; what editors and `echo` add around it is not part of it.
+    const auto first = text.find_first_not_of(" \t\r\n");
+    const auto last = text.find_last_not_of(" \t\r\n");
+    if (first == std::string::npos) {
+      throw Error(ErrorCode::kInvalidArgument, "--peer-token-file " + config.peer_token_file + " is empty");
+    }
+    options.bearer_token = text.substr(first, last - first + 1);
+  }
+  return options;
 }
 
 struct ModelServer::Impl {
@@ -68,7 +118,14 @@ struct ModelServer::Impl {
         context{config, scenes, metrics, pool, ids, ingest_secret ? &*ingest_secret : nullptr},
         explore(context),
         ingest(context),
-        admin(context) {}
+        admin(context),
+        peers(peers_of(config)) {
+    if (peers) {
+      handoffs = std::make_unique<HandoffSender>(context, *peers, peer_channel_options(config));
+      context.peers = peers.get();
+      context.handoffs = handoffs.get();
+    }
+  }
 
   void tick_loop();
   void housekeeping(Clock::time_point now);
@@ -84,6 +141,8 @@ struct ModelServer::Impl {
   ExploreService explore;
   IngestService ingest;
   AdminService admin;
+  std::unique_ptr<PeerRing> peers;
+  std::unique_ptr<HandoffSender> handoffs;
   std::optional<rpc::MetricsExposer> exposer;
   std::unique_ptr<rpc::ServerRunner> runner;
 
@@ -127,6 +186,19 @@ void ModelServer::Impl::housekeeping(Clock::time_point now) {
       pending += session->pending().size();
     }
     scene->relay().expire_requests(now, kRequestTimeout);
+    if (scene->arriving() && !scene->relay().capture_active() &&
+        now - scene->arrival_touched() > config.handoff_arrival_timeout) {
+      scene->post([scene] {
+        if (!scene->arriving() || scene->relay().capture_active() || scene->retired()) return;
+        SceneState state = scene->state();
+        state.arriving = false;
+        scene->change_state(state);
+        if (scene->storage() != nullptr) scene->storage()->sync();
+        spdlog::warn("scene {}: its handoff broke off long ago; served as it is (revision {})", scene->id(),
+                     state.revision);
+      });
+      scene->touch_arrival();  // once per timeout
+    }
     if (scene->metrics().model_blocks) scene->metrics().model_blocks->Set(static_cast<double>(scene->surface_block_count()));
     if (config.snapshot_interval.count() > 0 && scene->storage() != nullptr) {
       auto [it, fresh] = last_snapshot.try_emplace(scene->id(), now);
@@ -135,6 +207,7 @@ void ModelServer::Impl::housekeeping(Clock::time_point now) {
   }
   metrics.stream_set_blocks.Set(static_cast<double>(pending));
   metrics.scenes.Set(static_cast<double>(all.size()));
+  scenes.expire_moved(now, config.session_ttl);
 }
 
 ModelServer::ModelServer(ServerConfig config) : impl_(std::make_unique<Impl>(std::move(config))) {
@@ -165,6 +238,13 @@ void ModelServer::start() {
   });
   s.runner->start();
   s.ticker = std::thread([&s] { s.tick_loop(); });
+  if (s.peers) {
+    s.peers->set_self(!s.config.advertise_address.empty()
+                          ? s.config.advertise_address
+                          : rpc::format_host_port(rpc::parse_host_port(s.config.flags.server.listen).host, port()));
+    spdlog::info("handoffs: this server is {} in --peers {}", s.peers->self(), s.config.peers);
+    s.handoffs->start();
+  }
 }
 
 int ModelServer::port() const { return impl_->runner ? impl_->runner->port() : 0; }
@@ -172,6 +252,7 @@ int ModelServer::metrics_port() const { return impl_->exposer ? impl_->exposer->
 
 void ModelServer::shutdown() {
   Impl& s = *impl_;
+  if (s.handoffs) s.handoffs->stop();  // a handoff in progress is cancelled; the copy stays
   if (s.runner) s.runner->shutdown();
   {
     std::lock_guard lock(s.tick_mutex);

@@ -25,8 +25,11 @@ namespace {
 
 void describe(Scene& scene, const ServerConfig& config, v1::SceneInfo& info) {
   info.set_scene_id(scene.id());
-  info.set_voxel_size(scene.meta().voxel_size);
-  info.set_truncation_distance(scene.meta().truncation);
+  const SceneState state = scene.state();
+  info.set_voxel_size(state.voxel_size);
+  info.set_truncation_distance(state.truncation);
+  info.set_revision(state.revision);
+  info.set_arriving(state.arriving);
   info.set_tsdf_blocks(scene.tsdf_block_count());
   info.set_mc_blocks(scene.surface_block_count());
   info.set_model_version(scene.model_version());

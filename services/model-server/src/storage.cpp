@@ -30,6 +30,7 @@ constexpr uint8_t kMetaFrame = 'M';
 constexpr uint8_t kSegmentFrame = 'G';
 constexpr uint8_t kLogFrame = 'L';
 constexpr uint8_t kSnapshotHeaderFrame = 'H';
+constexpr uint8_t kSnapshotStateFrame = 'S';
 constexpr uint8_t kSnapshotBlocksFrame = 'B';
 constexpr uint8_t kSnapshotEndFrame = 'E';
 
@@ -245,6 +246,22 @@ std::vector<uint8_t> meta_record(const SceneMeta& meta) {
   return std::move(out.framed());
 }
 
+void put_state(Out& out, const SceneState& state) {
+  out.u64(state.revision);
+  out.u8(state.arriving ? 1 : 0);
+  out.f32(state.voxel_size);
+  out.f32(state.truncation);
+}
+
+SceneState take_state(In& in) {
+  SceneState state;
+  state.revision = in.u64();
+  state.arriving = in.u8() != 0;
+  state.voxel_size = in.f32();
+  state.truncation = in.f32();
+  return state;
+}
+
 // Keeps the bytes from `offset` on beside the file, then cuts the file there.
 size_t cut_tail(const fs::path& path, uint64_t offset, uint64_t size) {
   const size_t dropped = static_cast<size_t>(size - offset);
@@ -355,6 +372,13 @@ std::unique_ptr<SceneStorage> SceneStorage::open(const fs::path& dir, const Reco
     while (reader.next(payload)) {
       In in(payload, path);
       const uint8_t kind = in.u8();
+      if (kind == kSnapshotStateFrame) {
+        const SceneState state = take_state(in);
+        in.end();
+        report.state_found = true;
+        if (visitor.snapshot_state) visitor.snapshot_state(state);
+        continue;
+      }
       if (kind == kSnapshotEndFrame) {
         if (in.u64() != report.snapshot_blocks) data_loss(path, "snapshot block count differs");
         in.end();
@@ -410,7 +434,7 @@ std::unique_ptr<SceneStorage> SceneStorage::open(const fs::path& dir, const Reco
       if (kind != kLogFrame) data_loss(path, "unknown log record");
       LogRecord record;
       const uint8_t type = in.u8();
-      if (type < 1 || type > 3) data_loss(path, "unknown log record type");
+      if (type < 1 || type > 4) data_loss(path, "unknown log record type");
       record.type = static_cast<LogRecord::Type>(type);
       record.sequence = in.u64();
       record.source_id = in.string();
@@ -422,6 +446,10 @@ std::unique_ptr<SceneStorage> SceneStorage::open(const fs::path& dir, const Reco
         record.keys.reserve(count);
         for (uint32_t i = 0; i < count; ++i) record.keys.emplace_back(in.u64());
         in.end();
+      } else if (record.type == LogRecord::Type::kState) {
+        record.state = take_state(in);
+        in.end();
+        report.state_found = true;
       } else {
         in.end();
       }
@@ -475,6 +503,8 @@ void SceneStorage::append(const LogRecord& record) {
   } else if (record.type == LogRecord::Type::kRemoval) {
     out.u32(static_cast<uint32_t>(record.keys.size()));
     for (BlockKey key : record.keys) out.u64(key.packed());
+  } else if (record.type == LogRecord::Type::kState) {
+    put_state(out, record.state);
   }
   const auto& bytes = out.framed();
   const fs::path path = dir_ / numbered("log-", segment_, ".wal");
@@ -497,10 +527,10 @@ void SceneStorage::sync() {
   unsynced_ = 0;
 }
 
-SceneStorage::SnapshotCut SceneStorage::start_snapshot(const SourceSequences& sources) {
+SceneStorage::SnapshotCut SceneStorage::start_snapshot(const SourceSequences& sources, const SceneState& state) {
   sync();
   open_segment(segment_ + 1);
-  return SnapshotCut{segment_, sources};
+  return SnapshotCut{segment_, sources, state};
 }
 
 void SceneStorage::write_snapshot(const SnapshotCut& cut,
@@ -521,6 +551,11 @@ void SceneStorage::write_snapshot(const SnapshotCut& cut,
     }
     const auto& header_bytes = header.framed();
     write_all(fd, header_bytes.data(), header_bytes.size(), tmp);
+    Out state;
+    state.u8(kSnapshotStateFrame);
+    put_state(state, cut.state);
+    const auto& state_bytes = state.framed();
+    write_all(fd, state_bytes.data(), state_bytes.size(), tmp);
     uint64_t total = 0;
     std::vector<BlockKey> keys;
     std::vector<TsdfBlock> blocks;
@@ -567,6 +602,8 @@ void SceneStorage::write_snapshot(const SnapshotCut& cut,
     }
   }
 }
+
+void SceneStorage::sync_directory(const fs::path& dir) { sync_dir(dir); }
 
 uint64_t SceneStorage::stored_bytes() const {
   uint64_t bytes = 0;

@@ -100,6 +100,9 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
 
   const std::string& source_id() const { return source_id_; }
 
+  // Trailing metadata of a refused handoff: the revision the receiver holds (ingest.proto).
+  static constexpr const char* kRevisionMetadata = "slamcast-scene-revision";
+
  protected:
   void on_message(v1::IngestRequest& request) override;
   void on_writable() override;
@@ -108,6 +111,11 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
 
  private:
   void hello(const v1::IngestHello& hello, const std::string& token);
+  // On the strand: whether the hello may claim the scene; ends the call when not.
+  bool admit(Scene& scene, const v1::IngestHello& hello);
+  // On the strand, after a sequenced message was applied: the scene's new state (voxel size
+  // after a clear, a capture's first change stamps a new revision, a handoff's end its own).
+  void update_state(Scene& scene, const v1::IngestRequest& applied);
   void sequenced(v1::IngestRequest& request, Clock::time_point received);
   // On the strand.
   void apply(v1::IngestRequest& request, Clock::time_point received);
@@ -122,6 +130,12 @@ class IngestStream final : public rpc::ServerBidiStream<v1::IngestRequest, v1::I
   std::shared_ptr<Scene> scene_;
   std::string source_id_;
   SceneMetrics metrics_;
+  // Set by the claim on the strand, read there.
+  SceneMeta meta_;                             // the hello's voxel size and truncation
+  std::optional<v1::SceneHandoff> handoff_;    // a handoff call
+  bool clears_ = false;                        // the hello announced ClearScene
+  bool expect_clear_ = false;                  // the next sequenced message must be ClearScene
+  bool stamped_ = false;                       // this call set the scene's revision
 
   std::recursive_mutex mutex_;
   bool greeted_ = false;

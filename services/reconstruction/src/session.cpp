@@ -75,6 +75,9 @@ std::shared_ptr<IngestUplink> CaptureSession::make_uplink(uint64_t epoch, std::s
   hello.set_voxel_size(params_.fusion.voxel_size);
   hello.set_truncation_distance(params_.fusion.truncation);
   hello.set_device_name(params_.hello.device_name());
+  // A new owner's call starts with ClearScene (move_to): a stale copy there at another voxel
+  // size is replaced rather than refused.
+  hello.set_clears_scene(epoch > 0);
   options.channel = std::move(channel);
   options.max_unacked_bytes = config_.max_unacked_bytes;
   options.backoff.initial = config_.reconnect_initial;

@@ -204,7 +204,7 @@ TEST(StorageTest, CorruptSnapshotsAreDataLossNotSilentlyEmptyScenes) {
     record.sequence = 1;
     storage->append(record);
     storage->sync();
-    const auto cut = storage->start_snapshot({{"s", 1}});
+    const auto cut = storage->start_snapshot({{"s", 1}}, model_server::SceneState{});
     const TsdfMap model = make_model(42);
     bool given = false;
     storage->write_snapshot(cut, [&](std::vector<BlockKey>& keys, std::vector<TsdfBlock>& blocks) {

@@ -31,7 +31,37 @@ struct ServerConfig {
   std::string ingest_token_secret_file;
   size_t stream_queue_bytes = 4 << 20;
 
+  // Handoffs (ingest.proto, step 7): the model-server ring (rpc::parse_backend_spec syntax, the
+  // list the gateway and the reconstruction route by; empty: this server neither gives nor
+  // takes handoffs), re-read every resolve_interval, and this server's own entry in it (empty:
+  // the listen address with the bound port, which needs a --listen host other than 0.0.0.0).
+  std::string peers;
+  std::chrono::milliseconds resolve_interval{std::chrono::seconds(10)};
+  std::string advertise_address;
+  // How often the stored scenes are checked for ones this server no longer owns (and soon
+  // after the ring changed or an Ingest call ended); failed attempts back off from this up to
+  // 16 times it.
+  std::chrono::milliseconds handoff_interval{std::chrono::seconds(5)};
+  // Handoff bandwidth of this server (0 = no limit), and the blocks of one TsdfBlocks message.
+  uint64_t handoff_max_bytes_per_second = 0;
+  uint32_t handoff_batch_blocks = 512;
+  // An arrival no handoff call continues for this long is given up (the scene is served as it is).
+  std::chrono::milliseconds handoff_arrival_timeout{std::chrono::minutes(2)};
+  // The handoff calls to the other model servers: TLS (implied by a CA or a client certificate)
+  // with these roots (empty: the system's), the name checked instead of the address's host,
+  // the client certificate and key (mutual TLS), and a file with the bearer token sent on
+  // every handoff (an ingest token for "*" where the peers check ingest tokens).
+  bool peer_tls = false;
+  std::string peer_tls_ca;
+  std::string peer_tls_server_name;
+  std::string peer_tls_cert;
+  std::string peer_tls_key;
+  std::string peer_token_file;
+
   static rpc::ServerFlags default_flags();
+  bool peer_tls_used() const { return peer_tls || !peer_tls_ca.empty() || !peer_tls_cert.empty(); }
+  // Throws Error(kInvalidArgument) naming the first bad handoff setting.
+  void validate() const;
 };
 
 // Adds the model server's flags (common server flags included) bound to `config`.

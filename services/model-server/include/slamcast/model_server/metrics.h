@@ -33,6 +33,16 @@ class ServerMetrics {
   prometheus::Histogram& request_latency;
   prometheus::Histogram& ingest_lag;
   prometheus::Counter& scenes_moved;
+  // Handoffs of stored copies to their owners (this server sending), the copies it deleted
+  // after a handoff or a refusal, the bytes it sent, and the handoffs it took in completely.
+  prometheus::Counter& handoffs_started;
+  prometheus::Counter& handoffs_completed;
+  prometheus::Counter& handoffs_failed;
+  prometheus::Counter& handoffs_refused;
+  prometheus::Counter& copies_dropped;
+  prometheus::Counter& handoff_sent_bytes;
+  prometheus::Counter& handoffs_received;
+  prometheus::Counter& handoffs_declined;
 
  private:
   rpc::Metrics& metrics_;

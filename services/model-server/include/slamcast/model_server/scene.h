@@ -60,8 +60,34 @@ class Scene {
   Scene(const Scene&) = delete;
   Scene& operator=(const Scene&) = delete;
 
-  const SceneMeta& meta() const { return meta_; }
-  const std::string& id() const { return meta_.scene_id; }
+  // The id and the current voxel size and truncation (a ClearScene may change them).
+  SceneMeta meta() const;
+  const std::string& id() const { return id_; }
+  float voxel_size() const;
+
+  // ---- State: revision, arrival, voxel size (ingest.proto; storage.h SceneState) ----
+
+  SceneState state() const;
+  uint64_t revision() const { return state().revision; }
+  bool arriving() const { return state().arriving; }
+  // On the strand (or before the scene is shared): takes `next` and logs it when it differs
+  // (durable with the next sync). Viewers are sent away (UNAVAILABLE kSceneArriving) when the
+  // scene starts arriving and welcomed when it stops; a new voxel size or truncation ends
+  // every viewer's call and forgets the sessions (their blocks have the old size).
+  void change_state(const SceneState& next);
+  // Recovery, before the scene is shared: the stored state, not logged again.
+  void restore_state(const SceneState& state);
+  // When the last handoff call into the scene ended (or the scene was recovered): an arrival
+  // no handoff continues is given up some time after (ModelServer's housekeeping).
+  Clock::time_point arrival_touched() const;
+  void touch_arrival();
+
+  // ---- Retirement: the copy moved to its owner ----
+
+  // On the strand: nothing writes into the scene any more (a hello that finds it must start
+  // over), its viewers' calls end with UNAVAILABLE kSceneMoved, its sessions are forgotten.
+  void retire();
+  bool retired() const { return retired_.load(std::memory_order_acquire); }
 
   // ---- Model changes (on the strand, or before the scene is shared) ----
 
@@ -160,7 +186,7 @@ class Scene {
 
   void run_strand();
 
-  const SceneMeta meta_;
+  const std::string id_;
   ThreadPool& pool_;
   SceneMetrics metrics_;
   std::unique_ptr<SceneStorage> storage_;
@@ -190,6 +216,11 @@ class Scene {
 
   SourceSequences applied_;
   SourceSequences durable_;
+
+  mutable std::mutex state_mutex_;
+  SceneState state_;
+  Clock::time_point arrival_touched_;
+  std::atomic<bool> retired_{false};
 
   std::atomic<bool> snapshot_running_{false};
   uint64_t snapshot_version_ = 0;  // strand

@@ -26,9 +26,18 @@ class SceneRegistry {
 
   std::shared_ptr<Scene> find(const std::string& id) const;
   // The scene with meta.scene_id; a new one is created (and its directory written) first.
-  // Error(kFailedPrecondition) when it exists with another voxel size or truncation.
+  // An existing scene is returned whatever its voxel size (the Ingest hello decides).
   std::shared_ptr<Scene> get_or_create(const SceneMeta& meta);
   std::vector<std::shared_ptr<Scene>> all() const;
+
+  // Forgets a retired scene (its copy moved to its owner): it leaves the map and its
+  // directory is deleted (renamed into <data-dir>/trash first, so that a crash never leaves
+  // half a scene to recover). Until the scene is created here again, or `moved_ttl` passed,
+  // moved_away(id) holds. Nothing happens when `scene` is no longer the one held under its id.
+  void remove(const std::shared_ptr<Scene>& scene);
+  bool moved_away(const std::string& id) const;
+  // Forgets the moves older than the TTL (housekeeping).
+  void expire_moved(Clock::time_point now, Clock::duration moved_ttl);
 
   // Waits for every scene's queued work and makes its log durable (shutdown).
   void flush();
@@ -41,6 +50,8 @@ class SceneRegistry {
   ServerMetrics& metrics_;
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<Scene>> scenes_;
+  std::map<std::string, Clock::time_point> moved_;  // scene id -> when it was removed
+  uint64_t trashed_ = 0;
 };
 
 }  // namespace slamcast::model_server

@@ -7,7 +7,9 @@
 //
 // Files are sequences of framed records: u32 magic "SCRC", u32 payload bytes, u32 CRC-32 of the
 // payload (zlib's), payload. A log record holds one TsdfBlocks (the batch bytes as received),
-// BlockRemoval or EndOfScene message with its source id and sequence number.
+// BlockRemoval or EndOfScene message with its source id and sequence number, or a change of the
+// scene's state (revision, arrival, voxel size: SceneState; scene.meta holds the first voxel
+// size, later ones are state records). A snapshot holds the state as of its cut.
 //
 // Durability: append() writes a record with write(2); sync() makes every appended record
 // durable (fdatasync). The scene acknowledges a sequence number only after the sync() that
@@ -41,13 +43,23 @@ struct SceneMeta {
   float truncation = 0;
 };
 
+// What changes about a scene besides its blocks (ingest.proto, "Revisions" and "Handoff").
+struct SceneState {
+  uint64_t revision = 0;  // 0: never written
+  bool arriving = false;  // a handoff into the scene has not finished
+  float voxel_size = 0;
+  float truncation = 0;
+  bool operator==(const SceneState&) const = default;
+};
+
 struct LogRecord {
-  enum class Type : uint8_t { kBlocks = 1, kRemoval = 2, kEnd = 3 };
+  enum class Type : uint8_t { kBlocks = 1, kRemoval = 2, kEnd = 3, kState = 4 };
   Type type = Type::kBlocks;
-  std::string source_id;
-  uint64_t sequence = 0;
+  std::string source_id;        // empty for kState
+  uint64_t sequence = 0;        // 0 for kState
   std::vector<uint8_t> batch;   // kBlocks: a TSDF block batch (libs/codec)
   std::vector<BlockKey> keys;   // kRemoval
+  SceneState state;             // kState
 };
 
 // Last applied sequence number per source id.
@@ -57,6 +69,8 @@ using SourceSequences = std::map<std::string, uint64_t>;
 struct RecoveryVisitor {
   // The snapshot's source table (called once, also when there is no snapshot: empty).
   std::function<void(const SourceSequences& sources)> snapshot_sources;
+  // The snapshot's state (snapshots written before states were stored have none).
+  std::function<void(const SceneState& state)> snapshot_state;
   std::function<void(std::vector<BlockKey>& keys, std::vector<TsdfBlock>& blocks)> snapshot_blocks;
   std::function<void(LogRecord& record)> record;
 };
@@ -67,6 +81,7 @@ struct RecoveryReport {
   size_t snapshot_blocks = 0;
   size_t records = 0;
   size_t dropped_bytes = 0;          // torn or corrupt tail, kept beside the segment
+  bool state_found = false;          // the snapshot or a log record held a SceneState
 };
 
 class SceneStorage {
@@ -103,13 +118,17 @@ class SceneStorage {
   struct SnapshotCut {
     uint64_t segment = 0;
     SourceSequences sources;
+    SceneState state;
   };
-  SnapshotCut start_snapshot(const SourceSequences& sources);
+  SnapshotCut start_snapshot(const SourceSequences& sources, const SceneState& state);
   void write_snapshot(const SnapshotCut& cut,
                       const std::function<bool(std::vector<BlockKey>&, std::vector<TsdfBlock>&)>& next_blocks);
 
   // Bytes of every file of the scene directory.
   uint64_t stored_bytes() const;
+
+  // fsync of a directory (after renames in it); Error(kUnavailable) on failure.
+  static void sync_directory(const std::filesystem::path& dir);
 
  private:
   SceneStorage(std::filesystem::path dir, SceneMeta meta);

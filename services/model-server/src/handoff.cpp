@@ -1,0 +1,475 @@
+#include "handoff.h"
+
+#include <algorithm>
+#include <future>
+
+#include <spdlog/spdlog.h>
+
+#include "relay.h"
+#include "slamcast/codec/block_batch.h"
+#include "slamcast/rpc/stream.h"
+#include "slamcast/v1/ingest.grpc.pb.h"
+#include "streams.h"
+
+namespace slamcast::model_server {
+namespace {
+
+constexpr auto kWelcomeTimeout = std::chrono::seconds(10);
+// A handoff whose acknowledgements stop advancing for this long is given up.
+constexpr auto kProgressTimeout = std::chrono::seconds(30);
+constexpr auto kCloseTimeout = std::chrono::seconds(10);
+// What a message may hold besides its batch payload.
+constexpr uint64_t kMessageOverhead = 4096;
+
+}  // namespace
+
+// ---- PeerRing ----------------------------------------------------------------------------------
+
+PeerRing::PeerRing(const std::string& spec, std::chrono::milliseconds resolve_interval)
+    : spec_(rpc::parse_backend_spec(spec)), interval_(resolve_interval) {
+  try {
+    adopt(std::make_unique<rpc::BackendDirectory>(spec_, interval_));
+  } catch (const Error& e) {
+    if (e.code() == ErrorCode::kInvalidArgument) throw;
+    spdlog::warn("--peers {}: {}; no handoffs until it resolves", spec, e.what());
+    retry_ = std::thread([this] { retry_loop(); });
+  }
+}
+
+PeerRing::~PeerRing() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+  }
+  stop_cv_.notify_all();
+  if (retry_.joinable()) retry_.join();
+  std::shared_ptr<rpc::BackendDirectory> directory;
+  {
+    std::lock_guard lock(mutex_);
+    directory = std::move(directory_);
+  }
+  directory.reset();  // joins its resolver, which may still call on_change
+}
+
+void PeerRing::adopt(std::unique_ptr<rpc::BackendDirectory> directory) {
+  directory->on_change([this](const rpc::HashRing&) {
+    std::lock_guard lock(callback_mutex_);
+    if (on_change_) on_change_();
+  });
+  {
+    std::lock_guard lock(mutex_);
+    directory_ = std::move(directory);
+  }
+  std::lock_guard lock(callback_mutex_);
+  if (on_change_) on_change_();
+}
+
+void PeerRing::retry_loop() {
+  const auto interval = std::max(interval_, std::chrono::milliseconds(100));
+  std::unique_lock lock(mutex_);
+  while (!stop_cv_.wait_for(lock, interval, [&] { return stopping_; })) {
+    lock.unlock();
+    try {
+      auto directory = std::make_unique<rpc::BackendDirectory>(spec_, interval_);
+      spdlog::info("--peers resolved: {} model servers", directory->ring()->backends().size());
+      adopt(std::move(directory));
+      return;
+    } catch (const Error& e) {
+      spdlog::debug("--peers still unresolved: {}", e.what());
+    }
+    lock.lock();
+  }
+}
+
+std::shared_ptr<const rpc::HashRing> PeerRing::ring() const {
+  std::lock_guard lock(mutex_);
+  return directory_ ? directory_->ring() : nullptr;
+}
+
+std::optional<std::string> PeerRing::owner(std::string_view scene) const {
+  const auto current = ring();
+  if (!current || current->empty()) return std::nullopt;
+  return current->owner(scene);
+}
+
+void PeerRing::on_change(std::function<void()> callback) {
+  std::lock_guard lock(callback_mutex_);
+  on_change_ = std::move(callback);
+}
+
+// ---- HandoffCall -------------------------------------------------------------------------------
+
+// One handoff attempt's Ingest call; the sender thread waits on it.
+class HandoffCall final : public rpc::ClientBidiStream<v1::IngestRequest, v1::IngestResponse> {
+ public:
+  HandoffCall() : ClientBidiStream(rpc::QueueLimits{HandoffSender::kWindow + 4, 0}) {}
+
+  struct Progress {
+    bool welcomed = false;
+    uint64_t max_message_bytes = 0;
+    uint64_t acked = 0;
+    bool done = false;
+  };
+  // Waits until `condition(progress)` holds, the call ended, or the deadline passed.
+  template <class Condition>
+  Progress wait_until(Clock::time_point deadline, Condition condition) {
+    std::unique_lock lock(mutex_);
+    cv_.wait_until(lock, deadline, [&] { return progress_.done || condition(progress_); });
+    return progress_;
+  }
+  // Wakes wait_until (a stop).
+  void poke() { cv_.notify_all(); }
+
+ protected:
+  void on_message(v1::IngestResponse& response) override {
+    {
+      std::lock_guard lock(mutex_);
+      if (response.has_welcome()) {
+        progress_.welcomed = true;
+        progress_.max_message_bytes = response.welcome().max_message_bytes();
+      } else if (response.has_ack()) {
+        progress_.acked = std::max(progress_.acked, response.ack().durable_sequence());
+      } else if (response.has_error()) {
+        spdlog::warn("handoff: the owner reports: {} (code {})", response.error().message(), response.error().code());
+      }
+    }
+    cv_.notify_all();
+  }
+  void on_writable() override { cv_.notify_all(); }
+  void on_done(const grpc::Status&) override {
+    {
+      std::lock_guard lock(mutex_);
+      progress_.done = true;
+    }
+    cv_.notify_all();
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  Progress progress_;
+};
+
+// ---- HandoffSender -------------------------------------------------------------------------------
+
+HandoffSender::HandoffSender(ServiceContext& context, PeerRing& peers, rpc::ChannelOptions channel)
+    : context_(context), peers_(peers), channels_(std::move(channel)), interval_(context.config.handoff_interval) {}
+
+HandoffSender::~HandoffSender() { stop(); }
+
+void HandoffSender::start() {
+  peers_.on_change([this] {
+    if (const auto ring = peers_.ring()) channels_.retain(ring->backends());
+    {
+      std::lock_guard lock(mutex_);
+      ring_changed_ = true;
+      nudged_ = true;
+    }
+    cv_.notify_all();
+  });
+  thread_ = std::thread([this] { loop(); });
+}
+
+void HandoffSender::stop() {
+  peers_.on_change(nullptr);
+  std::shared_ptr<HandoffCall> call;
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+    call = active_;
+  }
+  cv_.notify_all();
+  if (call) {
+    call->cancel();
+    call->poke();
+  }
+  if (thread_.joinable()) thread_.join();
+}
+
+void HandoffSender::nudge() {
+  {
+    std::lock_guard lock(mutex_);
+    nudged_ = true;
+  }
+  cv_.notify_all();
+}
+
+template <class Condition>
+bool HandoffSender::wait_until(Clock::time_point deadline, Condition condition) {
+  std::unique_lock lock(mutex_);
+  cv_.wait_until(lock, deadline, [&] { return stopping_ || condition(); });
+  return !stopping_ && condition();
+}
+
+void HandoffSender::loop() {
+  while (true) {
+    bool ring_changed = false;
+    {
+      std::unique_lock lock(mutex_);
+      cv_.wait_for(lock, interval_, [&] { return stopping_ || nudged_; });
+      if (stopping_) return;
+      nudged_ = false;
+      ring_changed = std::exchange(ring_changed_, false);
+    }
+    // Owners changed: what waited for an owner that could not take it is tried at once.
+    if (ring_changed) retries_.clear();
+    try {
+      round();
+    } catch (const std::exception& e) {
+      spdlog::error("handoffs: {}", e.what());
+    }
+  }
+}
+
+void HandoffSender::round() {
+  const auto ring = peers_.ring();
+  if (!ring || ring->empty()) return;
+  const std::string& self = peers_.self();
+  std::map<std::string, Retry> kept;
+  for (const auto& scene : context_.scenes.all()) {
+    {
+      std::lock_guard lock(mutex_);
+      if (stopping_) return;
+    }
+    if (scene->retired()) continue;
+    const std::string& owner = ring->owner(scene->id());
+    if (owner == self || scene->relay().capture_active()) continue;
+    const SceneState state = scene->state();
+    if (state.revision == 0) {
+      // Never written here (what an unfinished arrival began): the copy that counts is elsewhere.
+      if (drop(scene, state, scene->model_version())) {
+        spdlog::info("scene {}: dropped the unfinished arrival of a scene owned by {}", scene->id(), owner);
+      }
+      continue;
+    }
+    auto retry = retries_.find(scene->id());
+    if (retry != retries_.end() && Clock::now() < retry->second.next) {
+      kept.insert(*retry);
+      continue;
+    }
+    if (hand_off(scene, owner) == Outcome::kFailed) {
+      if (retry == retries_.end()) {
+        rpc::Backoff::Options options;
+        options.initial = interval_;
+        options.max = 16 * interval_;
+        retry = retries_.emplace(scene->id(), Retry{Clock::now(), rpc::Backoff(options)}).first;
+      }
+      retry->second.next = Clock::now() + retry->second.backoff.next();
+      kept.insert(*retry);
+    }
+  }
+  retries_.swap(kept);
+}
+
+HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& scene, const std::string& owner) {
+  const std::string& id = scene->id();
+  const SceneState state = scene->state();
+  const uint64_t version = scene->model_version();
+  std::vector<BlockKey> keys = scene->tsdf_keys();
+  std::sort(keys.begin(), keys.end());
+
+  v1::IngestRequest hello;
+  auto* h = hello.mutable_hello();
+  h->set_scene_id(id);
+  h->set_source_id("handoff-" + context_.ids.session_id());
+  h->set_voxel_size(state.voxel_size);
+  h->set_truncation_distance(state.truncation);
+  h->set_device_name(scene->relay().device_name());
+  h->set_clears_scene(true);
+  h->mutable_handoff()->set_revision(state.revision);
+  h->mutable_handoff()->set_partial(state.arriving);
+  h->mutable_handoff()->set_sender(peers_.self());
+
+  auto call = std::make_shared<HandoffCall>();
+  {
+    std::lock_guard lock(mutex_);
+    if (stopping_) return Outcome::kFailed;
+    active_ = call;
+  }
+  ServerMetrics& metrics = context_.metrics;
+  metrics.handoffs_started.Increment();
+  spdlog::info("scene {}: handing the copy (revision {}, {} blocks) to its owner {}", id, state.revision, keys.size(),
+               owner);
+  auto stub = v1::Ingest::NewStub(channels_.get(owner));
+  uint64_t sent_bytes = 0;
+  const auto started = Clock::now();
+  const uint64_t rate = context_.config.handoff_max_bytes_per_second;
+  // Sends one message: waits for room in the window and in the bandwidth; false when the call
+  // ended or the sender stops.
+  auto send = [&](v1::IngestRequest&& request, uint64_t sequence) {
+    const uint64_t bytes = request.ByteSizeLong();
+    if (rate > 0) {
+      const auto due = started + std::chrono::duration_cast<Clock::duration>(
+                                     std::chrono::duration<double>(static_cast<double>(sent_bytes) / rate));
+      wait_until(due, [] { return false; });
+    }
+    while (true) {
+      {
+        std::lock_guard lock(mutex_);
+        if (stopping_) return false;
+      }
+      if (sequence > 0) {
+        const auto progress = call->wait_until(Clock::now() + kProgressTimeout,
+                                               [&](const HandoffCall::Progress& p) { return sequence <= p.acked + kWindow; });
+        if (progress.done || sequence > progress.acked + kWindow) return false;
+      }
+      const auto result = call->send(v1::IngestRequest(request));
+      if (result == rpc::SendResult::kQueued) break;
+      if (result == rpc::SendResult::kClosed) return false;
+      call->wait_until(Clock::now() + std::chrono::milliseconds(50), [](const HandoffCall::Progress&) { return false; });
+    }
+    sent_bytes += bytes;
+    metrics.handoff_sent_bytes.Increment(static_cast<double>(bytes));
+    return true;
+  };
+  // Ends the attempt: the call is cancelled (when still open) and gone before the copy is touched.
+  auto end_call = [&] {
+    call->cancel();
+    call->wait_for(kCloseTimeout);
+    std::lock_guard lock(mutex_);
+    active_.reset();
+  };
+  auto failed = [&](const std::string& why) {
+    end_call();
+    metrics.handoffs_failed.Increment();
+    spdlog::warn("scene {}: handoff to {} failed ({}); the copy stays, retried later", id, owner, why);
+    return Outcome::kFailed;
+  };
+
+  call->send(std::move(hello));
+  call->start([&](grpc::ClientContext* ctx, grpc::ClientBidiReactor<v1::IngestRequest, v1::IngestResponse>* reactor) {
+    ctx->set_wait_for_ready(false);
+    stub->async()->Stream(ctx, reactor);
+  });
+  const auto welcome =
+      call->wait_until(Clock::now() + kWelcomeTimeout, [](const HandoffCall::Progress& p) { return p.welcomed; });
+  if (!welcome.welcomed) {
+    if (!welcome.done) return failed("no welcome");
+    const grpc::Status status = call->wait();
+    if (status.error_code() == grpc::StatusCode::ALREADY_EXISTS) {
+      // Only a server that says which revision it holds has decided on this copy.
+      const auto& trailing = call->context().GetServerTrailingMetadata();
+      const auto held = trailing.find(IngestStream::kRevisionMetadata);
+      uint64_t revision = 0;
+      if (held != trailing.end()) {
+        revision = std::strtoull(std::string(held->second.data(), held->second.size()).c_str(), nullptr, 10);
+      }
+      if (held != trailing.end() && revision >= state.revision) {
+        end_call();
+        metrics.handoffs_refused.Increment();
+        spdlog::info("scene {}: {} holds revision {} (this copy: {}); the copy here goes", id, owner, revision,
+                     state.revision);
+        if (drop(scene, state, version)) return Outcome::kRefused;
+        return Outcome::kFailed;
+      }
+    }
+    return failed("status " + std::to_string(static_cast<int>(status.error_code())) + ": " + status.error_message());
+  }
+
+  // The whole copy: ClearScene, the blocks in key order, the camera, EndOfScene.
+  const uint64_t limit =
+      std::min<uint64_t>(welcome.max_message_bytes ? welcome.max_message_bytes : UINT64_MAX,
+                         static_cast<uint64_t>(context_.config.flags.server.max_message_bytes)) -
+      kMessageOverhead;
+  uint64_t sequence = 1;
+  {
+    v1::IngestRequest clear;
+    clear.mutable_clear()->set_sequence(sequence);
+    if (!send(std::move(clear), sequence)) return failed("the call ended");
+  }
+  std::vector<BlockKey> batch_keys;
+  std::vector<TsdfBlock> batch_blocks;
+  size_t next = 0;
+  while (next < keys.size()) {
+    if (scene->retired() || scene->relay().capture_active() || scene->model_version() != version ||
+        peers_.owner(id) != owner) {
+      return failed("the scene or its owner changed meanwhile");
+    }
+    size_t count = std::min<size_t>(context_.config.handoff_batch_blocks, keys.size() - next);
+    std::vector<uint8_t> bytes;
+    while (true) {
+      batch_keys.clear();
+      batch_blocks.clear();
+      TsdfBlock block;
+      for (size_t i = next; i < next + count; ++i) {
+        if (!scene->copy_tsdf_block(keys[i], block)) continue;
+        batch_keys.push_back(keys[i]);
+        batch_blocks.push_back(block);
+      }
+      bytes = codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, batch_keys, batch_blocks);
+      if (bytes.size() <= limit || count == 1) break;
+      count = (count + 1) / 2;  // keep every message under the owner's limit
+    }
+    next += count;
+    if (batch_keys.empty()) continue;
+    v1::IngestRequest request;
+    auto* blocks = request.mutable_blocks();
+    blocks->set_sequence(++sequence);
+    blocks->mutable_batch()->set_codec(v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD);
+    blocks->mutable_batch()->set_block_count(static_cast<uint32_t>(batch_keys.size()));
+    blocks->mutable_batch()->set_payload(bytes.data(), bytes.size());
+    if (!send(std::move(request), sequence)) return failed("the call ended");
+  }
+  if (const auto camera = scene->relay().last_camera()) {
+    v1::IngestRequest update;
+    *update.mutable_camera() = *camera;
+    if (!send(std::move(update), 0)) return failed("the call ended");
+  }
+  {
+    v1::IngestRequest end;
+    end.mutable_end()->set_sequence(++sequence);
+    if (!send(std::move(end), sequence)) return failed("the call ended");
+  }
+  // Durable at the owner, then the clean end of the call.
+  uint64_t acked = 0;
+  while (true) {
+    const auto progress = call->wait_until(Clock::now() + kProgressTimeout,
+                                           [&](const HandoffCall::Progress& p) { return p.acked > acked || p.acked >= sequence; });
+    if (progress.acked >= sequence) break;
+    if (progress.done || progress.acked <= acked) return failed("EndOfScene was not acknowledged");
+    acked = progress.acked;
+    std::lock_guard lock(mutex_);
+    if (stopping_) return failed("stopping");
+  }
+  call->writes_done();
+  const auto status = call->wait_for(kCloseTimeout);
+  if (!status || !status->ok()) return failed(status ? status->error_message() : "the call did not end");
+  {
+    std::lock_guard lock(mutex_);
+    active_.reset();
+  }
+  if (!drop(scene, state, version)) {
+    spdlog::warn("scene {}: changed here while it was handed to {}; it is handed off again", id, owner);
+    return Outcome::kFailed;
+  }
+  metrics.handoffs_completed.Increment();
+  spdlog::info("scene {}: handed to {} ({} blocks, {} bytes); the copy here is deleted", id, owner, keys.size(),
+               sent_bytes);
+  return Outcome::kCompleted;
+}
+
+bool HandoffSender::drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version) {
+  std::promise<bool> retired;
+  auto future = retired.get_future();
+  // On the strand, ordered with every hello and message: nothing may have changed the copy.
+  scene->post([&] {
+    bool unchanged = false;
+    try {
+      unchanged = !scene->retired() && !scene->relay().capture_active() && scene->state() == state &&
+                  scene->model_version() == model_version;
+      if (unchanged) scene->retire();
+    } catch (const std::exception& e) {
+      spdlog::error("scene {}: cannot retire: {}", scene->id(), e.what());
+      unchanged = false;
+    }
+    retired.set_value(unchanged);
+  });
+  if (!future.get()) return false;
+  scene->drain();
+  scene->wait_snapshot();
+  context_.scenes.remove(scene);
+  context_.metrics.copies_dropped.Increment();
+  return true;
+}
+
+}  // namespace slamcast::model_server
