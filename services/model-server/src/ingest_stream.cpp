@@ -237,10 +237,6 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
         welcome->set_max_message_bytes(static_cast<uint64_t>(self->service_.config.flags.server.max_message_bytes));
         welcome->set_scene_revision(revision);
         if (hello.has_handoff()) {
-          // Viewers wait for the whole copy rather than see it arrive.
-          SceneState arriving = scene->state();
-          arriving.arriving = true;
-          scene->change_state(arriving);
           spdlog::info("scene {}: handoff from {} (revision {}) begins; the copy here has revision {}", scene->id(),
                        hello.handoff().sender(), hello.handoff().revision(), revision);
         }
@@ -390,6 +386,13 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
     return;
   }
   try {
+    if (handoff_ && request.has_clear()) {
+      // From here until its end the scene is arriving: viewers wait for the whole copy rather
+      // than see it arrive, and captures for their base (logged before the clear).
+      SceneState arriving = scene.state();
+      arriving.arriving = true;
+      scene.change_state(arriving);
+    }
     LogRecord record;
     record.source_id = source_id_;
     record.sequence = sequence;

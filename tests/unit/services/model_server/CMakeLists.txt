@@ -1,5 +1,6 @@
 add_library(model_server_test_support STATIC support.cpp)
-target_link_libraries(model_server_test_support PUBLIC slamcast::model_server)
+target_link_libraries(model_server_test_support PUBLIC slamcast::model_server rpc_test_support)
+target_include_directories(model_server_test_support PUBLIC ${PROJECT_SOURCE_DIR}/tests/unit/rpc)
 target_compile_options(model_server_test_support PRIVATE ${SLAMCAST_WARNINGS})
 
 # Real servers on loopback (in-process and the binary as a child process).
@@ -20,3 +21,12 @@ target_include_directories(model_server_tests PRIVATE ${PROJECT_SOURCE_DIR}/test
 target_compile_definitions(model_server_tests PRIVATE
   SLAMCAST_MODEL_SERVER_BINARY="$<TARGET_FILE:slamcast-model-server>")
 add_dependencies(model_server_tests slamcast-model-server)
+
+# Handoffs of stored copies between model servers of a ring (in-process, real ports, data
+# directories, mutual TLS for the allow-list case).
+slamcast_test(model_server_handoff_tests
+  SOURCES handoff_test.cpp
+  DEPS model_server_test_support rpc_test_support slamcast::protos
+  LABELS integration
+  TIMEOUT 300)
+target_include_directories(model_server_handoff_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/rpc)

@@ -1,5 +1,7 @@
 #include "support.h"
 
+#include <prometheus/text_serializer.h>
+
 #include <cstring>
 #include <sstream>
 
@@ -8,6 +10,7 @@
 #include <grpcpp/security/credentials.h>
 
 #include "slamcast/mc/convert.h"
+#include "test_support.h"
 #include "slamcast/mc/sdf_sampler.h"
 
 namespace slamcast::test {
@@ -148,6 +151,16 @@ void IngestClient::open(const std::shared_ptr<grpc::Channel>& channel, const std
   });
 }
 
+void IngestClient::open(const std::shared_ptr<grpc::Channel>& channel, const v1::IngestHello& hello) {
+  v1::IngestRequest request;
+  *request.mutable_hello() = hello;
+  ClientBidiStream::send(std::move(request));
+  auto stub = v1::Ingest::NewStub(channel);
+  start([&stub](grpc::ClientContext* ctx, grpc::ClientBidiReactor<v1::IngestRequest, v1::IngestResponse>* r) {
+    stub->async()->Stream(ctx, r);
+  });
+}
+
 std::optional<v1::IngestWelcome> IngestClient::welcome(std::chrono::milliseconds timeout) {
   std::unique_lock lock(mutex_);
   cv_.wait_for(lock, timeout, [&] { return welcome_.has_value() || ended_; });
@@ -187,6 +200,12 @@ void IngestClient::send_removal(uint64_t sequence, uint64_t reset_id, const std:
 void IngestClient::send_end(uint64_t sequence) {
   v1::IngestRequest request;
   request.mutable_end()->set_sequence(sequence);
+  send(std::move(request));
+}
+
+void IngestClient::send_clear(uint64_t sequence) {
+  v1::IngestRequest request;
+  request.mutable_clear()->set_sequence(sequence);
   send(std::move(request));
 }
 
@@ -445,6 +464,27 @@ grpc::Status get_scene(const std::shared_ptr<grpc::Channel>& channel, const std:
   v1::GetSceneRequest request;
   request.set_scene_id(scene);
   return stub->GetScene(&context, request, info);
+}
+
+}  // namespace slamcast::test
+
+namespace slamcast::test {
+
+TsdfMap stored_blocks(model_server::ModelServer& server, const std::string& scene) {
+  TsdfMap out;
+  const auto s = server.scenes().find(scene);
+  if (!s) return out;
+  s->drain();
+  for (BlockKey key : s->tsdf_keys()) {
+    TsdfBlock block;
+    if (s->copy_tsdf_block(key, block)) out[key.packed()] = block;
+  }
+  return out;
+}
+
+double metric_value(model_server::ModelServer& server, const std::string& name, const std::string& labels) {
+  const std::string text = prometheus::TextSerializer().Serialize(server.metrics().registry()->Collect());
+  return prometheus_value(text, name, labels).value_or(0);
 }
 
 }  // namespace slamcast::test

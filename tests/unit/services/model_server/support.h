@@ -62,12 +62,15 @@ class IngestClient : public rpc::ClientBidiStream<v1::IngestRequest, v1::IngestR
   // Starts the call and sends the hello; a non-empty token goes along as its bearer token.
   void open(const std::shared_ptr<grpc::Channel>& channel, const std::string& scene, const std::string& source = "capture-1",
             float voxel = kVoxel, float truncation = kTruncation, const std::string& token = "");
+  // The same with a hello of the caller's (a handoff, a clearing migration).
+  void open(const std::shared_ptr<grpc::Channel>& channel, const v1::IngestHello& hello);
   // The welcome, or nullopt when the call ended first (see wait()).
   std::optional<v1::IngestWelcome> welcome(std::chrono::milliseconds timeout = 10s);
   void send_blocks(uint64_t sequence, const std::vector<uint8_t>& batch, codec::CodecId codec,
                    std::optional<uint32_t> block_count = std::nullopt);
   void send_removal(uint64_t sequence, uint64_t reset_id, const std::vector<uint64_t>& keys);
   void send_end(uint64_t sequence);
+  void send_clear(uint64_t sequence);
   void send(v1::IngestRequest request);
   // Waits for an ack of at least `sequence`; false on timeout or when the call ended.
   bool wait_ack(uint64_t sequence, std::chrono::milliseconds timeout = 20s);
@@ -160,6 +163,11 @@ class Viewer : public rpc::ClientBidiStream<v1::ExploreRequest, v1::ExploreRespo
   size_t removals_ = 0;
   bool ended_ = false;
 };
+
+// The scene's TSDF blocks as the server holds them (in-process; empty when it holds none).
+TsdfMap stored_blocks(model_server::ModelServer& server, const std::string& scene);
+// A metric of the server's registry (in-process; 0 when absent).
+double metric_value(model_server::ModelServer& server, const std::string& name, const std::string& labels = "");
 
 // ---- Admin ----
 
