@@ -20,6 +20,10 @@ constexpr auto kProgressTimeout = std::chrono::seconds(30);
 constexpr auto kCloseTimeout = std::chrono::seconds(10);
 // What a message may hold besides its batch payload.
 constexpr uint64_t kMessageOverhead = 4096;
+// A copy whose capture just moved to the owner is not sent there: the capture clears the scene
+// there and sends its whole model anyway (its hello may simply not have arrived yet); once it
+// has, the owner refuses this copy as older.
+constexpr auto kMovedGrace = std::chrono::seconds(3);
 
 }  // namespace
 
@@ -234,6 +238,7 @@ void HandoffSender::round() {
     if (scene->retired()) continue;
     const std::string& owner = ring->owner(scene->id());
     if (owner == self || scene->relay().capture_active()) continue;
+    if (const auto moved = scene->relay().moved_since(); moved && Clock::now() - *moved < kMovedGrace) continue;
     const SceneState state = scene->state();
     if (state.revision == 0) {
       // Never written here (what an unfinished arrival began): the copy that counts is elsewhere.

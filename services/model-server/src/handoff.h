@@ -13,6 +13,8 @@
 // meanwhile. Anything else (the owner unreachable, busy, not owning the scene in its own ring,
 // a broken call, a capture claiming the scene here) keeps the copy; that scene is tried again
 // with exponential backoff, from the interval up to 16 times it, at once after a ring change.
+// A copy whose live capture moved away (SceneMoved) waits a few seconds first: the capture is
+// about to clear the scene at the owner and resend its model, which then refuses this copy.
 
 #include <chrono>
 #include <condition_variable>

@@ -60,7 +60,10 @@ size_t SceneRelay::end_viewers(const char* why, bool refuse) {
   std::map<uint64_t, Waiting> textures, resets;
   {
     std::lock_guard lock(mutex_);
-    if (refuse) away_ = why;
+    if (refuse) {
+      away_ = why;
+      away_since_ = Clock::now();
+    }
     for (const auto& [id, viewer] : viewers_) {
       if (auto stream = viewer.stream.lock()) viewers.push_back(std::move(stream));
     }
@@ -84,6 +87,12 @@ void SceneRelay::welcome_viewers(const char* why) {
 const char* SceneRelay::away() const {
   std::lock_guard lock(mutex_);
   return away_;
+}
+
+std::optional<Clock::time_point> SceneRelay::moved_since() const {
+  std::lock_guard lock(mutex_);
+  if (away_ != kSceneMoved) return std::nullopt;
+  return away_since_;
 }
 
 std::string SceneRelay::device_name() const {

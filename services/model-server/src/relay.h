@@ -68,6 +68,8 @@ class SceneRelay {
   void welcome_viewers(const char* why);
   // Why viewers are refused now; nullptr while they are welcome.
   const char* away() const;
+  // When the capture moved away (SceneMoved), while viewers are away for that.
+  std::optional<Clock::time_point> moved_since() const;
   // nullptr when the viewer joined, else why it may not (nothing joined).
   const char* viewer_joined(uint64_t peer_id, const std::string& name, const std::shared_ptr<ExploreStream>& stream);
   void viewer_left(uint64_t peer_id, const ExploreStream* stream);
@@ -117,6 +119,7 @@ class SceneRelay {
   bool camera_known_ = false;
   bool camera_ever_known_ = false;
   const char* away_ = nullptr;
+  Clock::time_point away_since_;
   std::map<uint64_t, Viewer> viewers_;
   uint64_t peers_version_ = 1;
   uint64_t next_request_id_ = 1;

@@ -34,6 +34,14 @@ slamcast_test(reconstruction_migration_tests
   LABELS integration
   TIMEOUT 300)
 
+# reconstruction_handoff_tests: model servers that follow the same backends file hand the scenes
+# of ended captures (and the copies live migrations left behind) to their owners (label integration).
+slamcast_test(reconstruction_handoff_tests
+  SOURCES handoff_test.cpp
+  DEPS reconstruction_test_support
+  LABELS integration
+  TIMEOUT 300)
+
 slamcast_test(reconstruction_process_tests
   SOURCES restart_test.cpp cli_test.cpp
   DEPS reconstruction_test_support
