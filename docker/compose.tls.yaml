@@ -1,7 +1,8 @@
 # Override: mutual TLS between the services (docs/deploy.md, "Internal TLS"). Every internal
 # link is TLS with a client certificate of the development CA; the model server admits Ingest
-# only from the reconstruction and the rest only from the gateway; the reconstruction admits only
-# the gateway; the health probes present the healthcheck certificate.
+# only from the reconstruction and the model servers (handoffs) and the rest only from the
+# gateway; the reconstruction admits only the gateway; the health probes present the healthcheck
+# certificate.
 #
 #   docker/make-dev-certs.sh            # docker/secrets/tls/<service>/{tls.crt,tls.key,ca.crt}
 #   docker compose -f docker/compose.yaml -f docker/compose.tls.yaml up --build
@@ -37,7 +38,10 @@ services:
     environment:
       <<: *server
       SLAMCAST_TLS_RELOAD_INTERVAL: 30s
-      SLAMCAST_TLS_CLIENT_ALLOW: slamcast.v1.Ingest=dns:reconstruction,dns:gateway
+      SLAMCAST_TLS_CLIENT_ALLOW: slamcast.v1.Ingest=dns:reconstruction,slamcast.v1.Ingest=dns:model-server,dns:gateway
+      SLAMCAST_PEER_TLS_CA: /etc/slamcast/internal-tls/ca.crt
+      SLAMCAST_PEER_TLS_CERT: /etc/slamcast/internal-tls/tls.crt
+      SLAMCAST_PEER_TLS_KEY: /etc/slamcast/internal-tls/tls.key
     volumes:
       - ./secrets/tls/model-server:/etc/slamcast/internal-tls:ro
       - ./secrets/tls/healthcheck:/etc/slamcast/healthcheck-tls:ro

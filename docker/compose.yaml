@@ -52,6 +52,10 @@ services:
       SLAMCAST_SESSION_TTL: "600"
       SLAMCAST_SNAPSHOT_INTERVAL: "60"
       SLAMCAST_CODEC: compact
+      # The model-server ring the gateway and the reconstruction route by, and this replica's
+      # entry in it: with more replicas, scenes a replica no longer owns are handed over.
+      SLAMCAST_PEERS: model-server:50052
+      SLAMCAST_ADVERTISE_ADDRESS: model-server:50052
     volumes:
       - model-data:/var/lib/slamcast/data
 

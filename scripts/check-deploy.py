@@ -87,6 +87,23 @@ def check_compose():
                 problem(f"docker-compose config {' '.join(files)}: {r.stderr.strip()}")
 
 
+def check_compose_ring():
+    """The gateway, the reconstruction and the model server route by one model-server list, which
+    holds the model server's own address."""
+    import yaml
+    with open(os.path.join(ROOT, "docker/compose.yaml")) as f:
+        services = yaml.safe_load(f)["services"]
+    env = {name: spec.get("environment") or {} for name, spec in services.items()}
+    rings = {"gateway": env["gateway"].get("SLAMCAST_MODEL_SERVER"),
+             "reconstruction": env["reconstruction"].get("SLAMCAST_MODEL_SERVER"),
+             "model-server": env["model-server"].get("SLAMCAST_PEERS")}
+    if len(set(rings.values())) != 1:
+        problem("docker/compose.yaml: the model-server lists differ: " + "; ".join(f"{c}: {r}" for c, r in rings.items()))
+    own = env["model-server"].get("SLAMCAST_ADVERTISE_ADDRESS")
+    if own not in (rings["model-server"] or "").split(","):
+        problem(f"docker/compose.yaml: the model server's SLAMCAST_ADVERTISE_ADDRESS ({own}) is not in its SLAMCAST_PEERS")
+
+
 def check_yaml_and_json():
     r = subprocess.run(["yamllint", "-c", os.path.join(ROOT, ".yamllint.yaml")] +
                        [os.path.join(ROOT, f) for f in YAML_FILES], capture_output=True, text=True)
@@ -252,7 +269,7 @@ RENDER_CASES = [
         "metrics": {"serviceMonitor": {"enabled": True, "labels": {"release": "prometheus"}}}}),
     ("internal-tls-cert-manager", "tele", "prod", {
         "tokenSecret": {"value": TOKEN},
-        "modelServer": {"replicas": 3},
+        "modelServer": {"replicas": 3, "ringReplicas": 2},
         "internalTls": {"enabled": True, "reloadInterval": "30s", "certManager": {"enabled": True}}}),
     ("internal-tls-cluster-issuer", "slamcast", "default", {
         "tokenSecret": {"value": TOKEN}, "clusterDomain": "corp.internal",
@@ -270,13 +287,17 @@ RENDER_CASES = [
 REFUSED_CASES = [
     ("no token secret", {}, "set tokenSecret.value or tokenSecret.existingSecret"),
     ("short token secret", {"tokenSecret": {"value": "short"}}, "at least 32 characters"),
+    ("a ring larger than the replicas", {"tokenSecret": {"value": TOKEN}, "modelServer": {"ringReplicas": 3}},
+     "modelServer.ringReplicas must be between 1 and modelServer.replicas"),
 ]
 TLS_KEYS = {"tls.crt", "tls.key", "ca.crt"}
 # What each client calls on each backend, and what it must not be able to call.
-LINKS = [  # (client component, env prefix of its backend address, backend component, method)
-    ("gateway", "SLAMCAST_MODEL_SERVER", "model-server", "/slamcast.v1.Explore/Stream"),
-    ("gateway", "SLAMCAST_RECONSTRUCTION", "reconstruction", "/slamcast.v1.Capture/Stream"),
-    ("reconstruction", "SLAMCAST_MODEL_SERVER", "model-server", "/slamcast.v1.Ingest/Stream"),
+LINKS = [  # (client component, env of its backend address, env prefix of its TLS files, backend, method)
+    ("gateway", "SLAMCAST_MODEL_SERVER", "SLAMCAST_MODEL_SERVER_TLS", "model-server", "/slamcast.v1.Explore/Stream"),
+    ("gateway", "SLAMCAST_RECONSTRUCTION", "SLAMCAST_RECONSTRUCTION_TLS", "reconstruction", "/slamcast.v1.Capture/Stream"),
+    ("reconstruction", "SLAMCAST_MODEL_SERVER", "SLAMCAST_MODEL_SERVER_TLS", "model-server", "/slamcast.v1.Ingest/Stream"),
+    # Handoffs of stored scenes between the replicas.
+    ("model-server", "SLAMCAST_PEERS", "SLAMCAST_PEER_TLS", "model-server", "/slamcast.v1.Ingest/Stream"),
 ]
 DENIED = [  # (client identity, server component, method)
     ("gateway", "model-server", "/slamcast.v1.Ingest/Stream"),
@@ -285,7 +306,8 @@ DENIED = [  # (client identity, server component, method)
     ("healthcheck", "model-server", "/slamcast.v1.Explore/Stream"),
     ("healthcheck", "reconstruction", "/slamcast.v1.Capture/Stream"),
     ("reconstruction", "reconstruction", "/slamcast.v1.Capture/Stream"),
-    ("model-server", "model-server", "/slamcast.v1.Ingest/Stream"),
+    ("model-server", "model-server", "/slamcast.v1.Explore/Stream"),
+    ("model-server", "reconstruction", "/slamcast.v1.Capture/Stream"),
 ]
 
 _renderer = None
@@ -366,6 +388,21 @@ def pods(docs):
 
 def env_of(container):
     return {e["name"]: e.get("value") for e in container.get("env") or []}
+
+
+def expanded_env(container, workload):
+    """The SLAMCAST_ settings as the kubelet hands them to the first pod: $(VAR) references to
+    earlier variables expanded, metadata.name being the pod's name."""
+    known = {}
+    out = {}
+    for e in container.get("env") or []:
+        field = ((e.get("valueFrom") or {}).get("fieldRef") or {}).get("fieldPath")
+        value = f"{workload['metadata']['name']}-0" if field == "metadata.name" else e.get("value") or ""
+        value = re.sub(r"\$\(([A-Za-z_][A-Za-z0-9_]*)\)", lambda m: known.get(m.group(1), m.group(0)), value)
+        known[e["name"]] = value
+        if e["name"].startswith("SLAMCAST_"):
+            out[e["name"]] = value
+    return out
 
 
 def probes_of(container):
@@ -513,6 +550,7 @@ def check_rendering(case, values, docs):
                     problem(f"{cw}: {what}: secret {secrets[mount]} has no key {os.path.basename(path)} "
                             f"(has {', '.join(sorted(keys))})")
             components[component] = (pod, c, env_of(c), secrets)
+    check_ring(where, values, docs, components)
     if values.get("internalTls", {}).get("enabled"):
         check_internal_tls(where, values, docs, components, services)
     else:
@@ -529,6 +567,37 @@ def check_rendering(case, values, docs):
     for d in docs:
         if d.get("kind") == "Certificate":
             check_issuer(where, values, docs, d)
+
+
+def check_ring(where, values, docs, components):
+    """The gateway, the reconstruction and the model servers route by one model-server ring, and
+    each model-server pod's own address (its stable name) is in it exactly when the ring counts it."""
+    rings = {c: components[c][2].get(k) for c, k in (("gateway", "SLAMCAST_MODEL_SERVER"),
+                                                    ("reconstruction", "SLAMCAST_MODEL_SERVER"),
+                                                    ("model-server", "SLAMCAST_PEERS")) if c in components}
+    if len(set(rings.values())) != 1:
+        problem(f"{where}: the model-server rings differ: " + "; ".join(f"{c}: {r}" for c, r in rings.items()))
+    if "model-server" not in components:
+        return
+    pod, container, env, _ = components["model-server"]
+    sets = [d for d in docs if d.get("kind") == "StatefulSet"]
+    advertise = env.get("SLAMCAST_ADVERTISE_ADDRESS") or ""
+    if not sets or "$(POD_NAME)" not in advertise:
+        problem(f"{where}: model-server: SLAMCAST_ADVERTISE_ADDRESS ({advertise!r}) does not name the pod ($(POD_NAME))")
+        return
+    refs = {e["name"]: ((e.get("valueFrom") or {}).get("fieldRef") or {}).get("fieldPath") for e in container.get("env") or []}
+    if refs.get("POD_NAME") != "metadata.name":
+        problem(f"{where}: model-server: POD_NAME is not the pod's metadata.name")
+    names = [e["name"] for e in container.get("env") or []]
+    if "POD_NAME" in names and names.index("POD_NAME") > names.index("SLAMCAST_ADVERTISE_ADDRESS"):
+        problem(f"{where}: model-server: POD_NAME must come before SLAMCAST_ADVERTISE_ADDRESS ($(VAR) expansion)")
+    peers = (env.get("SLAMCAST_PEERS") or "").split(",")
+    replicas = int(sets[0]["spec"]["replicas"])
+    ring = int(values.get("modelServer", {}).get("ringReplicas") or 0) or replicas
+    for i in range(replicas):
+        own = advertise.replace("$(POD_NAME)", f"{sets[0]['metadata']['name']}-{i}")
+        if (own in peers) != (i < ring):
+            problem(f"{where}: model-server pod {i} ({own}) is {'not ' if i < ring else ''}in the ring {peers}")
 
 
 def check_issuer(where, values, docs, cert):
@@ -578,23 +647,23 @@ def check_internal_tls(where, values, docs, components, services):
         if not env.get("SLAMCAST_TLS_RELOAD_INTERVAL"):
             problem(f"{where}: {component} has no SLAMCAST_TLS_RELOAD_INTERVAL")
     # Links: the client presents a certificate, trusts the CA and checks a name the server's has.
-    for client, prefix, backend, method in LINKS:
+    for client, address_env, tls, backend, method in LINKS:
         env = components[client][2]
         lw = f"{where}: {client} -> {backend}"
-        for suffix in ("_TLS_CA", "_TLS_CERT", "_TLS_KEY"):
-            if not env.get(prefix + suffix):
-                problem(f"{lw}: {prefix + suffix} is not set")
-        if len({os.path.dirname(env.get(prefix + s) or "") for s in ("_TLS_CERT", "_TLS_KEY")}) != 1:
+        for suffix in ("_CA", "_CERT", "_KEY"):
+            if not env.get(tls + suffix):
+                problem(f"{lw}: {tls + suffix} is not set")
+        if len({os.path.dirname(env.get(tls + s) or "") for s in ("_CERT", "_KEY")}) != 1:
             problem(f"{lw}: certificate and key come from different secrets")
         server_env = components[backend][2]
         _, server_cert = cert_at(backend, server_env.get("SLAMCAST_TLS_CERT"))
-        _, client_cert = cert_at(client, env.get(prefix + "_TLS_CERT"))
-        override = env.get(prefix + "_TLS_SERVER_NAME")
+        _, client_cert = cert_at(client, env.get(tls + "_CERT"))
+        override = env.get(tls + "_SERVER_NAME")
         names = [override] if override else []  # the names the client checks the certificate for
-        for address in (env.get(prefix) or "").split(","):
+        for address in (env.get(address_env) or "").split(","):
             if address.startswith("dns:///"):
                 if not override:
-                    problem(f"{lw}: {address} resolves to pod IPs, so {prefix}_TLS_SERVER_NAME must name "
+                    problem(f"{lw}: {address} resolves to pod IPs, so {tls}_SERVER_NAME must name "
                             "the certificate")
                 host = address[len("dns:///"):].rsplit(":", 1)[0]
                 if host.split(".")[0] not in services:
@@ -918,13 +987,13 @@ def run_chart_services(bin_dir):
                     with open(os.path.join(sdir, k), "w") as f:
                         f.write(v)
             services = {}
-            for component, pod, _ in pods(docs):
+            for component, pod, workload in pods(docs):
                 c = pod["containers"][0]
                 mounts = {path: os.path.join(tmp, "secrets", secret)
                           for path, secret in secret_mounts(pod, c).items()}
                 probe = next(((p.get("exec") or {}).get("command") for n, p in probes_of(c)
                               if n == "readinessProbe"), None)
-                services[component] = (env_of(c), mounts, probe)
+                services[component] = (expanded_env(c, workload), mounts, probe)
             run_services(f"chart ({case}) run", bin_dir, services, tmp)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -977,6 +1046,7 @@ def main():
             problem(f"{tool} is not installed (scripts/install-deps.sh installs it)")
     if not problems:
         check_compose()
+        check_compose_ring()
         check_yaml_and_json()
     check_chart_structure()
     check_chart_renderings()

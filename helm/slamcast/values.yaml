@@ -62,6 +62,16 @@ modelServer:
   # Scenes are sharded over the replicas by consistent hashing on their stable pod
   # names; changing the count moves some scenes to other replicas (docs/deploy.md).
   replicas: 2
+  # Replicas in that ring (0: all of them). To scale in, first lower this to the new
+  # count: the replicas left out hand every scene to its owner; then lower `replicas`.
+  ringReplicas: 0
+  # Handoffs of the scenes a replica holds but no longer owns (after a ring change):
+  # how often each replica looks, its bandwidth for them (0: no limit), and how long
+  # an interrupted arrival keeps viewers waiting before the scene is served as it is.
+  handoff:
+    intervalSeconds: 5
+    maxBytesPerSecond: 0
+    arrivalTimeoutSeconds: 120
   port: 50052
   metricsPort: 9102
   sessionTtlSeconds: 600
@@ -139,8 +149,9 @@ internalTls:
       algorithm: ECDSA
       size: 256
   # Further --tls-client-allow rules ([SCOPE=]PATTERN, docs/services.md) per server, added to the
-  # chart's: a model server admits Ingest only from the reconstruction and everything else only
-  # from the gateway; a reconstruction replica admits only the gateway.
+  # chart's: a model server admits Ingest only from the reconstruction and the other model servers
+  # (handoffs) and everything else only from the gateway; a reconstruction replica admits only the
+  # gateway.
   clientAllow:
     modelServer: []
     reconstruction: []

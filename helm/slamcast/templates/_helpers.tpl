@@ -32,11 +32,18 @@ app.kubernetes.io/component: {{ .component }}
 {{- end -}}
 {{- end -}}
 
-{{/* The stable addresses of every model-server replica (StatefulSet pod DNS names). */}}
+{{/* The model-server ring: the stable addresses (StatefulSet pod DNS names) of the first
+modelServer.ringReplicas replicas (all when 0). The gateway, the reconstruction and the model
+servers themselves route by this one list. */}}
 {{- define "slamcast.modelServerAddresses" -}}
 {{- $name := printf "%s-model-server" (include "slamcast.fullname" .) -}}
+{{- $ring := int .Values.modelServer.ringReplicas -}}
+{{- if eq $ring 0 -}}{{- $ring = int .Values.modelServer.replicas -}}{{- end -}}
+{{- if or (lt $ring 1) (gt $ring (int .Values.modelServer.replicas)) -}}
+{{- fail "modelServer.ringReplicas must be between 1 and modelServer.replicas (0: all replicas)" -}}
+{{- end -}}
 {{- $list := list -}}
-{{- range $i := until (int .Values.modelServer.replicas) -}}
+{{- range $i := until $ring -}}
 {{- $list = append $list (printf "%s-%d.%s-headless.%s.svc.%s:%d" $name $i $name $.Release.Namespace $.Values.clusterDomain (int $.Values.modelServer.port)) -}}
 {{- end -}}
 {{ join "," $list }}

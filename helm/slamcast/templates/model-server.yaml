@@ -66,10 +66,29 @@ spec:
               value: {{ .Values.modelServer.snapshotIntervalSeconds | int64 | quote }}
             - name: SLAMCAST_CODEC
               value: {{ .Values.modelServer.codec | quote }}
+            # Handoffs: the ring the gateway and the reconstruction route by, and this pod's
+            # entry in it (its stable name).
+            - name: POD_NAME
+              valueFrom:
+                fieldRef: {fieldPath: metadata.name}
+            - name: SLAMCAST_PEERS
+              value: {{ include "slamcast.modelServerAddresses" . | quote }}
+            - name: SLAMCAST_ADVERTISE_ADDRESS
+              value: "$(POD_NAME).{{ $name }}-headless.{{ .Release.Namespace }}.svc.{{ .Values.clusterDomain }}:{{ .Values.modelServer.port }}"
+            - name: SLAMCAST_HANDOFF_INTERVAL
+              value: {{ .Values.modelServer.handoff.intervalSeconds | int64 | quote }}
+            - name: SLAMCAST_HANDOFF_MAX_BYTES_PER_SECOND
+              value: {{ .Values.modelServer.handoff.maxBytesPerSecond | int64 | quote }}
+            - name: SLAMCAST_HANDOFF_ARRIVAL_TIMEOUT
+              value: {{ .Values.modelServer.handoff.arrivalTimeoutSeconds | int64 | quote }}
             {{- if .Values.internalTls.enabled }}
             {{- $allow := list (printf "slamcast.v1.Ingest=dns:%s" (include "slamcast.internalTls.identity" (dict "root" . "identity" "reconstruction")))
+                               (printf "slamcast.v1.Ingest=dns:%s" (include "slamcast.internalTls.identity" (dict "root" . "identity" "model-server")))
                                (printf "dns:%s" (include "slamcast.internalTls.identity" (dict "root" . "identity" "gateway"))) }}
             {{- include "slamcast.internalTls.serverEnv" (dict "root" . "allow" (concat $allow .Values.internalTls.clientAllow.modelServer)) | nindent 12 }}
+            {{- /* Handoffs dial the other replicas by pod name, which their certificate lists; the
+                   model-server certificate (client auth too) is the client's. */}}
+            {{- include "slamcast.internalTls.clientEnv" (dict "prefix" "SLAMCAST_PEER_TLS") | nindent 12 }}
             {{- end }}
           ports:
             - {name: grpc, containerPort: {{ .Values.modelServer.port }}}

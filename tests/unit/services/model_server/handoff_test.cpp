@@ -360,6 +360,17 @@ TEST_F(HandoffTest, BadHandoffHellosChangeNothing) {
     }
     return client->wait();
   };
+  // A scene the ring gives to the other server: refused (once B has read the ring, the status
+  // names that server), and not created here.
+  const std::string elsewhere = scene_of({b.address(), other}, other);
+  ASSERT_TRUE(eventually(
+      [&] {
+        const grpc::Status status = status_of(handoff_hello(elsewhere, 5));
+        return status.error_code() == grpc::StatusCode::FAILED_PRECONDITION &&
+               status.error_message().find(other) != std::string::npos;
+      },
+      10s));
+  EXPECT_FALSE(b.scene(elsewhere));
   v1::IngestHello hello = handoff_hello(scene, revision + 1);
   hello.set_clears_scene(false);
   EXPECT_EQ(status_of(hello).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
@@ -367,10 +378,6 @@ TEST_F(HandoffTest, BadHandoffHellosChangeNothing) {
   hello = handoff_hello(scene, revision + 1);
   hello.mutable_handoff()->set_sender(std::string(300, 's'));
   EXPECT_EQ(status_of(hello).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  // A scene the ring gives to the other server: refused, and not created here.
-  const std::string elsewhere = scene_of({b.address(), other}, other);
-  EXPECT_EQ(status_of(handoff_hello(elsewhere, 5)).error_code(), grpc::StatusCode::FAILED_PRECONDITION);
-  EXPECT_FALSE(b.scene(elsewhere));
   // Not newer than the copy here: refused with the revision held.
   for (const uint64_t offered : {revision - 1, revision}) {
     auto [welcome, client] = ingest_hello(b, handoff_hello(scene, offered));
@@ -457,7 +464,12 @@ TEST_F(HandoffTest, AHandoffFromAnIdentityTheAllowListRefuses) {
   seed(a, scene, model, "capture-a");
 
   set_ring({b.address()});
-  ASSERT_TRUE(eventually([&] { return a.metric("slamcast_model_server_handoffs_failed_total") >= 2.0; }, 20s));
+  ASSERT_TRUE(eventually(
+      [&] {
+        return b.metric("slamcast_tls_client_denied_total") >= 1.0 &&
+               a.metric("slamcast_model_server_handoffs_failed_total") >= 1.0;
+      },
+      20s));
   EXPECT_FALSE(b.scene(scene));
   EXPECT_EQ(difference(model, stored_blocks(a.server(), scene)), "");
   EXPECT_EQ(a.metric("slamcast_model_server_copies_dropped_total"), 0.0);
