@@ -162,8 +162,20 @@ HandoffSender::HandoffSender(ServiceContext& context, PeerRing& peers, rpc::Chan
 HandoffSender::~HandoffSender() { stop(); }
 
 void HandoffSender::start() {
-  peers_.on_change([this] {
-    if (const auto ring = peers_.ring()) channels_.retain(ring->backends());
+  auto check_self = [this](const rpc::HashRing& ring) {
+    const auto& backends = ring.backends();
+    if (std::find(backends.begin(), backends.end(), peers_.self()) == backends.end()) {
+      spdlog::warn("handoffs: this server ({}) is not in the ring of --peers: it hands every scene to its owner and "
+                   "takes no handoffs (a replica leaving the ring; otherwise check --advertise-address)",
+                   peers_.self());
+    }
+  };
+  if (const auto ring = peers_.ring()) check_self(*ring);
+  peers_.on_change([this, check_self] {
+    if (const auto ring = peers_.ring()) {
+      channels_.retain(ring->backends());
+      check_self(*ring);
+    }
     {
       std::lock_guard lock(mutex_);
       ring_changed_ = true;

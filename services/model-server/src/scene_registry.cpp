@@ -138,9 +138,20 @@ void SceneRegistry::remove(const std::shared_ptr<Scene>& scene) {
       fs::create_directories(trash.parent_path(), ec);
       fs::rename(dir, trash, ec);
       if (ec) {
-        throw Error(ErrorCode::kUnavailable, "cannot move " + dir.string() + " to " + trash.string() + ": " + ec.message());
+        // Deleted where it is, then; what cannot be deleted is recovered at the next start and
+        // handed off (refused: the owner holds it) again.
+        spdlog::error("scene {}: cannot move {} to {}: {}; deleting it in place", scene->id(), dir.string(),
+                      trash.string(), ec.message());
+        trash.clear();
+        fs::remove_all(dir, ec);
+        if (ec) spdlog::error("scene {}: cannot delete {}: {}", scene->id(), dir.string(), ec.message());
+      } else {
+        try {
+          SceneStorage::sync_directory(dir.parent_path());
+        } catch (const Error& e) {
+          spdlog::warn("scene {}: {}", scene->id(), e.what());
+        }
       }
-      SceneStorage::sync_directory(dir.parent_path());
     }
     scenes_.erase(it);
     moved_[scene->id()] = Clock::now();

@@ -275,6 +275,41 @@ TEST_F(HandoffTest, TheRingFlappingBackBreaksTheHandoffOff) {
   EXPECT_EQ(a.metric("slamcast_model_server_handoffs_completed_total"), 1.0);
 }
 
+// A capture claims the scene on A (a reconstruction that still routes there) while A hands it
+// to B: the handoff breaks off, the copy stays whole with the capture's blocks, and the next
+// handoff, of the newer copy, gives B all of it.
+TEST_F(HandoffTest, ACaptureOnTheSenderBreaksTheHandoffOff) {
+  Replica a(ring_, slow), b(ring_);
+  a.start();
+  b.start();
+  const std::string scene = scene_of({b.address()}, b.address());
+  const TsdfMap model = make_model(12);
+  seed(a, scene, model, "capture-a");
+  const uint64_t revision = a.scene(scene)->revision();
+
+  set_ring({b.address()});
+  ASSERT_TRUE(arriving_with_blocks(b, scene));
+  auto late = std::make_shared<IngestClient>();
+  late->open(a.channel(), scene, "late-capture");
+  ASSERT_TRUE(late->welcome());
+  const TsdfMap extra = make_model(13, true);
+  uint64_t sequence = 0;
+  for (const auto& batch : record_batches(extra, 100)) late->send_blocks(++sequence, batch, codec::CodecId::kTsdfShuffleZstd);
+  late->send_end(++sequence);
+  ASSERT_TRUE(late->wait_ack(sequence));
+  EXPECT_GT(a.scene(scene)->revision(), revision);
+  EXPECT_TRUE(eventually([&] { return a.metric("slamcast_model_server_handoffs_failed_total") >= 1.0; }))
+      << "the handoff went on while a capture changed the copy";
+  late->writes_done();
+  ASSERT_TRUE(late->wait().ok());
+
+  TsdfMap expected = model;
+  for (const auto& [key, block] : extra) expected[key] = block;
+  ASSERT_TRUE(eventually([&] { return gone(a, scene); }, 30s));
+  EXPECT_EQ(difference(expected, stored_blocks(b.server(), scene)), "");
+  EXPECT_FALSE(b.scene(scene)->arriving());
+}
+
 // A is killed in the middle of a handoff to B, which held an older copy at another voxel size:
 // B stays arriving (across its own restart too), A's copy is whole on disk, and after A's
 // restart the next attempt completes with A's model and voxel size.
