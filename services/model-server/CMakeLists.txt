@@ -9,6 +9,7 @@ slamcast_library(model_server
     src/handoff.cpp
     src/ingest_stream.cpp
     src/journal.cpp
+    src/locator.cpp
     src/mc_record.cpp
     src/metrics.cpp
     src/proto_convert.cpp

@@ -298,6 +298,7 @@ struct ExploreClient::Impl {
       peer.intrinsics =
           checked_or_empty(p.has_intrinsics(), [&] { return rpc::to_intrinsics(p.intrinsics(), "peer.intrinsics"); });
       peer.timestamp = p.timestamp();
+      peer.live = p.live();
       // The last capture camera is remembered only with a pose: it is a place to look from.
       if (peer.kind == Peer::Kind::kCaptureCamera && peer.pose) camera = peer;
       list.push_back(std::move(peer));

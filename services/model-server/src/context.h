@@ -30,6 +30,7 @@ class IdSource {
 
 class PeerRing;
 class HandoffSender;
+class SceneLocator;
 
 struct ServiceContext {
   const ServerConfig& config;
@@ -40,9 +41,11 @@ struct ServiceContext {
   // Set: Ingest calls must carry an ingest token signed with it.
   const rpc::TokenSecret* ingest_secret = nullptr;
   // Set with --peers: the model-server ring (handoff hellos need this server to own the scene),
-  // and the sender of this server's handoffs (told when an Ingest call ends).
+  // the sender of this server's handoffs (told when an Ingest call ends), and where viewers of
+  // scenes this server does not hold learn whether they are on their way (ingest.proto, step 8).
   const PeerRing* peers = nullptr;
   HandoffSender* handoffs = nullptr;
+  SceneLocator* locator = nullptr;
 };
 
 }  // namespace slamcast::model_server

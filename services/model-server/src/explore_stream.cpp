@@ -1,5 +1,6 @@
 #include <spdlog/spdlog.h>
 
+#include "locator.h"
 #include "proto_convert.h"
 #include "relay.h"
 #include "slamcast/rpc/scene_id.h"
@@ -160,6 +161,12 @@ void ExploreStream::hello(const v1::ExploreHello& hello) {
     auto scene = service_.scenes.find(hello.scene_id());
     if (!scene) {
       if (service_.scenes.moved_away(hello.scene_id())) throw Error(ErrorCode::kUnavailable, kSceneMoved);
+      if (service_.locator != nullptr) {
+        // Perhaps on its way here, or held by another server of the ring: the answer decides.
+        auto self = std::static_pointer_cast<ExploreStream>(shared_from_this());
+        service_.locator->locate(hello.scene_id(), [self](const grpc::Status& status) { self->finish(status); });
+        return;
+      }
       throw Error(ErrorCode::kNotFound, "scene '" + hello.scene_id() + "' is not held by this server");
     }
     if (const char* away = scene->relay().away()) throw Error(ErrorCode::kUnavailable, away);

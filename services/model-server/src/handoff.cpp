@@ -5,6 +5,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "locator.h"
 #include "relay.h"
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/rpc/stream.h"
@@ -24,6 +25,7 @@ constexpr uint64_t kMessageOverhead = 4096;
 // there and sends its whole model anyway (its hello may simply not have arrived yet); once it
 // has, the owner refuses this copy as older.
 constexpr auto kMovedGrace = std::chrono::seconds(3);
+constexpr auto kAnnounceTimeout = std::chrono::seconds(1);
 
 }  // namespace
 
@@ -156,8 +158,8 @@ class HandoffCall final : public rpc::ClientBidiStream<v1::IngestRequest, v1::In
 
 // ---- HandoffSender -------------------------------------------------------------------------------
 
-HandoffSender::HandoffSender(ServiceContext& context, PeerRing& peers, rpc::ChannelOptions channel)
-    : context_(context), peers_(peers), channels_(std::move(channel)), interval_(context.config.handoff_interval) {}
+HandoffSender::HandoffSender(ServiceContext& context, PeerRing& peers, rpc::ChannelPool& channels)
+    : context_(context), peers_(peers), channels_(channels), interval_(context.config.handoff_interval) {}
 
 HandoffSender::~HandoffSender() { stop(); }
 
@@ -180,10 +182,12 @@ void HandoffSender::start() {
       std::lock_guard lock(mutex_);
       ring_changed_ = true;
       nudged_ = true;
+      announce_nudged_ = true;
     }
     cv_.notify_all();
   });
   thread_ = std::thread([this] { loop(); });
+  announcer_ = std::thread([this] { announce_loop(); });
 }
 
 void HandoffSender::stop() {
@@ -193,6 +197,7 @@ void HandoffSender::stop() {
     std::lock_guard lock(mutex_);
     stopping_ = true;
     call = active_;
+    if (announcing_ != nullptr) announcing_->TryCancel();
   }
   cv_.notify_all();
   if (call) {
@@ -200,11 +205,22 @@ void HandoffSender::stop() {
     call->poke();
   }
   if (thread_.joinable()) thread_.join();
+  if (announcer_.joinable()) announcer_.join();
 }
 
 void HandoffSender::nudge() {
   {
     std::lock_guard lock(mutex_);
+    nudged_ = true;
+  }
+  cv_.notify_all();
+}
+
+void HandoffSender::prefer(const std::string& scene) {
+  {
+    std::lock_guard lock(mutex_);
+    // Bounded by the scenes held here: only those are preferred (services.cpp).
+    if (!preferred_.insert(scene).second) return;
     nudged_ = true;
   }
   cv_.notify_all();
@@ -241,8 +257,18 @@ void HandoffSender::round() {
   const auto ring = peers_.ring();
   if (!ring || ring->empty()) return;
   const std::string& self = peers_.self();
+  std::set<std::string> preferred;
+  {
+    std::lock_guard lock(mutex_);
+    preferred.swap(preferred_);
+  }
+  // Scenes viewers wait for elsewhere first, without their backoff.
+  auto scenes = context_.scenes.all();
+  std::stable_partition(scenes.begin(), scenes.end(),
+                        [&](const std::shared_ptr<Scene>& scene) { return preferred.count(scene->id()) != 0; });
+  for (const auto& id : preferred) retries_.erase(id);
   std::map<std::string, Retry> kept;
-  for (const auto& scene : context_.scenes.all()) {
+  for (const auto& scene : scenes) {
     {
       std::lock_guard lock(mutex_);
       if (stopping_) return;
@@ -276,6 +302,66 @@ void HandoffSender::round() {
     }
   }
   retries_.swap(kept);
+}
+
+void HandoffSender::announce_loop() {
+  while (true) {
+    {
+      std::unique_lock lock(mutex_);
+      cv_.wait_for(lock, interval_, [&] { return stopping_ || announce_nudged_; });
+      if (stopping_) return;
+      announce_nudged_ = false;
+    }
+    try {
+      announce();
+    } catch (const std::exception& e) {
+      spdlog::error("handoff announcements: {}", e.what());
+    }
+  }
+}
+
+void HandoffSender::announce() {
+  const auto ring = peers_.ring();
+  if (!ring || ring->empty()) return;
+  const std::string& self = peers_.self();
+  std::map<std::string, v1::AnnounceHandoffsRequest> by_owner;
+  // Repeated every interval: valid until a few announcements were missed.
+  const auto valid_for = std::min<std::chrono::milliseconds>(3 * interval_ + std::chrono::seconds(2),
+                                                            std::chrono::minutes(10));
+  for (const auto& scene : context_.scenes.all()) {
+    if (scene->retired() || scene->relay().capture_active()) continue;
+    const std::string& owner = ring->owner(scene->id());
+    const uint64_t revision = scene->revision();
+    if (owner == self || revision == 0) continue;
+    auto& request = by_owner[owner];
+    if (request.handoffs_size() >= static_cast<int>(SceneLocator::kMaxAnnouncedPerCall)) continue;  // the rest next time
+    request.set_sender(self);
+    request.set_valid_for_ms(static_cast<uint32_t>(valid_for.count()));
+    auto* handoff = request.add_handoffs();
+    handoff->set_scene_id(scene->id());
+    handoff->set_revision(revision);
+  }
+  for (const auto& [owner, request] : by_owner) {
+    grpc::ClientContext call;
+    call.set_deadline(std::chrono::system_clock::now() + kAnnounceTimeout);
+    {
+      std::lock_guard lock(mutex_);
+      if (stopping_) return;
+      announcing_ = &call;
+    }
+    v1::AnnounceHandoffsResponse response;
+    const grpc::Status status = v1::Ingest::NewStub(channels_.get(owner))->AnnounceHandoffs(&call, request, &response);
+    {
+      std::lock_guard lock(mutex_);
+      announcing_ = nullptr;
+    }
+    if (status.ok()) {
+      spdlog::debug("handoffs: announced {} copies to their owner {}", request.handoffs_size(), owner);
+    } else {
+      spdlog::debug("handoffs: {} took no announcement: {} {}", owner, static_cast<int>(status.error_code()),
+                    status.error_message());
+    }
+  }
 }
 
 HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& scene, const std::string& owner) {

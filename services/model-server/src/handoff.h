@@ -15,6 +15,12 @@
 // with exponential backoff, from the interval up to 16 times it, at once after a ring change.
 // A copy whose live capture moved away (SceneMoved) waits a few seconds first: the capture is
 // about to clear the scene at the owner and resend its model, which then refuses this copy.
+// A scene some server asked about (FindScene: a viewer waits for it there) goes first.
+//
+// Announcements (ingest.proto, step 8): a second thread tells each owner which copies wait to
+// be handed to it (AnnounceHandoffs), right after a ring change and every --handoff-interval
+// while they wait, so that the owner's viewers are told to retry rather than NOT_FOUND, also
+// while the handoffs of other scenes run.
 
 #include <chrono>
 #include <condition_variable>
@@ -23,6 +29,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -76,7 +83,8 @@ class HandoffSender {
   // Messages sent ahead of the acknowledgements.
   static constexpr uint64_t kWindow = 8;
 
-  HandoffSender(ServiceContext& context, PeerRing& peers, rpc::ChannelOptions channel);
+  // `channels` (to the other model servers) is shared with the SceneLocator.
+  HandoffSender(ServiceContext& context, PeerRing& peers, rpc::ChannelPool& channels);
   ~HandoffSender();
   HandoffSender(const HandoffSender&) = delete;
   HandoffSender& operator=(const HandoffSender&) = delete;
@@ -86,6 +94,8 @@ class HandoffSender {
   void stop();
   // Look at the scenes soon (an Ingest call ended, the ring changed).
   void nudge();
+  // A viewer waits for the scene at another server: it goes first, at once (no backoff).
+  void prefer(const std::string& scene);
 
  private:
   enum class Outcome { kCompleted, kRefused, kFailed };
@@ -96,6 +106,9 @@ class HandoffSender {
 
   void loop();
   void round();
+  void announce_loop();
+  // Tells every owner which copies wait to be handed to it.
+  void announce();
   Outcome hand_off(const std::shared_ptr<Scene>& scene, const std::string& owner);
   // Deletes the copy when the scene is still exactly as it was handed off; false otherwise.
   bool drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version);
@@ -105,7 +118,7 @@ class HandoffSender {
 
   ServiceContext& context_;
   PeerRing& peers_;
-  rpc::ChannelPool channels_;
+  rpc::ChannelPool& channels_;
   const std::chrono::milliseconds interval_;
 
   std::mutex mutex_;
@@ -113,9 +126,13 @@ class HandoffSender {
   bool stopping_ = false;
   bool nudged_ = false;
   bool ring_changed_ = false;
+  bool announce_nudged_ = false;
+  std::set<std::string> preferred_;
   std::shared_ptr<HandoffCall> active_;  // for stop()
+  grpc::ClientContext* announcing_ = nullptr;  // the AnnounceHandoffs call in flight, for stop()
   std::map<std::string, Retry> retries_;  // loop thread only
   std::thread thread_;
+  std::thread announcer_;
 };
 
 }  // namespace slamcast::model_server

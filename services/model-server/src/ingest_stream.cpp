@@ -228,6 +228,7 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
         if (previous) {
           previous->fail(grpc::Status(grpc::StatusCode::ABORTED, "replaced by a new call of the same source"));
         }
+        scene->log_capture();  // the device's name (a new capture's camera is not known yet)
         const auto durable = scene->durable_sequences().find(hello.source_id());
         const uint64_t last_durable = durable == scene->durable_sequences().end() ? 0 : durable->second;
         v1::IngestResponse response;
@@ -447,6 +448,7 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
       default:
         record.type = LogRecord::Type::kEnd;
         if (storage != nullptr) storage->append(record);
+        scene.log_capture();  // the camera as the capture ended, durable with the end
         break;
     }
     update_state(scene, request);
@@ -556,6 +558,16 @@ void IngestStream::on_done() {
   if (!scene) return;
   scene->relay().release_source(this);
   if (handoff) scene->touch_arrival();
+  // The camera as the call left it (an end without EndOfScene), kept with the scene's data.
+  scene->post([scene] {
+    if (scene->retired()) return;
+    try {
+      scene->log_capture();
+      if (scene->storage() != nullptr) scene->storage()->sync();
+    } catch (const std::exception& e) {
+      spdlog::warn("scene {}: the capture camera is not stored: {}", scene->id(), e.what());
+    }
+  });
   // The scene may be one this server holds but no longer owns: its handoff can begin.
   if (service_.handoffs != nullptr) service_.handoffs->nudge();
 }

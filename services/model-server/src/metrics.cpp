@@ -5,6 +5,10 @@ namespace {
 
 constexpr const char* kBytes = "slamcast_model_server_bytes_total";
 constexpr const char* kBytesHelp = "Bytes of the messages received (in) and sent (out), by RPC and scene";
+constexpr const char* kLookups = "slamcast_model_server_scene_lookups_total";
+constexpr const char* kLookupsHelp =
+    "Viewers' hellos for scenes this server does not hold, by answer: an announced handoff (arriving), another "
+    "model server holds it (held_elsewhere), nobody does (not_found), too many lookups at once (busy)";
 
 }  // namespace
 
@@ -37,6 +41,12 @@ ServerMetrics::ServerMetrics(rpc::Metrics& metrics)
                                         "Handoffs into this server that completed (EndOfScene applied)")),
       handoffs_declined(metrics.counter("slamcast_model_server_handoffs_declined_total",
                                         "Handoffs into this server refused: it holds the scene at a revision as new")),
+      lookups_arriving(metrics.counter(kLookups, kLookupsHelp, {{"answer", "arriving"}})),
+      lookups_held(metrics.counter(kLookups, kLookupsHelp, {{"answer", "held_elsewhere"}})),
+      lookups_not_found(metrics.counter(kLookups, kLookupsHelp, {{"answer", "not_found"}})),
+      lookups_busy(metrics.counter(kLookups, kLookupsHelp, {{"answer", "busy"}})),
+      peer_queries_failed(metrics.counter("slamcast_model_server_peer_queries_failed_total",
+                                          "FindScene calls to other model servers that failed or timed out")),
       metrics_(metrics) {}
 
 SceneMetrics ServerMetrics::scene(const std::string& scene_id) {

@@ -1,5 +1,7 @@
 #include "relay.h"
 
+#include <spdlog/spdlog.h>
+
 #include "slamcast/model_server/scene.h"
 #include "slamcast/rpc/status.h"
 #include "streams.h"
@@ -109,6 +111,35 @@ std::optional<v1::CameraUpdate> SceneRelay::last_camera() const {
   camera.set_tracking(camera_.tracking());
   camera.set_timestamp(camera_.timestamp());
   return camera;
+}
+
+CaptureInfo SceneRelay::capture_info() const {
+  CaptureInfo capture;
+  capture.device_name = device_name();
+  if (const auto camera = last_camera()) capture.camera = camera->SerializeAsString();
+  return capture;
+}
+
+void SceneRelay::restore_capture(const CaptureInfo& capture, uint64_t camera_peer_id) {
+  v1::CameraUpdate camera;
+  const bool parsed = !capture.camera.empty() && camera.ParseFromString(capture.camera);
+  if (!capture.camera.empty() && !parsed) {
+    spdlog::warn("scene {}: the stored capture camera does not parse; the scene is served without it", scene_.id());
+  }
+  std::lock_guard lock(mutex_);
+  camera_.Clear();
+  camera_.set_peer_id(camera_peer_id);
+  camera_.set_kind(v1::PEER_KIND_CAPTURE_CAMERA);
+  camera_.set_name(capture.device_name);
+  camera_known_ = false;
+  camera_ever_known_ = parsed;
+  if (parsed) {
+    *camera_.mutable_pose() = camera.pose();
+    if (camera.has_intrinsics()) *camera_.mutable_intrinsics() = camera.intrinsics();
+    camera_.set_tracking(camera.tracking());
+    camera_.set_timestamp(camera.timestamp());
+  }
+  ++peers_version_;
 }
 
 std::optional<size_t> SceneRelay::scene_moved(const IngestStream* stream) {
@@ -224,7 +255,12 @@ void SceneRelay::broadcast_peers() {
       if (auto stream = viewer.stream.lock()) targets.push_back({std::move(stream), id});
     }
     if (targets.empty()) return;
-    if (camera_known_ && source_ptr_ != nullptr) peers.push_back(camera_);
+    // The live camera, or where the capture that made the model ended (a viewer may look from
+    // there); a handoff streaming in is no capture.
+    if (camera_ever_known_) {
+      peers.push_back(camera_);
+      peers.back().set_live(camera_known_ && source_ptr_ != nullptr && !source_handoff_);
+    }
     for (const auto& [id, viewer] : viewers_) peers.push_back(viewer.peer);
   }
   // Latest wins: a viewer whose queue is full gets the table on a later tick.

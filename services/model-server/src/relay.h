@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "slamcast/model_server/session.h"
+#include "slamcast/model_server/storage.h"
 #include "slamcast/v1/explore.pb.h"
 #include "slamcast/v1/ingest.pb.h"
 
@@ -58,6 +59,10 @@ class SceneRelay {
   // The capture device's name and camera as last known (a handoff takes them along).
   std::string device_name() const;
   std::optional<v1::CameraUpdate> last_camera() const;
+  // The same for the scene's data, and restored from it (recovery): the camera, with
+  // `camera_peer_id`, is shown to viewers as the ended capture's (Peer.live false).
+  CaptureInfo capture_info() const;
+  void restore_capture(const CaptureInfo& capture, uint64_t camera_peer_id);
 
   // ---- Viewers ----
   // Ends every viewer's call (and the texture and reset requests they wait for) with

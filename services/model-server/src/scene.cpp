@@ -74,6 +74,23 @@ void Scene::change_state(const SceneState& next) {
   if (!next.arriving && previous.arriving) relay_->welcome_viewers(kSceneArriving);
 }
 
+void Scene::log_capture() {
+  CaptureInfo capture = relay_->capture_info();
+  if (capture == logged_capture_) return;
+  if (storage_ != nullptr) {
+    LogRecord record;
+    record.type = LogRecord::Type::kCapture;
+    record.capture = capture;
+    storage_->append(record);
+  }
+  logged_capture_ = std::move(capture);
+}
+
+void Scene::restore_capture(const CaptureInfo& capture, uint64_t camera_peer_id) {
+  relay_->restore_capture(capture, camera_peer_id);
+  logged_capture_ = capture;
+}
+
 Clock::time_point Scene::arrival_touched() const {
   std::lock_guard lock(state_mutex_);
   return arrival_touched_;
@@ -111,7 +128,7 @@ bool Scene::snapshot() {
     }
     SceneStorage::SnapshotCut cut;
     try {
-      cut = storage_->start_snapshot(applied_, state());
+      cut = storage_->start_snapshot(applied_, state(), relay_->capture_info());
     } catch (const std::exception& e) {
       spdlog::error("scene {}: snapshot not started: {}", id(), e.what());
       done();

@@ -39,7 +39,7 @@ std::shared_ptr<Scene> SceneRegistry::make_scene(const SceneMeta& meta) {
   return std::make_shared<Scene>(meta, options, pool_, metrics_.scene(meta.scene_id));
 }
 
-void SceneRegistry::recover() {
+void SceneRegistry::recover(const std::function<uint64_t()>& next_peer_id) {
   if (config_.data_dir.empty()) return;
   const fs::path root = fs::path(config_.data_dir) / "scenes";
   std::error_code ec;
@@ -55,15 +55,21 @@ void SceneRegistry::recover() {
     }
     auto scene = make_scene(meta);
     SourceSequences applied;
+    CaptureInfo capture;
     RecoveryVisitor visitor;
     visitor.snapshot_sources = [&](const SourceSequences& sources) { applied = sources; };
     visitor.snapshot_state = [&](const SceneState& state) { scene->restore_state(state); };
+    visitor.snapshot_capture = [&](const CaptureInfo& stored) { capture = stored; };
     visitor.snapshot_blocks = [&](std::vector<BlockKey>& keys, std::vector<TsdfBlock>& blocks) {
       scene->restore_blocks(keys, blocks);
     };
     visitor.record = [&](LogRecord& record) {
       if (record.type == LogRecord::Type::kState) {
         scene->restore_state(record.state);
+        return;
+      }
+      if (record.type == LogRecord::Type::kCapture) {
+        capture = record.capture;
         return;
       }
       uint64_t& sequence = applied[record.source_id];
@@ -86,6 +92,7 @@ void SceneRegistry::recover() {
     scene->applied_sequences() = applied;
     scene->durable_sequences() = applied;
     scene->rebuild_mc();
+    scene->restore_capture(capture, next_peer_id());
     scene->attach_storage(std::move(storage));
     if (!report.state_found && scene->tsdf_block_count() > 0) {
       // Stored before scenes had revisions: stamped with its last write, once.

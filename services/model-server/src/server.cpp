@@ -12,6 +12,7 @@
 #include <iterator>
 
 #include "handoff.h"
+#include "locator.h"
 #include "relay.h"
 #include "services.h"
 #include "slamcast/rpc/address.h"
@@ -121,9 +122,12 @@ struct ModelServer::Impl {
         admin(context),
         peers(peers_of(config)) {
     if (peers) {
-      handoffs = std::make_unique<HandoffSender>(context, *peers, peer_channel_options(config));
+      peer_channels = std::make_unique<rpc::ChannelPool>(peer_channel_options(config));
+      handoffs = std::make_unique<HandoffSender>(context, *peers, *peer_channels);
+      locator = std::make_unique<SceneLocator>(*peers, *peer_channels, metrics);
       context.peers = peers.get();
       context.handoffs = handoffs.get();
+      context.locator = locator.get();
     }
   }
 
@@ -142,7 +146,9 @@ struct ModelServer::Impl {
   IngestService ingest;
   AdminService admin;
   std::unique_ptr<PeerRing> peers;
+  std::unique_ptr<rpc::ChannelPool> peer_channels;
   std::unique_ptr<HandoffSender> handoffs;
+  std::unique_ptr<SceneLocator> locator;
   std::optional<rpc::MetricsExposer> exposer;
   std::unique_ptr<rpc::ServerRunner> runner;
 
@@ -208,10 +214,11 @@ void ModelServer::Impl::housekeeping(Clock::time_point now) {
   metrics.stream_set_blocks.Set(static_cast<double>(pending));
   metrics.scenes.Set(static_cast<double>(all.size()));
   scenes.expire_moved(now, config.session_ttl);
+  if (locator) locator->expire(now);
 }
 
 ModelServer::ModelServer(ServerConfig config) : impl_(std::make_unique<Impl>(std::move(config))) {
-  impl_->scenes.recover();
+  impl_->scenes.recover([this] { return impl_->ids.next(); });
 }
 
 ModelServer::~ModelServer() {
@@ -253,6 +260,7 @@ int ModelServer::metrics_port() const { return impl_->exposer ? impl_->exposer->
 void ModelServer::shutdown() {
   Impl& s = *impl_;
   if (s.handoffs) s.handoffs->stop();  // a handoff in progress is cancelled; the copy stays
+  if (s.locator) s.locator->stop();    // lookups in flight answer their viewers now
   if (s.runner) s.runner->shutdown();
   {
     std::lock_guard lock(s.tick_mutex);

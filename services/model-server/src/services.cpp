@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "handoff.h"
+#include "locator.h"
 #include "relay.h"
 #include "slamcast/rpc/scene_id.h"
 #include "slamcast/rpc/status.h"
@@ -23,6 +25,69 @@ grpc::ServerBidiReactor<v1::IngestRequest, v1::IngestResponse>* IngestService::S
 
 namespace {
 
+// Where Ingest tokens are checked, a peer's calls need one for the scene (or "*").
+void check_ingest_token(const ServiceContext& context, const grpc::CallbackServerContext& call,
+                        const std::string& scene) {
+  if (context.ingest_secret == nullptr) return;
+  const rpc::TokenCheck check = rpc::verify_token_for(*context.ingest_secret, rpc::bearer_token(call), scene,
+                                                      {rpc::Role::kIngest});
+  if (!check.ok()) {
+    throw Error(rpc::to_error_code(rpc::to_grpc_code(check.error)),
+                "ingest token: " + std::string(rpc::to_string(check.error)));
+  }
+}
+
+}  // namespace
+
+grpc::ServerUnaryReactor* IngestService::FindScene(grpc::CallbackServerContext* ctx, const v1::FindSceneRequest* request,
+                                                   v1::FindSceneResponse* response) {
+  auto* reactor = ctx->DefaultReactor();
+  try {
+    rpc::require_valid_scene_id(request->scene_id());
+    check_ingest_token(context_, *ctx, request->scene_id());
+    const auto scene = context_.scenes.find(request->scene_id());
+    if (scene && !scene->retired()) {
+      const SceneState state = scene->state();
+      const auto owner = context_.peers ? context_.peers->owner(scene->id()) : std::nullopt;
+      const bool capture = scene->relay().capture_active();
+      response->set_held(true);
+      response->set_revision(state.revision);
+      response->set_arriving(state.arriving);
+      response->set_capture_active(capture);
+      response->set_tsdf_blocks(scene->tsdf_block_count());
+      response->set_owned(owner && *owner == context_.peers->self());
+      // A viewer waits for it elsewhere: if it is to be handed off, that one goes first.
+      if (!response->owned() && !capture && context_.handoffs != nullptr) context_.handoffs->prefer(scene->id());
+    }
+    reactor->Finish(grpc::Status::OK);
+  } catch (...) {
+    reactor->Finish(rpc::to_status(std::current_exception()));
+  }
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* IngestService::AnnounceHandoffs(grpc::CallbackServerContext* ctx,
+                                                          const v1::AnnounceHandoffsRequest* request,
+                                                          v1::AnnounceHandoffsResponse* response) {
+  auto* reactor = ctx->DefaultReactor();
+  try {
+    if (context_.locator == nullptr) {
+      throw Error(ErrorCode::kFailedPrecondition, "this server has no --peers ring; it takes no handoffs");
+    }
+    for (const auto& handoff : request->handoffs()) {
+      rpc::require_valid_scene_id(handoff.scene_id());
+      check_ingest_token(context_, *ctx, handoff.scene_id());
+    }
+    response->set_accepted(static_cast<uint32_t>(context_.locator->announce(*request)));
+    reactor->Finish(grpc::Status::OK);
+  } catch (...) {
+    reactor->Finish(rpc::to_status(std::current_exception()));
+  }
+  return reactor;
+}
+
+namespace {
+
 void describe(Scene& scene, const ServerConfig& config, v1::SceneInfo& info) {
   info.set_scene_id(scene.id());
   const SceneState state = scene.state();
@@ -30,6 +95,7 @@ void describe(Scene& scene, const ServerConfig& config, v1::SceneInfo& info) {
   info.set_truncation_distance(state.truncation);
   info.set_revision(state.revision);
   info.set_arriving(state.arriving);
+  info.set_device_name(scene.relay().device_name());
   info.set_tsdf_blocks(scene.tsdf_block_count());
   info.set_mc_blocks(scene.surface_block_count());
   info.set_model_version(scene.model_version());

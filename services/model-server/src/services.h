@@ -25,6 +25,11 @@ class IngestService final : public v1::Ingest::CallbackService {
  public:
   explicit IngestService(ServiceContext& context) : context_(context) {}
   grpc::ServerBidiReactor<v1::IngestRequest, v1::IngestResponse>* Stream(grpc::CallbackServerContext* ctx) override;
+  // ingest.proto, step 8.
+  grpc::ServerUnaryReactor* FindScene(grpc::CallbackServerContext* ctx, const v1::FindSceneRequest* request,
+                                      v1::FindSceneResponse* response) override;
+  grpc::ServerUnaryReactor* AnnounceHandoffs(grpc::CallbackServerContext* ctx, const v1::AnnounceHandoffsRequest* request,
+                                             v1::AnnounceHandoffsResponse* response) override;
   rpc::StreamRegistry<IngestStream>& streams() { return streams_; }
 
  private:

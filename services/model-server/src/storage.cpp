@@ -31,6 +31,7 @@ constexpr uint8_t kSegmentFrame = 'G';
 constexpr uint8_t kLogFrame = 'L';
 constexpr uint8_t kSnapshotHeaderFrame = 'H';
 constexpr uint8_t kSnapshotStateFrame = 'S';
+constexpr uint8_t kSnapshotCaptureFrame = 'C';
 constexpr uint8_t kSnapshotBlocksFrame = 'B';
 constexpr uint8_t kSnapshotEndFrame = 'E';
 
@@ -262,6 +263,18 @@ SceneState take_state(In& in) {
   return state;
 }
 
+void put_capture(Out& out, const CaptureInfo& capture) {
+  out.string(capture.device_name);
+  out.string(capture.camera);
+}
+
+CaptureInfo take_capture(In& in) {
+  CaptureInfo capture;
+  capture.device_name = in.string();
+  capture.camera = in.string();
+  return capture;
+}
+
 // Keeps the bytes from `offset` on beside the file, then cuts the file there.
 size_t cut_tail(const fs::path& path, uint64_t offset, uint64_t size) {
   const size_t dropped = static_cast<size_t>(size - offset);
@@ -379,6 +392,12 @@ std::unique_ptr<SceneStorage> SceneStorage::open(const fs::path& dir, const Reco
         if (visitor.snapshot_state) visitor.snapshot_state(state);
         continue;
       }
+      if (kind == kSnapshotCaptureFrame) {
+        const CaptureInfo capture = take_capture(in);
+        in.end();
+        if (visitor.snapshot_capture) visitor.snapshot_capture(capture);
+        continue;
+      }
       if (kind == kSnapshotEndFrame) {
         if (in.u64() != report.snapshot_blocks) data_loss(path, "snapshot block count differs");
         in.end();
@@ -434,7 +453,7 @@ std::unique_ptr<SceneStorage> SceneStorage::open(const fs::path& dir, const Reco
       if (kind != kLogFrame) data_loss(path, "unknown log record");
       LogRecord record;
       const uint8_t type = in.u8();
-      if (type < 1 || type > 4) data_loss(path, "unknown log record type");
+      if (type < 1 || type > 5) data_loss(path, "unknown log record type");
       record.type = static_cast<LogRecord::Type>(type);
       record.sequence = in.u64();
       record.source_id = in.string();
@@ -450,6 +469,9 @@ std::unique_ptr<SceneStorage> SceneStorage::open(const fs::path& dir, const Reco
         record.state = take_state(in);
         in.end();
         report.state_found = true;
+      } else if (record.type == LogRecord::Type::kCapture) {
+        record.capture = take_capture(in);
+        in.end();
       } else {
         in.end();
       }
@@ -505,6 +527,8 @@ void SceneStorage::append(const LogRecord& record) {
     for (BlockKey key : record.keys) out.u64(key.packed());
   } else if (record.type == LogRecord::Type::kState) {
     put_state(out, record.state);
+  } else if (record.type == LogRecord::Type::kCapture) {
+    put_capture(out, record.capture);
   }
   const auto& bytes = out.framed();
   const fs::path path = dir_ / numbered("log-", segment_, ".wal");
@@ -527,10 +551,11 @@ void SceneStorage::sync() {
   unsynced_ = 0;
 }
 
-SceneStorage::SnapshotCut SceneStorage::start_snapshot(const SourceSequences& sources, const SceneState& state) {
+SceneStorage::SnapshotCut SceneStorage::start_snapshot(const SourceSequences& sources, const SceneState& state,
+                                                       const CaptureInfo& capture) {
   sync();
   open_segment(segment_ + 1);
-  return SnapshotCut{segment_, sources, state};
+  return SnapshotCut{segment_, sources, state, capture};
 }
 
 void SceneStorage::write_snapshot(const SnapshotCut& cut,
@@ -556,6 +581,11 @@ void SceneStorage::write_snapshot(const SnapshotCut& cut,
     put_state(state, cut.state);
     const auto& state_bytes = state.framed();
     write_all(fd, state_bytes.data(), state_bytes.size(), tmp);
+    Out capture;
+    capture.u8(kSnapshotCaptureFrame);
+    put_capture(capture, cut.capture);
+    const auto& capture_bytes = capture.framed();
+    write_all(fd, capture_bytes.data(), capture_bytes.size(), tmp);
     uint64_t total = 0;
     std::vector<BlockKey> keys;
     std::vector<TsdfBlock> blocks;

@@ -23,10 +23,10 @@ target_compile_definitions(model_server_tests PRIVATE
 add_dependencies(model_server_tests slamcast-model-server)
 
 # Handoffs of stored copies between model servers of a ring (in-process, real ports, data
-# directories, mutual TLS for the allow-list case).
+# directories, mutual TLS for the allow-list case); viewers of moving scenes through the gateway.
 slamcast_test(model_server_handoff_tests
-  SOURCES handoff_test.cpp
-  DEPS model_server_test_support rpc_test_support slamcast::protos
+  SOURCES handoff_test.cpp locate_test.cpp
+  DEPS model_server_test_support rpc_test_support slamcast::protos slamcast::gateway slamcast::client
   LABELS integration
   TIMEOUT 300)
 target_include_directories(model_server_handoff_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/rpc)

@@ -3,15 +3,7 @@
 // owner keeps the newest copy. In-process servers on loopback with data directories, the ring in
 // a file that is replaced (as a mounted ConfigMap is).
 
-#include <gtest/gtest.h>
-
-#include <filesystem>
-#include <fstream>
-#include <functional>
-
-#include "slamcast/rpc/routing.h"
-#include "support.h"
-#include "test_support.h"
+#include "ring_fixture.h"
 
 namespace slamcast::test {
 namespace {
@@ -22,102 +14,8 @@ using model_server::ServerConfig;
 
 constexpr const char* kArriving = "scene is arriving";
 
-// A model server of the ring, with its data directory, restartable on the same port.
-class Replica {
- public:
-  using Tweak = std::function<void(ServerConfig&)>;
-  Replica(std::string ring_file, Tweak tweak = {}) : ring_file_(std::move(ring_file)), tweak_(std::move(tweak)) {}
-  ~Replica() { stop(); }
-
-  // (Re)starts from the data directory; `with_ring` false: without --peers (no handoffs).
-  void start(bool with_ring = true, const Tweak& extra = {}) {
-    ServerConfig config = test_config(dir_.path());
-    config.flags.server.listen = "127.0.0.1:" + std::to_string(port_);
-    if (with_ring) {
-      config.peers = "file:" + ring_file_;
-      config.resolve_interval = 50ms;
-      config.handoff_interval = 100ms;
-    }
-    if (tweak_) tweak_(config);
-    if (extra) extra(config);
-    server_ = std::make_unique<ModelServer>(config);
-    server_->start();
-    port_ = server_->port();
-  }
-  // Stops at once, as a killed process: a handoff in progress breaks off (what is stored stays).
-  void stop() {
-    if (!server_) return;
-    server_->shutdown();
-    server_.reset();
-  }
-
-  ModelServer& server() { return *server_; }
-  std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
-  std::shared_ptr<grpc::Channel> channel() const { return channel_to(port_); }
-  fs::path scene_dir(const std::string& scene) const { return fs::path(dir_.path()) / "scenes" / scene; }
-  std::shared_ptr<model_server::Scene> scene(const std::string& id) { return server_->scenes().find(id); }
-  double metric(const std::string& name) { return metric_value(*server_, name); }
-
- private:
-  TempDir dir_;
-  std::string ring_file_;
-  Tweak tweak_;
-  int port_ = 0;
-  std::unique_ptr<ModelServer> server_;
-};
-
-class HandoffTest : public ::testing::Test {
+class HandoffTest : public RingTest {
  protected:
-  // Replaces the ring file (a new file renamed over the old one).
-  void set_ring(const std::vector<std::string>& addresses) {
-    {
-      std::ofstream out(ring_ + ".new");
-      for (const auto& address : addresses) out << address << "\n";
-    }
-    fs::rename(ring_ + ".new", ring_);
-  }
-
-  // A scene id that `owner` owns in a ring of `addresses`.
-  static std::string scene_of(const std::vector<std::string>& addresses, const std::string& owner) {
-    const rpc::HashRing ring(addresses);
-    for (int i = 0;; ++i) {
-      const std::string scene = "handed-" + std::to_string(i);
-      if (ring.owner(scene) == owner) return scene;
-    }
-  }
-
-  // A finished capture of `model` into the scene on `replica`.
-  static void seed(Replica& replica, const std::string& scene, const TsdfMap& model, const std::string& source,
-                   float voxel = kVoxel) {
-    auto client = std::make_shared<IngestClient>();
-    client->open(replica.channel(), scene, source, voxel, 4 * voxel);
-    ASSERT_TRUE(client->welcome());
-    uint64_t sequence = 0;
-    for (const auto& batch : record_batches(model, 50)) {
-      client->send_blocks(++sequence, batch, codec::CodecId::kTsdfShuffleZstd);
-    }
-    client->send_end(++sequence);
-    ASSERT_TRUE(client->wait_ack(sequence));
-    client->writes_done();
-    ASSERT_TRUE(client->wait().ok());
-  }
-
-  // The copy left `replica`: memory and data directory.
-  static bool gone(Replica& replica, const std::string& scene) {
-    return !replica.scene(scene) && !fs::exists(replica.scene_dir(scene));
-  }
-
-  // A viewer's hello on `replica` ends with this status (or is welcomed: OK).
-  static grpc::Status viewer_status(Replica& replica, const std::string& scene) {
-    auto viewer = std::make_shared<Viewer>();
-    viewer->open(replica.channel(), scene);
-    if (viewer->welcome(5s)) {
-      viewer->cancel();
-      return grpc::Status::OK;
-    }
-    return viewer->wait();
-  }
-
   // An ingest hello of `hello` on `replica`: the call's end when it is not welcomed.
   static std::pair<std::optional<v1::IngestWelcome>, std::shared_ptr<IngestClient>> ingest_hello(
       Replica& replica, const v1::IngestHello& hello) {
@@ -153,9 +51,6 @@ class HandoffTest : public ::testing::Test {
         },
         20s);
   }
-
-  TempDir files_;
-  const std::string ring_ = files_.path() + "/model-servers";
 };
 
 // Two servers hold copies of a scene that neither owns (the ring is only B): the newer copy (C,

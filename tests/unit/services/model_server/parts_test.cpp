@@ -204,7 +204,7 @@ TEST(StorageTest, CorruptSnapshotsAreDataLossNotSilentlyEmptyScenes) {
     record.sequence = 1;
     storage->append(record);
     storage->sync();
-    const auto cut = storage->start_snapshot({{"s", 1}}, model_server::SceneState{});
+    const auto cut = storage->start_snapshot({{"s", 1}}, model_server::SceneState{}, {"kinect", "first camera"});
     const TsdfMap model = make_model(42);
     bool given = false;
     storage->write_snapshot(cut, [&](std::vector<BlockKey>& keys, std::vector<TsdfBlock>& blocks) {
@@ -213,15 +213,31 @@ TEST(StorageTest, CorruptSnapshotsAreDataLossNotSilentlyEmptyScenes) {
       given = true;
       return true;
     });
+    // The capture as it was later: a record after the snapshot.
+    model_server::LogRecord capture;
+    capture.type = model_server::LogRecord::Type::kCapture;
+    capture.capture = {"kinect", std::string("later\0camera", 12)};
+    storage->append(capture);
+    storage->sync();
   }
   EXPECT_THROW(model_server::SceneStorage::create(scene_dir, {"x", kVoxel, kTruncation}), Error);
   size_t blocks = 0;
+  std::vector<model_server::CaptureInfo> captures;
   model_server::RecoveryVisitor visitor;
   visitor.snapshot_blocks = [&](std::vector<BlockKey>& keys, std::vector<TsdfBlock>&) { blocks += keys.size(); };
+  visitor.snapshot_capture = [&](const model_server::CaptureInfo& capture) { captures.push_back(capture); };
+  visitor.record = [&](model_server::LogRecord& record) {
+    if (record.type == model_server::LogRecord::Type::kCapture) captures.push_back(record.capture);
+  };
   model_server::RecoveryReport report;
   model_server::SceneStorage::open(scene_dir, visitor, &report);
   EXPECT_EQ(blocks, make_model(42).size());
   EXPECT_EQ(report.snapshot_sources.at("s"), 1u);
+  ASSERT_EQ(captures.size(), 2u);
+  EXPECT_EQ(captures[0], (model_server::CaptureInfo{"kinect", "first camera"}));
+  EXPECT_EQ(captures[1], (model_server::CaptureInfo{"kinect", std::string("later\0camera", 12)}));
+  visitor.snapshot_capture = nullptr;
+  visitor.record = nullptr;
 
   // Flip a byte inside the snapshot: refusing to start beats serving half a scene.
   std::filesystem::path snapshot;

@@ -88,6 +88,8 @@ struct Peer {
   std::optional<Pose> pose;
   std::optional<Intrinsics> intrinsics;  // empty when the peer sent none (or a malformed one)
   double timestamp = 0;                  // seconds, the peer's clock
+  // Capture camera: its capture streams now; false: where the capture that made the model ended.
+  bool live = false;
 };
 
 // The capture camera's colour image (projective texturing), decoded to RGB8.
@@ -168,7 +170,8 @@ class ExploreClient {
   // view of visible-first requests (with `near`/`far`).
   void set_pose(const Pose& pose, std::optional<Intrinsics> intrinsics = std::nullopt, float near = 0.1f,
                 float far = 10.0f);
-  // The other participants now (the capture camera while a capture runs, other viewers).
+  // The other participants now (the capture camera, live while a capture runs, else where the
+  // capture that made the model ended; other viewers).
   std::vector<Peer> peers() const;
   // The capture camera as last seen with a pose, also after the capture ended.
   std::optional<Peer> last_capture_camera() const;

@@ -43,6 +43,14 @@ class ServerMetrics {
   prometheus::Counter& handoff_sent_bytes;
   prometheus::Counter& handoffs_received;
   prometheus::Counter& handoffs_declined;
+  // Viewers' hellos for scenes this server does not hold, by answer (ingest.proto, step 8):
+  // an announced handoff, a peer holds it, nobody does, too many lookups at once; and the
+  // FindScene calls to peers that failed or timed out.
+  prometheus::Counter& lookups_arriving;
+  prometheus::Counter& lookups_held;
+  prometheus::Counter& lookups_not_found;
+  prometheus::Counter& lookups_busy;
+  prometheus::Counter& peer_queries_failed;
 
  private:
   rpc::Metrics& metrics_;

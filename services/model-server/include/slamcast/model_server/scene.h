@@ -77,6 +77,14 @@ class Scene {
   void change_state(const SceneState& next);
   // Recovery, before the scene is shared: the stored state, not logged again.
   void restore_state(const SceneState& state);
+  // ---- The capture that made the model (device name, last camera; storage.h CaptureInfo) ----
+
+  // On the strand: logs what the relay knows of the capture when it changed since it was last
+  // logged (durable with the next sync), so that it survives a restart and a handoff takes it.
+  void log_capture();
+  // Recovery, before the scene is shared: the stored capture; its camera gets `camera_peer_id`.
+  void restore_capture(const CaptureInfo& capture, uint64_t camera_peer_id);
+
   // When the last handoff call into the scene ended (or the scene was recovered): an arrival
   // no handoff continues is given up some time after (ModelServer's housekeeping).
   Clock::time_point arrival_touched() const;
@@ -219,6 +227,7 @@ class Scene {
 
   mutable std::mutex state_mutex_;
   SceneState state_;
+  CaptureInfo logged_capture_;  // strand
   Clock::time_point arrival_touched_;
   std::atomic<bool> retired_{false};
 

@@ -2,6 +2,7 @@
 // The scenes a model server holds, by id; with a data directory each scene lives in
 // <model-data-dir>/scenes/<scene-id>/ (storage.h) and is recovered at startup.
 
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -20,9 +21,10 @@ class SceneRegistry {
   SceneRegistry(const ServerConfig& config, ThreadPool& pool, ServerMetrics& metrics);
   ~SceneRegistry();
 
-  // Recovers every scene of the data directory (before serving). Error(kDataLoss) when a
-  // scene's stored data cannot be read.
-  void recover();
+  // Recovers every scene of the data directory (before serving); a stored capture camera gets
+  // the peer id next_peer_id() returns. Error(kDataLoss) when a scene's stored data cannot be
+  // read.
+  void recover(const std::function<uint64_t()>& next_peer_id);
 
   std::shared_ptr<Scene> find(const std::string& id) const;
   // The scene with meta.scene_id; a new one is created (and its directory written) first.

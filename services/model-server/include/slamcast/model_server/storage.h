@@ -7,9 +7,10 @@
 //
 // Files are sequences of framed records: u32 magic "SCRC", u32 payload bytes, u32 CRC-32 of the
 // payload (zlib's), payload. A log record holds one TsdfBlocks (the batch bytes as received),
-// BlockRemoval or EndOfScene message with its source id and sequence number, or a change of the
+// BlockRemoval or EndOfScene message with its source id and sequence number, a change of the
 // scene's state (revision, arrival, voxel size: SceneState; scene.meta holds the first voxel
-// size, later ones are state records). A snapshot holds the state as of its cut.
+// size, later ones are state records), or what is known of its capture (CaptureInfo). A
+// snapshot holds the state and the capture as of its cut.
 //
 // Durability: append() writes a record with write(2); sync() makes every appended record
 // durable (fdatasync). The scene acknowledges a sequence number only after the sync() that
@@ -52,14 +53,23 @@ struct SceneState {
   bool operator==(const SceneState&) const = default;
 };
 
+// What viewers and handoffs need of the capture that made the model: the device's name and the
+// capture camera's last CameraUpdate (the slamcast.v1 message, serialized; empty: none known).
+struct CaptureInfo {
+  std::string device_name;
+  std::string camera;
+  bool operator==(const CaptureInfo&) const = default;
+};
+
 struct LogRecord {
-  enum class Type : uint8_t { kBlocks = 1, kRemoval = 2, kEnd = 3, kState = 4 };
+  enum class Type : uint8_t { kBlocks = 1, kRemoval = 2, kEnd = 3, kState = 4, kCapture = 5 };
   Type type = Type::kBlocks;
-  std::string source_id;        // empty for kState
-  uint64_t sequence = 0;        // 0 for kState
+  std::string source_id;        // empty for kState and kCapture
+  uint64_t sequence = 0;        // 0 for kState and kCapture
   std::vector<uint8_t> batch;   // kBlocks: a TSDF block batch (libs/codec)
   std::vector<BlockKey> keys;   // kRemoval
   SceneState state;             // kState
+  CaptureInfo capture;          // kCapture
 };
 
 // Last applied sequence number per source id.
@@ -69,8 +79,10 @@ using SourceSequences = std::map<std::string, uint64_t>;
 struct RecoveryVisitor {
   // The snapshot's source table (called once, also when there is no snapshot: empty).
   std::function<void(const SourceSequences& sources)> snapshot_sources;
-  // The snapshot's state (snapshots written before states were stored have none).
+  // The snapshot's state (snapshots written before states were stored have none) and capture
+  // (none in snapshots written before captures were stored).
   std::function<void(const SceneState& state)> snapshot_state;
+  std::function<void(const CaptureInfo& capture)> snapshot_capture;
   std::function<void(std::vector<BlockKey>& keys, std::vector<TsdfBlock>& blocks)> snapshot_blocks;
   std::function<void(LogRecord& record)> record;
 };
@@ -119,8 +131,9 @@ class SceneStorage {
     uint64_t segment = 0;
     SourceSequences sources;
     SceneState state;
+    CaptureInfo capture;
   };
-  SnapshotCut start_snapshot(const SourceSequences& sources, const SceneState& state);
+  SnapshotCut start_snapshot(const SourceSequences& sources, const SceneState& state, const CaptureInfo& capture);
   void write_snapshot(const SnapshotCut& cut,
                       const std::function<bool(std::vector<BlockKey>&, std::vector<TsdfBlock>&)>& next_blocks);
 
