@@ -58,10 +58,12 @@ PeerRing::~PeerRing() {
 }
 
 void PeerRing::adopt(std::unique_ptr<rpc::BackendDirectory> directory) {
-  directory->on_change([this](const rpc::HashRing&) {
+  directory->on_change([this](const rpc::HashRing& ring) {
+    note(ring);
     std::lock_guard lock(callback_mutex_);
     if (on_change_) on_change_();
   });
+  note(*directory->ring());
   {
     std::lock_guard lock(mutex_);
     directory_ = std::move(directory);
@@ -96,6 +98,32 @@ std::optional<std::string> PeerRing::owner(std::string_view scene) const {
   const auto current = ring();
   if (!current || current->empty()) return std::nullopt;
   return current->owner(scene);
+}
+
+void PeerRing::note(const rpc::HashRing& ring) {
+  std::lock_guard lock(mutex_);
+  const auto now = Clock::now();
+  for (const auto& member : members_) {
+    if (std::find(ring.backends().begin(), ring.backends().end(), member) == ring.backends().end()) {
+      departed_[member] = now;
+    }
+  }
+  for (const auto& member : ring.backends()) departed_.erase(member);
+  std::erase_if(departed_, [&](const auto& entry) { return now - entry.second > kDepartedMemory; });
+  members_ = ring.backends();
+}
+
+std::vector<std::string> PeerRing::others() const {
+  std::lock_guard lock(mutex_);
+  const auto now = Clock::now();
+  std::vector<std::string> out;
+  for (const auto& member : members_) {
+    if (member != self_) out.push_back(member);
+  }
+  for (const auto& [member, left] : departed_) {
+    if (member != self_ && now - left <= kDepartedMemory) out.push_back(member);
+  }
+  return out;
 }
 
 void PeerRing::on_change(std::function<void()> callback) {
@@ -416,7 +444,7 @@ HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& sce
                                                [&](const HandoffCall::Progress& p) { return sequence <= p.acked + kWindow; });
         if (progress.done || sequence > progress.acked + kWindow) return false;
       }
-      const auto result = call->send(v1::IngestRequest(request));
+      const auto result = call->send(std::move(request));  // left with us when full
       if (result == rpc::SendResult::kQueued) break;
       if (result == rpc::SendResult::kClosed) return false;
       call->wait_until(Clock::now() + std::chrono::milliseconds(50), [](const HandoffCall::Progress&) { return false; });
@@ -480,36 +508,50 @@ HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& sce
     clear.mutable_clear()->set_sequence(sequence);
     if (!send(std::move(clear), sequence)) return failed("the call ended");
   }
-  std::vector<BlockKey> batch_keys;
-  std::vector<TsdfBlock> batch_blocks;
+  // Blocks are encoded one by one (each its own zstd frame, as the per-block batch layout
+  // wants) on the worker pool, then assembled; a batch takes as many as fit the owner's limit.
+  const codec::CodecId codec = codec::CodecId::kTsdfShuffleZstd;
+  std::vector<std::vector<uint8_t>> payloads;
+  std::vector<uint8_t> present;
+  std::vector<uint8_t> bytes;
   size_t next = 0;
   while (next < keys.size()) {
     if (scene->retired() || scene->relay().capture_active() || scene->model_version() != version ||
         peers_.owner(id) != owner) {
       return failed("the scene or its owner changed meanwhile");
     }
-    size_t count = std::min<size_t>(context_.config.handoff_batch_blocks, keys.size() - next);
-    std::vector<uint8_t> bytes;
-    while (true) {
-      batch_keys.clear();
-      batch_blocks.clear();
+    const size_t count = std::min<size_t>(context_.config.handoff_batch_blocks, keys.size() - next);
+    payloads.resize(count);
+    present.assign(count, 0);
+    context_.pool.parallel_for(0, count, 16, [&](size_t begin, size_t end) {
       TsdfBlock block;
-      for (size_t i = next; i < next + count; ++i) {
-        if (!scene->copy_tsdf_block(keys[i], block)) continue;
-        batch_keys.push_back(keys[i]);
-        batch_blocks.push_back(block);
+      for (size_t i = begin; i < end; ++i) {
+        payloads[i].clear();
+        if (!scene->copy_tsdf_block(keys[next + i], block)) continue;  // removed meanwhile
+        codec::encode_tsdf_block(codec, block, payloads[i]);
+        present[i] = 1;
       }
-      bytes = codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, batch_keys, batch_blocks);
-      if (bytes.size() <= limit || count == 1) break;
-      count = (count + 1) / 2;  // keep every message under the owner's limit
+    });
+    codec::BatchBuilder builder(codec);
+    size_t taken = 0;
+    uint64_t batch_bytes = 0;
+    for (; taken < count; ++taken) {
+      if (!present[taken]) continue;
+      // Keys, lengths and the header take a few bytes per block besides the payloads.
+      const uint64_t more = payloads[taken].size() + 24;
+      if (builder.size() > 0 && batch_bytes + more > limit) break;  // the rest goes in the next message
+      builder.add(keys[next + taken], payloads[taken]);
+      batch_bytes += more;
     }
-    next += count;
-    if (batch_keys.empty()) continue;
+    next += taken;
+    if (builder.size() == 0) continue;
+    const auto blocks_in_batch = static_cast<uint32_t>(builder.size());
+    builder.finish(bytes);
     v1::IngestRequest request;
     auto* blocks = request.mutable_blocks();
     blocks->set_sequence(++sequence);
     blocks->mutable_batch()->set_codec(v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD);
-    blocks->mutable_batch()->set_block_count(static_cast<uint32_t>(batch_keys.size()));
+    blocks->mutable_batch()->set_block_count(blocks_in_batch);
     blocks->mutable_batch()->set_payload(bytes.data(), bytes.size());
     if (!send(std::move(request), sequence)) return failed("the call ended");
   }

@@ -33,6 +33,7 @@
 #include <string>
 #include <string_view>
 #include <thread>
+#include <vector>
 
 #include "context.h"
 #include "slamcast/rpc/client.h"
@@ -57,12 +58,19 @@ class PeerRing {
   std::shared_ptr<const rpc::HashRing> ring() const;
   // The scene's owner; nullopt while unresolved or empty.
   std::optional<std::string> owner(std::string_view scene) const;
+  // The servers to ask where a scene is: the ring's, and those that left it in the last
+  // kDepartedMemory (a leaving replica hands its scenes over from outside the ring), less
+  // this one.
+  std::vector<std::string> others() const;
+  static constexpr auto kDepartedMemory = std::chrono::minutes(10);
   // Called (on a resolver thread) after the ring changed or was resolved the first time.
   void on_change(std::function<void()> callback);
 
  private:
   void adopt(std::unique_ptr<rpc::BackendDirectory> directory);
   void retry_loop();
+  // Notes who left the ring and who is in it now.
+  void note(const rpc::HashRing& ring);
 
   const rpc::BackendSpec spec_;
   const std::chrono::milliseconds interval_;
@@ -71,6 +79,8 @@ class PeerRing {
   std::condition_variable stop_cv_;
   bool stopping_ = false;
   std::shared_ptr<rpc::BackendDirectory> directory_;
+  std::vector<std::string> members_;                  // of the ring noted last
+  std::map<std::string, Clock::time_point> departed_;  // address -> when it left
   std::mutex callback_mutex_;  // held while on_change_ runs, so that clearing it waits
   std::function<void()> on_change_;
   std::thread retry_;

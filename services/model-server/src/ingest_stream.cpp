@@ -213,7 +213,7 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
                                                         ") gives scene '" + hello.scene_id() + "' to " + *owner);
       }
     }
-    auto scene = service_.scenes.get_or_create(SceneMeta{hello.scene_id(), voxel, truncation});
+    auto scene = service_.scenes.get_or_create(SceneMeta{hello.scene_id(), voxel, truncation}, hello.has_handoff());
     auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
     // On the strand: ordered with the work of a call this one replaces.
     scene->post([self, scene, hello] {
@@ -417,7 +417,11 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
         record.type = LogRecord::Type::kBlocks;
         record.batch.assign(bytes.begin(), bytes.end());
         if (storage != nullptr) storage->append(record);
-        scene.apply_blocks(decoded.keys, decoded.blocks);
+        if (handoff_ && scene.arriving()) {
+          scene.apply_blocks_deferred(decoded.keys, decoded.blocks);  // converted once, at the end
+        } else {
+          scene.apply_blocks(decoded.keys, decoded.blocks);
+        }
         break;
       }
       case v1::IngestRequest::kRemoval: {
@@ -442,6 +446,7 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
         std::sort(record.keys.begin(), record.keys.end());
         if (storage != nullptr) storage->append(record);
         const size_t removed = scene.apply_removal(record.keys);
+        if (handoff_) scene.restart_deferred_order();  // its blocks come in key order from here
         spdlog::info("scene {}: cleared {} blocks for source {}", scene.id(), removed, source_id_);
         break;
       }

@@ -57,12 +57,7 @@ void SceneLocator::locate(const std::string& scene, Done done) {
       return;
     } else {
       const auto ring = peers_.ring();
-      std::vector<std::string> others;
-      if (ring) {
-        for (const auto& address : ring->backends()) {
-          if (address != peers_.self()) others.push_back(address);
-        }
-      }
+      std::vector<std::string> others = peers_.others();
       if (stopping_ || others.empty()) {
         metrics_.lookups_not_found.Increment();
         status = grpc::Status(grpc::StatusCode::NOT_FOUND, "scene '" + scene + "' is not held by this server" +
@@ -149,7 +144,7 @@ grpc::Status SceneLocator::verdict(const std::string& scene, const Lookup& looku
   }
   metrics_.lookups_not_found.Increment();
   std::string text = "scene '" + scene + "' is not held by this server nor by the " +
-                     std::to_string(lookup.asked - lookup.unanswered) + " other model servers of its ring that answered";
+                     std::to_string(lookup.asked - lookup.unanswered) + " other model servers it asked that answered";
   if (lookup.unanswered > 0) {
     text += " (" + std::to_string(lookup.unanswered) + " did not answer within " +
             std::to_string(std::chrono::duration_cast<std::chrono::milliseconds>(kDeadline).count()) + " ms)";

@@ -1,6 +1,8 @@
 #include "slamcast/model_server/scene.h"
 
 #include <algorithm>
+#include <iterator>
+
 #include <spdlog/spdlog.h>
 
 #include "relay.h"
@@ -71,7 +73,10 @@ void Scene::change_state(const SceneState& next) {
     sessions_.clear();
   }
   if (next.arriving && !previous.arriving) relay_->send_viewers_away(kSceneArriving);
-  if (!next.arriving && previous.arriving) relay_->welcome_viewers(kSceneArriving);
+  if (!next.arriving && previous.arriving) {
+    convert_deferred();
+    relay_->welcome_viewers(kSceneArriving);
+  }
 }
 
 void Scene::log_capture() {
@@ -288,6 +293,47 @@ size_t Scene::apply_blocks(std::span<const BlockKey> keys, std::span<const TsdfB
     for (size_t i = 0; i < keys.size(); ++i) store_tsdf(keys[i], blocks[i]);
   }
   return reconvert(mc::affected_mc_blocks(keys));
+}
+
+void Scene::apply_blocks_deferred(std::span<const BlockKey> keys, std::span<const TsdfBlock> blocks) {
+  restore_blocks(keys, blocks);
+  if (keys.empty()) return;
+  const auto [lowest, highest] = std::minmax_element(keys.begin(), keys.end());
+  if (deferred_high_ && !(*deferred_high_ < *lowest)) deferred_in_order_ = false;
+  if (!deferred_high_ || *deferred_high_ < *highest) deferred_high_ = *highest;
+  const std::vector<BlockKey> affected = mc::affected_mc_blocks(keys);
+  std::vector<BlockKey> merged;
+  merged.reserve(deferred_.size() + affected.size());
+  std::set_union(deferred_.begin(), deferred_.end(), affected.begin(), affected.end(), std::back_inserter(merged));
+  deferred_.swap(merged);
+  if (!deferred_in_order_) return;
+  // Ready: every block it reads (itself and its seven neighbours in positive direction) is at
+  // or below the largest key stored, so it came already or never comes.
+  const BlockKey high = *deferred_high_;
+  const auto waits = std::stable_partition(deferred_.begin(), deferred_.end(), [&](BlockKey key) {
+    const BlockCoord c = key.coord();
+    for (int i = 0; i < 8; ++i) {
+      const BlockCoord p = c + mc::neighbour_offset(i);
+      if (BlockKey::in_range(p.x, p.y, p.z) && high < BlockKey(p)) return false;
+    }
+    return true;
+  });
+  std::vector<BlockKey> ready(deferred_.begin(), waits);
+  deferred_.erase(deferred_.begin(), waits);
+  if (!ready.empty()) reconvert(ready);
+}
+
+void Scene::restart_deferred_order() {
+  deferred_high_.reset();
+  deferred_in_order_ = true;
+}
+
+void Scene::convert_deferred() {
+  restart_deferred_order();
+  if (deferred_.empty()) return;
+  const std::vector<BlockKey> keys = std::move(deferred_);
+  deferred_.clear();
+  reconvert(keys);
 }
 
 size_t Scene::apply_removal(std::span<const BlockKey> keys) {

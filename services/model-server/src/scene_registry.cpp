@@ -117,12 +117,18 @@ std::shared_ptr<Scene> SceneRegistry::find(const std::string& id) const {
   return it == scenes_.end() ? nullptr : it->second;
 }
 
-std::shared_ptr<Scene> SceneRegistry::get_or_create(const SceneMeta& meta) {
+std::shared_ptr<Scene> SceneRegistry::get_or_create(const SceneMeta& meta, bool arriving) {
   std::lock_guard lock(mutex_);
   if (const auto it = scenes_.find(meta.scene_id); it != scenes_.end()) return it->second;
   auto scene = make_scene(meta);
   if (!config_.data_dir.empty()) {
     scene->attach_storage(SceneStorage::create(fs::path(config_.data_dir) / "scenes" / meta.scene_id, meta));
+  }
+  if (arriving) {
+    // Not yet shared: nobody may see the empty scene a handoff is about to fill.
+    SceneState state = scene->state();
+    state.arriving = true;
+    scene->change_state(state);
   }
   scenes_[meta.scene_id] = scene;
   moved_.erase(meta.scene_id);

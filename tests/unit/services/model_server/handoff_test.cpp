@@ -252,7 +252,7 @@ TEST_F(HandoffTest, AnInterruptedHandoffCompletesNextTime) {
 }
 
 // An arrival that no handoff continues is given up after --handoff-arrival-timeout: the scene
-// is served as it is (viewers welcome, captures too).
+// is served as it is (viewers welcome and get the MC blocks of what arrived, captures too).
 TEST_F(HandoffTest, AnAbandonedArrivalIsServedAfterTheTimeout) {
   Replica a(ring_, slow), b(ring_, [](ServerConfig& config) { config.handoff_arrival_timeout = 1s; });
   a.start();
@@ -264,6 +264,15 @@ TEST_F(HandoffTest, AnAbandonedArrivalIsServedAfterTheTimeout) {
   a.stop();
   ASSERT_TRUE(eventually([&] { return !b.scene(scene)->arriving(); }, 10s));
   EXPECT_EQ(viewer_status(b, scene).error_code(), grpc::StatusCode::OK);
+  // What arrived (converted once, when the arrival was given up) is what viewers get.
+  const TsdfMap arrived = stored_blocks(b.server(), scene);
+  EXPECT_FALSE(arrived.empty());
+  auto viewer = std::make_shared<Viewer>();
+  viewer->open(b.channel(), scene);
+  ASSERT_TRUE(viewer->welcome());
+  ASSERT_TRUE(viewer->sync());
+  EXPECT_EQ(difference(convert_model(arrived), viewer->model()), "");
+  viewer->cancel();
   auto capture = std::make_shared<IngestClient>();
   capture->open(b.channel(), scene, "capture-b");
   EXPECT_TRUE(capture->welcome());

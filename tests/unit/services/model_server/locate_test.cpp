@@ -137,7 +137,7 @@ TEST_F(LocateTest, AViewerAtTheNewOwnerWaitsForTheHandoffToBegin) {
       ADD_FAILURE() << "a scene nobody holds was welcomed";
     } catch (const Error& e) {
       EXPECT_EQ(e.code(), ErrorCode::kNotFound) << e.what();
-      EXPECT_NE(std::string(e.what()).find("1 other model servers of its ring that answered"), std::string::npos)
+      EXPECT_NE(std::string(e.what()).find("1 other model servers it asked that answered"), std::string::npos)
           << e.what();
     }
     EXPECT_LT(std::chrono::steady_clock::now() - begin, 3s);
@@ -153,17 +153,19 @@ TEST_F(LocateTest, AViewerAtTheNewOwnerWaitsForTheHandoffToBegin) {
   viewer.stop();
 }
 
-// Scale-in: A leaves the ring (everyone reads {B}) holding two scenes. B cannot ask A (not in
-// its ring), but A announced both handoffs: while the first one streams, viewers of the second
-// are told it is arriving, not NOT_FOUND; after both, they get the whole model.
+// Scale-in: A leaves the ring (A and the gateway read {B}) holding two scenes. B, whose ring
+// never held A, cannot ask it, but A announced both handoffs: while the first one streams,
+// viewers of the second are told it is arriving, not NOT_FOUND; after both, they get the
+// whole model.
 TEST_F(LocateTest, AnnouncedHandoffsOfALeavingServerKeepViewersWaiting) {
   Replica a(ring_, [](model_server::ServerConfig& config) {
     config.handoff_max_bytes_per_second = 600 << 10;  // about 2 s per model
     config.handoff_batch_blocks = 40;
   });
-  Replica b(ring_);
+  Replica b(holder_ring_);
   a.start();
   b.start();
+  write_ring(holder_ring_, {b.address()});
   set_ring({a.address()});
   const std::string first = "leaving-0";
   const std::string second = "leaving-1";
@@ -200,7 +202,51 @@ TEST_F(LocateTest, AnnouncedHandoffsOfALeavingServerKeepViewersWaiting) {
   ASSERT_TRUE(eventually([&] { return gone(a, first) && gone(a, second); }, 30s));
   EXPECT_EQ(difference(first_model, stored_blocks(b.server(), first)), "");
   EXPECT_EQ(difference(second_model, stored_blocks(b.server(), second)), "");
+  EXPECT_EQ(b.metric("slamcast_model_server_scene_lookups_total", "answer=\"not_found\""), 0.0);
   viewer.stop();
+}
+
+// B's ring loses A ({A, B} -> {B}), A's own ring still gives A the scene (it has not read the
+// change, so it announces nothing): B still asks A, which left its ring a moment ago, and its
+// viewers are told to retry rather than NOT_FOUND.
+TEST_F(LocateTest, AServerThatJustLeftTheRingIsStillAsked) {
+  Replica a(holder_ring_), b(ring_);
+  a.start();
+  b.start();
+  write_ring(holder_ring_, {a.address()});
+  set_ring({a.address(), b.address()});
+  const std::string scene = "left-behind";
+  seed(a, scene, make_model(26), "capture-a");
+  // A scene that A owns in {A, B}, into which a capture streams at B (so B keeps it): B owns
+  // it once it has read {B}.
+  const std::string probe = scene_of({a.address(), b.address()}, a.address(), "probe-");
+  auto capture = std::make_shared<IngestClient>();
+  capture->open(b.channel(), probe, "capture-b");
+  ASSERT_TRUE(capture->welcome());
+  capture->send_blocks(1, record_batches(make_model(27), 1000)[0], codec::CodecId::kTsdfShuffleZstd);
+  ASSERT_TRUE(capture->wait_ack(1));
+  auto b_owns_probe = [&] {
+    v1::FindSceneResponse response;
+    grpc::ClientContext context;
+    v1::FindSceneRequest request;
+    request.set_scene_id(probe);
+    return v1::Ingest::NewStub(b.channel())->FindScene(&context, request, &response).ok() && response.owned();
+  };
+  ASSERT_TRUE(eventually([&] { return viewer_status(b, scene).error_message().find(kHeldElsewhere) != std::string::npos; }));
+  ASSERT_FALSE(b_owns_probe());
+
+  set_ring({b.address()});
+  ASSERT_TRUE(eventually(b_owns_probe));
+  std::this_thread::sleep_for(1100ms);  // the answer from before the change is kept for 1 s
+  const double held = b.metric("slamcast_model_server_scene_lookups_total", "answer=\"held_elsewhere\"");
+  const grpc::Status status = viewer_status(b, scene);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE) << status.error_message();
+  EXPECT_NE(status.error_message().find(kHeldElsewhere), std::string::npos) << status.error_message();
+  EXPECT_GT(b.metric("slamcast_model_server_scene_lookups_total", "answer=\"held_elsewhere\""), held)
+      << "B did not ask again";
+  EXPECT_EQ(b.metric("slamcast_model_server_scene_lookups_total", "answer=\"not_found\""), 0.0);
+  EXPECT_TRUE(a.scene(scene));
+  capture->cancel();
 }
 
 // Peer queries that are malformed, unauthenticated or to a server that hangs: clear statuses,

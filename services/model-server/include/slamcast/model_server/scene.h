@@ -102,6 +102,14 @@ class Scene {
   // Stores the blocks (replacing stored versions) and publishes the MC blocks that changed;
   // returns how many were published. `keys` are distinct.
   size_t apply_blocks(std::span<const BlockKey> keys, std::span<const TsdfBlock> blocks);
+  // The same for a scene that is arriving (nobody views it), whose blocks come in ascending key
+  // order (a handoff): each MC block is computed once, as soon as every TSDF block it reads
+  // has come or never will (its keys are below the largest key stored), rather than a block
+  // and its seven neighbours again with every batch; the rest when the arrival ends
+  // (change_state). Keys out of order leave everything for the end. restart_deferred_order()
+  // starts a new ascending run (a handoff's ClearScene).
+  void apply_blocks_deferred(std::span<const BlockKey> keys, std::span<const TsdfBlock> blocks);
+  void restart_deferred_order();
   // Deletes the blocks (unknown keys are ignored) and publishes what that changes; returns how
   // many blocks were deleted.
   size_t apply_removal(std::span<const BlockKey> keys);
@@ -191,6 +199,8 @@ class Scene {
   // For a key without MC record: the surface_until of its deleted record, 0 when none.
   uint64_t erased_surface_until(BlockKey key) const;
   void compact_journal();
+  // Converts what apply_blocks_deferred left (on the strand).
+  void convert_deferred();
 
   void run_strand();
 
@@ -228,6 +238,11 @@ class Scene {
   mutable std::mutex state_mutex_;
   SceneState state_;
   CaptureInfo logged_capture_;  // strand
+  // Strand: MC blocks whose TSDF blocks were stored by apply_blocks_deferred and that are not
+  // converted yet (sorted, unique); the largest key stored in this ascending run.
+  std::vector<BlockKey> deferred_;
+  std::optional<BlockKey> deferred_high_;
+  bool deferred_in_order_ = true;
   Clock::time_point arrival_touched_;
   std::atomic<bool> retired_{false};
 

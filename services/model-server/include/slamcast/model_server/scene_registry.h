@@ -27,9 +27,10 @@ class SceneRegistry {
   void recover(const std::function<uint64_t()>& next_peer_id);
 
   std::shared_ptr<Scene> find(const std::string& id) const;
-  // The scene with meta.scene_id; a new one is created (and its directory written) first.
+  // The scene with meta.scene_id; a new one is created (and its directory written) first,
+  // `arriving` (a handoff's hello: its viewers wait for the whole copy, logged) when asked.
   // An existing scene is returned whatever its voxel size (the Ingest hello decides).
-  std::shared_ptr<Scene> get_or_create(const SceneMeta& meta);
+  std::shared_ptr<Scene> get_or_create(const SceneMeta& meta, bool arriving = false);
   std::vector<std::shared_ptr<Scene>> all() const;
 
   // Forgets a retired scene (its copy moved to its owner): it leaves the map and its
