@@ -279,6 +279,30 @@ TEST_F(HandoffTest, AnAbandonedArrivalIsServedAfterTheTimeout) {
   capture->cancel();
 }
 
+// A handoff hello creates the scene at B: from then on (before its ClearScene, across a
+// restart) B's viewers are told it is arriving, never welcomed into the empty scene.
+TEST_F(HandoffTest, AViewerNeverSeesTheEmptySceneAHandoffCreates) {
+  Replica b(ring_);
+  b.start();
+  set_ring({b.address()});
+  const std::string scene = "created-by-handoff";
+  ASSERT_TRUE(eventually([&] {
+    auto [welcome, client] = ingest_hello(b, handoff_hello(scene, 42));
+    if (!welcome) return false;
+    const grpc::Status status = viewer_status(b, scene);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::UNAVAILABLE) << status.error_message();
+    EXPECT_NE(status.error_message().find(kArriving), std::string::npos) << status.error_message();
+    client->cancel();
+    return true;
+  }));
+  ASSERT_TRUE(b.scene(scene));
+  EXPECT_TRUE(b.scene(scene)->arriving());
+  b.stop();
+  b.start();
+  EXPECT_TRUE(b.scene(scene)->arriving());
+  EXPECT_NE(viewer_status(b, scene).error_message().find(kArriving), std::string::npos);
+}
+
 // Hellos that are no handoff B may take: each gets its status, and B's copy, its revision and
 // its viewers stay as they were.
 TEST_F(HandoffTest, BadHandoffHellosChangeNothing) {
