@@ -7,7 +7,9 @@
 #include <bit>
 #include <cstddef>
 #include <cstdint>
+#include <type_traits>
 
+#include "slamcast/core/error.h"
 #include "slamcast/hashing/detail/bucket_core.h"
 #include "slamcast/hashing/detail/paper_core.h"
 
@@ -87,5 +89,18 @@ struct Geometry<PaperCore<V>> {
   static const void* home_address(const Core& c, uint64_t hv) { return c.entries + c.home(hv); }
   static const void* lock_address(const Core& c, uint64_t hv) { return c.entries + c.home(hv); }
 };
+
+// TableImpl::bucket_core()/paper_core(): the storage view of a table whose layout is `Layout`, or
+// kFailedPrecondition when the caller asks for the other layout's view.
+template <template <class> class Wanted, class V, template <class> class Layout>
+Wanted<V> layout_view(const Layout<V>& core) {
+  if constexpr (std::is_same_v<Wanted<V>, Layout<V>>) {
+    return core;
+  } else {
+    constexpr bool kBucketLayout = std::is_same_v<Layout<V>, BucketCore<V>>;
+    throw Error(ErrorCode::kFailedPrecondition,
+                kBucketLayout ? "the table has the bucket layout" : "the table has the paper layout");
+  }
+}
 
 }  // namespace slamcast::hashing::detail

@@ -301,20 +301,8 @@ class CpuTable final : public TableImpl<V> {
     return storage_.core.find(key, hash_key(key), value);
   }
 
-  BucketCore<V> bucket_core() const override {
-    if constexpr (std::is_same_v<Core, BucketCore<V>>) {
-      return storage_.core;
-    } else {
-      throw Error(ErrorCode::kFailedPrecondition, "the table has the paper layout");
-    }
-  }
-  PaperCore<V> paper_core() const override {
-    if constexpr (std::is_same_v<Core, PaperCore<V>>) {
-      return storage_.core;
-    } else {
-      throw Error(ErrorCode::kFailedPrecondition, "the table has the bucket layout");
-    }
-  }
+  BucketCore<V> bucket_core() const override { return layout_view<BucketCore>(storage_.core); }
+  PaperCore<V> paper_core() const override { return layout_view<PaperCore>(storage_.core); }
   uint64_t* view_counters() const override { return view_counters_; }
 
   void upsert_device(UpsertMode, const uint64_t*, const V*, size_t, Status*, CUstream_st*) override { no_device(); }

@@ -190,20 +190,8 @@ class CudaTable final : public TableImpl<V> {
     return s;
   }
 
-  BucketCore<V> bucket_core() const override {
-    if constexpr (std::is_same_v<Core, BucketCore<V>>) {
-      return storage_.core;
-    } else {
-      throw Error(ErrorCode::kFailedPrecondition, "the table has the paper layout");
-    }
-  }
-  PaperCore<V> paper_core() const override {
-    if constexpr (std::is_same_v<Core, PaperCore<V>>) {
-      return storage_.core;
-    } else {
-      throw Error(ErrorCode::kFailedPrecondition, "the table has the bucket layout");
-    }
-  }
+  BucketCore<V> bucket_core() const override { return layout_view<BucketCore>(storage_.core); }
+  PaperCore<V> paper_core() const override { return layout_view<PaperCore>(storage_.core); }
   uint64_t* view_counters() const override { return counters_; }
 
   void upsert_device(UpsertMode mode, const uint64_t* keys, const V* values, size_t n, Status* status,
