@@ -63,6 +63,7 @@ function(slamcast_test name)
   cmake_parse_arguments(ARG "" "TIMEOUT" "SOURCES;DEPS;LABELS;ARGS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main GTest::gmock)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/support/include)
   target_compile_options(${name} PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${SLAMCAST_WARNINGS}>)
   target_compile_definitions(${name} PRIVATE
     SLAMCAST_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

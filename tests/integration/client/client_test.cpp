@@ -11,6 +11,7 @@
 #include <fstream>
 
 #include "fixture.h"
+#include "slamcast/testing/expect_error.h"
 #include "tcp_proxy.h"
 #include "test_support.h"
 
@@ -193,24 +194,16 @@ TEST_F(ClientTest, WaitsForASceneThatACaptureCreatesLater) {
 }
 
 TEST_F(ClientTest, BadOptionsAndUnreachableServersAreClearErrors) {
-  auto expect_code = [](const std::function<void()>& f, ErrorCode code) {
-    try {
-      f();
-      ADD_FAILURE() << "no error";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), code) << e.what();
-    }
-  };
-  expect_code([&] { client::ExploreClient c(small_steps("", "lab")); }, ErrorCode::kInvalidArgument);
-  expect_code([&] { client::ExploreClient c(small_steps(direct(), "bad scene!")); }, ErrorCode::kInvalidArgument);
-  expect_code(
+  test_support::expect_error([&] { client::ExploreClient c(small_steps("", "lab")); }, ErrorCode::kInvalidArgument);
+  test_support::expect_error([&] { client::ExploreClient c(small_steps(direct(), "bad scene!")); }, ErrorCode::kInvalidArgument);
+  test_support::expect_error(
       [&] {
         auto o = small_steps(direct(), "lab");
         o.codec = codec::CodecId::kTsdfZstd;
         client::ExploreClient c(o);
       },
       ErrorCode::kInvalidArgument);
-  expect_code(
+  test_support::expect_error(
       [&] {
         auto o = small_steps(direct(), "lab");
         o.rate.min_rate_hz = 0;
@@ -223,7 +216,7 @@ TEST_F(ClientTest, BadOptionsAndUnreachableServersAreClearErrors) {
   auto o = small_steps("127.0.0.1:" + std::to_string(refusing.port()), "lab");
   o.start_timeout = std::chrono::seconds(1);
   const auto t0 = std::chrono::steady_clock::now();
-  expect_code([&] { client::ExploreClient(o).start(); }, ErrorCode::kUnavailable);
+  test_support::expect_error([&] { client::ExploreClient(o).start(); }, ErrorCode::kUnavailable);
   EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(10));
 }
 

@@ -11,6 +11,7 @@
 #include <random>
 
 #include "slamcast/core/error.h"
+#include "slamcast/testing/expect_error.h"
 
 namespace slamcast::codec {
 namespace {
@@ -39,14 +40,7 @@ ColourImage synthetic_colour(int w, int h) {
   return c;
 }
 
-void expect_invalid(const std::function<void()>& f) {
-  try {
-    f();
-    ADD_FAILURE() << "no error";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
-  }
-}
+void expect_invalid(const std::function<void()>& f) { test_support::expect_error(f, ErrorCode::kInvalidArgument); }
 
 TEST(FrameCodec, DepthRoundTripsLosslessInBothCodecs) {
   const DepthImage d = synthetic_depth(320, 240);

@@ -10,6 +10,7 @@
 #include <string>
 
 #include "slamcast/core/error.h"
+#include "slamcast/testing/expect_error.h"
 
 namespace slamcast::dataset::test {
 
@@ -46,17 +47,6 @@ inline std::filesystem::path data_dir() {
   return std::filesystem::path(SLAMCAST_SOURCE_DIR) / ".." / "shared" / "data";
 }
 
-// Runs fn and checks that it throws slamcast::Error with `code` and a message
-// containing `fragment`.
-template <class Fn>
-void expect_error(Fn&& fn, ErrorCode code, const std::string& fragment) {
-  try {
-    fn();
-    ADD_FAILURE() << "no error thrown; expected " << to_string(code) << " mentioning '" << fragment << "'";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
-  }
-}
+using slamcast::test_support::expect_error;
 
 }  // namespace slamcast::dataset::test

@@ -14,6 +14,7 @@
 #include "slamcast/dataset/synthetic_sequence.h"
 #include "slamcast/fusion/pipeline.h"
 #include "slamcast/fusion/surface.h"
+#include "slamcast/testing/expect_error.h"
 
 namespace slamcast::fusion::test {
 
@@ -71,15 +72,6 @@ inline SurfaceError surface_error(const std::vector<BlockRecord>& blocks, float 
   return e;
 }
 
-template <class Fn>
-void expect_error(Fn&& fn, ErrorCode code, const std::string& fragment) {
-  try {
-    fn();
-    ADD_FAILURE() << "no error thrown; expected " << to_string(code) << " mentioning '" << fragment << "'";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
-  }
-}
+using slamcast::test_support::expect_error;
 
 }  // namespace slamcast::fusion::test
