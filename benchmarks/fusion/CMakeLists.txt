@@ -4,7 +4,11 @@
 # fusion_open3d_bench: Open3D 0.16's
 # ScalableTSDFVolume on the same frames, poses and voxel sizes, and the Chamfer
 # distance between the two surfaces.
-set(fusion_bench_deps slamcast::fusion slamcast::dataset_core zstd::libzstd_shared)
+if(NOT CLI11_FOUND)
+  message(STATUS "slamcast: CLI11 not found, the fusion benchmarks are not built")
+  return()
+endif()
+set(fusion_bench_deps slamcast::fusion slamcast::dataset_core zstd::libzstd_shared CLI11::CLI11)
 slamcast_benchmark(fusion_bench SOURCES fusion_bench.cpp DEPS ${fusion_bench_deps})
 if(SLAMCAST_HAVE_OPENCV)
   target_link_libraries(fusion_bench PRIVATE slamcast::dataset)
@@ -26,6 +30,6 @@ endif()
 find_package(Open3D CONFIG QUIET)
 if(SLAMCAST_HAVE_OPENCV AND Open3D_FOUND)
   slamcast_benchmark(fusion_open3d_bench SOURCES fusion_open3d_bench.cpp
-    DEPS slamcast::fusion slamcast::dataset zstd::libzstd_shared Open3D::Open3D)
+    DEPS slamcast::fusion slamcast::dataset zstd::libzstd_shared Open3D::Open3D CLI11::CLI11)
   target_compile_definitions(fusion_open3d_bench PRIVATE SLAMCAST_BENCH_READERS=1)
 endif()

@@ -21,10 +21,11 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
+
+#include <CLI/CLI.hpp>
 
 #include "bench_frames.h"
 #include "slamcast/core/timer.h"
@@ -54,14 +55,7 @@ struct Args {
   size_t sessions = 1;
 };
 
-std::vector<float> parse_list(const std::string& s) {
-  std::vector<float> out;
-  std::stringstream in(s);
-  std::string item;
-  while (std::getline(in, item, ',')) out.push_back(std::stof(item));
-  return out;
-}
-
+// Exits (through CLI11) on --help and on bad or unknown options.
 Args parse(int argc, char** argv) {
   Args a;
 #if FUSION_BENCH_CUDA
@@ -69,29 +63,29 @@ Args parse(int argc, char** argv) {
       std::filesystem::canonical("/proc/self/exe").parent_path() / ".." / "data" / "7scenes-100.scfp";
   a.source = std::filesystem::exists(packed) ? packed.string() : "synthetic";
 #endif
-  for (int i = 1; i < argc; ++i) {
-    const std::string k = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "%s needs a value\n", k.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (k == "--source") a.source = value();
-    else if (k == "--frames") a.frames = std::stoul(value());
-    else if (k == "--voxel") a.voxels = parse_list(value());
-    else if (k == "--mode") a.track = value() == "track";
-    else if (k == "--backend") a.backend = parse_backend(value());
-    else if (k == "--repeat") a.repeat = std::stoi(value());
-    else if (k == "--threads") a.threads = std::stoul(value());
-    else if (k == "--pool") a.pool_blocks = static_cast<uint32_t>(std::stoul(value()));
-    else if (k == "--sessions") a.sessions = std::max<size_t>(1, std::stoul(value()));
-    else {
-      std::fprintf(stderr, "unknown option %s\n", k.c_str());
-      std::exit(2);
-    }
+  CLI::App app("Milliseconds per frame of the fusion pipeline, per stage and in total");
+  std::string mode = "given", backend(to_string(a.backend));
+  app.add_option("--source", a.source, "7scenes, synthetic or a packed frame file")->capture_default_str();
+  app.add_option("--frames", a.frames)->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--voxel", a.voxels, "voxel sizes in metres")
+      ->delimiter(',')
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 1.0));
+  app.add_option("--mode", mode, "given: the dataset's poses; track: ICP")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"given", "track"}));
+  app.add_option("--backend", backend)->capture_default_str()->check(CLI::IsMember({"cpu", "cuda"}));
+  app.add_option("--repeat", a.repeat, "runs; the best counts")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--threads", a.threads, "0: all cores")->capture_default_str();
+  app.add_option("--pool", a.pool_blocks, "GPU pool blocks")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--sessions", a.sessions, "pipelines at once")->capture_default_str()->check(CLI::PositiveNumber);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    std::exit(app.exit(e));
   }
+  a.track = mode == "track";
+  a.backend = parse_backend(backend);
   return a;
 }
 

@@ -30,9 +30,10 @@
 #include <cstring>
 #include <memory>
 #include <numeric>
-#include <sstream>
 #include <string>
 #include <vector>
+
+#include <CLI/CLI.hpp>
 
 #include "bench_frames.h"
 #include "slamcast/core/thread_pool.h"
@@ -100,16 +101,14 @@ int main(int argc, char** argv) {
   size_t count = 100;
   std::vector<float> voxels{0.01f, 0.005f};
   int repeat = 3;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string k = argv[i], v = argv[i + 1];
-    if (k == "--frames") count = std::stoul(v);
-    else if (k == "--voxel") {
-      voxels.clear();
-      std::stringstream in(v);
-      std::string item;
-      while (std::getline(in, item, ',')) voxels.push_back(std::stof(item));
-    } else if (k == "--repeat") repeat = std::stoi(v);
-  }
+  CLI::App app("Open3D 0.16's ScalableTSDFVolume on the frames, poses and voxel sizes of fusion_bench");
+  app.add_option("--frames", count)->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--voxel", voxels, "voxel sizes in metres")
+      ->delimiter(',')
+      ->capture_default_str()
+      ->check(CLI::Range(0.001, 1.0));
+  app.add_option("--repeat", repeat, "runs; the best counts")->capture_default_str()->check(CLI::PositiveNumber);
+  CLI11_PARSE(app, argc, argv);
   const std::vector<dataset::Frame> frames = fusion::bench::load_frames("7scenes", count);
   const Intrinsics k = frames.at(0).intrinsics;
   std::vector<std::shared_ptr<o3d::geometry::RGBDImage>> images;

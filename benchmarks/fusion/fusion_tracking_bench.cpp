@@ -22,6 +22,8 @@
 #include <string>
 #include <vector>
 
+#include <CLI/CLI.hpp>
+
 #include "bench_frames.h"
 #include "slamcast/core/thread_pool.h"
 #include "slamcast/dataset/trajectory.h"
@@ -43,31 +45,24 @@ struct Args {
   float depth_scale = 1;
 };
 
+// Exits (through CLI11) on --help and on bad or unknown options.
 Args parse(int argc, char** argv) {
   Args a;
-  for (int i = 1; i < argc; ++i) {
-    const std::string k = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "%s needs a value\n", k.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (k == "--source") a.source = value();
-    else if (k == "--frames") a.frames = std::stoul(value());
-    else if (k == "--voxel") a.voxel = std::stof(value());
-    else if (k == "--threads") a.threads = std::stoul(value());
-    else if (k == "--every") a.every = std::max<size_t>(1, std::stoul(value()));
-    else if (k == "--consistency") a.consistency = std::stoul(value());
-    else if (k == "--pairs") a.pairs = std::stoul(value());
-    else if (k == "--iterations") a.iterations = std::stoi(value());
-    else if (k == "--fx") a.fx = std::stof(value());
-    else if (k == "--depth-scale") a.depth_scale = std::stof(value());
-    else {
-      std::fprintf(stderr, "unknown option %s\n", k.c_str());
-      std::exit(2);
-    }
+  CLI::App app("Tracking accuracy against the provided poses and CPU time of raycast + ICP");
+  app.add_option("--source", a.source)->capture_default_str()->check(CLI::IsMember({"7scenes", "synthetic"}));
+  app.add_option("--frames", a.frames)->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--voxel", a.voxel, "metres")->capture_default_str()->check(CLI::Range(0.001, 1.0));
+  app.add_option("--threads", a.threads, "0: all cores")->capture_default_str();
+  app.add_option("--every", a.every, "print every K-th frame")->capture_default_str()->check(CLI::PositiveNumber);
+  auto* consistency = app.add_option("--consistency", a.consistency, "do the provided poses fit the depth");
+  app.add_option("--pairs", a.pairs, "frame-to-frame tracking of every K-th frame")->excludes(consistency);
+  app.add_option("--iterations", a.iterations, "ICP iterations per level (0: the defaults)");
+  app.add_option("--fx", a.fx, "focal length in pixels (0: the dataset's)");
+  app.add_option("--depth-scale", a.depth_scale, "a factor on all depths")->capture_default_str();
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    std::exit(app.exit(e));
   }
   return a;
 }
