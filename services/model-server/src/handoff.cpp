@@ -583,17 +583,17 @@ HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& sce
     std::lock_guard lock(mutex_);
     active_.reset();
   }
-  if (!drop(scene, state, version)) {
+  if (!drop(scene, state, version, &metrics.handoffs_completed)) {
     spdlog::warn("scene {}: changed here while it was handed to {}; it is handed off again", id, owner);
     return Outcome::kFailed;
   }
-  metrics.handoffs_completed.Increment();
   spdlog::info("scene {}: handed to {} ({} blocks, {} bytes); the copy here is deleted", id, owner, keys.size(),
                sent_bytes);
   return Outcome::kCompleted;
 }
 
-bool HandoffSender::drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version) {
+bool HandoffSender::drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version,
+                         prometheus::Counter* outcome) {
   std::promise<bool> retired;
   auto future = retired.get_future();
   // On the strand, ordered with every hello and message: nothing may have changed the copy.
@@ -610,10 +610,12 @@ bool HandoffSender::drop(const std::shared_ptr<Scene>& scene, const SceneState& 
     retired.set_value(unchanged);
   });
   if (!future.get()) return false;
+  // Counted once retired, before the copy leaves the registry: whoever sees it gone sees it counted.
+  if (outcome != nullptr) outcome->Increment();
+  context_.metrics.copies_dropped.Increment();
   scene->drain();
   scene->wait_snapshot();
   context_.scenes.remove(scene);
-  context_.metrics.copies_dropped.Increment();
   return true;
 }
 

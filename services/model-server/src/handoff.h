@@ -35,6 +35,8 @@
 #include <thread>
 #include <vector>
 
+#include <prometheus/counter.h>
+
 #include "context.h"
 #include "slamcast/rpc/client.h"
 #include "slamcast/rpc/routing.h"
@@ -120,8 +122,10 @@ class HandoffSender {
   // Tells every owner which copies wait to be handed to it.
   void announce();
   Outcome hand_off(const std::shared_ptr<Scene>& scene, const std::string& owner);
-  // Deletes the copy when the scene is still exactly as it was handed off; false otherwise.
-  bool drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version);
+  // Deletes the copy when the scene is still exactly as it was handed off (counting it in
+  // `outcome`, when given, and in copies_dropped); false otherwise.
+  bool drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version,
+            prometheus::Counter* outcome = nullptr);
   // Waits for `condition` (or stop), up to `deadline`; false on stop or timeout.
   template <class Condition>
   bool wait_until(Clock::time_point deadline, Condition condition);
