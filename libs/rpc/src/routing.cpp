@@ -208,6 +208,63 @@ void BackendDirectory::resolve_loop() {
   }
 }
 
+RetryingDirectory::RetryingDirectory(BackendSpec spec, std::chrono::milliseconds resolve_interval, Hooks hooks)
+    : spec_(std::move(spec)), interval_(resolve_interval), hooks_(std::move(hooks)) {
+  try {
+    adopt(std::make_unique<BackendDirectory>(spec_, interval_));
+  } catch (const Error& e) {
+    if (hooks_.is_final && hooks_.is_final(e)) throw;
+    if (hooks_.unresolved) hooks_.unresolved(e);
+    retry_ = std::thread([this] { retry_loop(); });
+  }
+}
+
+RetryingDirectory::~RetryingDirectory() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+  }
+  stop_cv_.notify_all();
+  if (retry_.joinable()) retry_.join();
+  std::shared_ptr<BackendDirectory> directory;
+  {
+    std::lock_guard lock(mutex_);
+    directory = std::move(directory_);
+  }
+  directory.reset();  // joins its resolver, which may still call on_change
+}
+
+std::shared_ptr<BackendDirectory> RetryingDirectory::current() const {
+  std::lock_guard lock(mutex_);
+  return directory_;
+}
+
+void RetryingDirectory::adopt(std::unique_ptr<BackendDirectory> directory) {
+  if (hooks_.prepare) hooks_.prepare(*directory);
+  {
+    std::lock_guard lock(mutex_);
+    directory_ = std::move(directory);
+  }
+  if (hooks_.adopted) hooks_.adopted();
+}
+
+void RetryingDirectory::retry_loop() {
+  const auto interval = std::max(interval_, std::chrono::milliseconds(100));
+  std::unique_lock lock(mutex_);
+  while (!stop_cv_.wait_for(lock, interval, [&] { return stopping_; })) {
+    lock.unlock();
+    try {
+      auto directory = std::make_unique<BackendDirectory>(spec_, interval_);
+      if (hooks_.resolved_late) hooks_.resolved_late(*directory);
+      adopt(std::move(directory));
+      return;
+    } catch (const Error& e) {
+      if (hooks_.retry_failed) hooks_.retry_failed(e);
+    }
+    lock.lock();
+  }
+}
+
 std::shared_ptr<grpc::Channel> ChannelPool::get(const std::string& address) {
   std::lock_guard lock(mutex_);
   auto& channel = channels_[address];

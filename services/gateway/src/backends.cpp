@@ -10,72 +10,45 @@ namespace slamcast::gateway {
 
 Backends::Backends(std::string what, std::string_view spec, std::chrono::milliseconds resolve_interval,
                    ConnectionPool::Options connections)
-    : what_(std::move(what)),
-      configured_(!spec.empty()),
-      interval_(resolve_interval),
-      connection_options_(std::move(connections)) {
+    : what_(std::move(what)), configured_(!spec.empty()), connection_options_(std::move(connections)) {
   if (!configured_) return;
-  spec_ = rpc::parse_backend_spec(spec);
-  try {
-    adopt(std::make_unique<rpc::BackendDirectory>(spec_, interval_));
-  } catch (const Error& e) {
-    // A name or backends file may list the replicas later (DNS records, a ConfigMap not yet
-    // mounted); a static list, or a file that lists nonsense, will not get better.
-    if (!spec_.refreshable() || e.code() != ErrorCode::kUnavailable) throw;
-    spdlog::warn("{} replicas: {}; trying again every {} ms", what_, e.what(), interval_.count());
-    retry_ = std::thread([this] { retry_loop(); });
-  }
-}
-
-Backends::~Backends() {
-  {
-    std::lock_guard lock(mutex_);
-    stopping_ = true;
-  }
-  stop_cv_.notify_all();
-  if (retry_.joinable()) retry_.join();
-}
-
-void Backends::adopt(std::unique_ptr<rpc::BackendDirectory> directory) {
+  auto parsed = rpc::parse_backend_spec(spec);
+  const std::string source = parsed.uses_file() ? parsed.file : parsed.dns_host;
+  rpc::RetryingDirectory::Hooks hooks;
+  // A name or backends file may list the replicas later (DNS records, a ConfigMap not yet
+  // mounted); a static list, or a file that lists nonsense, will not get better.
+  hooks.is_final = [refreshable = parsed.refreshable()](const Error& e) {
+    return !refreshable || e.code() != ErrorCode::kUnavailable;
+  };
+  hooks.unresolved = [this, resolve_interval](const Error& e) {
+    spdlog::warn("{} replicas: {}; trying again every {} ms", what_, e.what(), resolve_interval.count());
+  };
+  hooks.retry_failed = [this](const Error& e) { spdlog::debug("{} replicas: {}", what_, e.what()); };
+  hooks.resolved_late = [this, source](const rpc::BackendDirectory&) {
+    spdlog::info("{} replicas: {} resolved", what_, source);
+  };
   // Connections to replicas that left the ring close once their streams are over; the callback
   // runs on the directory's resolver thread.
-  directory->on_change([this](const rpc::HashRing& ring) {
-    const auto& kept = ring.backends();
-    std::lock_guard lock(pools_mutex_);
-    std::erase_if(pools_, [&](const auto& entry) { return std::find(kept.begin(), kept.end(), entry.first) == kept.end(); });
-  });
-  std::function<void(bool)> callback;
-  {
-    std::lock_guard lock(mutex_);
-    directory_ = std::move(directory);
-    callback = on_availability_;
-  }
-  if (callback) callback(true);
-}
-
-void Backends::retry_loop() {
-  const auto interval = std::max(interval_, std::chrono::milliseconds(100));
-  std::unique_lock lock(mutex_);
-  while (!stop_cv_.wait_for(lock, interval, [&] { return stopping_; })) {
-    lock.unlock();
-    try {
-      auto directory = std::make_unique<rpc::BackendDirectory>(spec_, interval_);
-      spdlog::info("{} replicas: {} resolved", what_, spec_.uses_file() ? spec_.file : spec_.dns_host);
-      adopt(std::move(directory));
-      return;
-    } catch (const Error& e) {
-      spdlog::debug("{} replicas: {}", what_, e.what());
+  hooks.prepare = [this](rpc::BackendDirectory& directory) {
+    directory.on_change([this](const rpc::HashRing& ring) {
+      const auto& kept = ring.backends();
+      std::lock_guard lock(pools_mutex_);
+      std::erase_if(pools_, [&](const auto& entry) { return std::find(kept.begin(), kept.end(), entry.first) == kept.end(); });
+    });
+  };
+  hooks.adopted = [this] {
+    std::function<void(bool)> callback;
+    {
+      std::lock_guard lock(callback_mutex_);
+      callback = on_availability_;
     }
-    lock.lock();
-  }
+    if (callback) callback(true);
+  };
+  directory_ = std::make_unique<rpc::RetryingDirectory>(std::move(parsed), resolve_interval, std::move(hooks));
 }
 
 std::shared_ptr<rpc::BackendDirectory> Backends::directory() const {
-  std::shared_ptr<rpc::BackendDirectory> directory;
-  {
-    std::lock_guard lock(mutex_);
-    directory = directory_;
-  }
+  auto directory = directory_ ? directory_->current() : nullptr;
   if (!configured_) throw Error(ErrorCode::kUnavailable, "this gateway has no " + what_ + " replicas configured");
   if (!directory) throw Error(ErrorCode::kUnavailable, "no " + what_ + " replica is known yet");
   return directory;
@@ -96,13 +69,10 @@ std::shared_ptr<grpc::Channel> Backends::channel(const std::string& address) {
   return pool->lease();
 }
 
-bool Backends::available() const {
-  std::lock_guard lock(mutex_);
-  return directory_ != nullptr;
-}
+bool Backends::available() const { return directory_ && directory_->current() != nullptr; }
 
 void Backends::on_availability(std::function<void(bool)> callback) {
-  std::lock_guard lock(mutex_);
+  std::lock_guard lock(callback_mutex_);
   on_availability_ = std::move(callback);
 }
 

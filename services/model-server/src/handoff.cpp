@@ -31,67 +31,34 @@ constexpr auto kAnnounceTimeout = std::chrono::seconds(1);
 
 // ---- PeerRing ----------------------------------------------------------------------------------
 
-PeerRing::PeerRing(const std::string& spec, std::chrono::milliseconds resolve_interval)
-    : spec_(rpc::parse_backend_spec(spec)), interval_(resolve_interval) {
-  try {
-    adopt(std::make_unique<rpc::BackendDirectory>(spec_, interval_));
-  } catch (const Error& e) {
-    if (e.code() == ErrorCode::kInvalidArgument) throw;
+PeerRing::PeerRing(const std::string& spec, std::chrono::milliseconds resolve_interval) {
+  rpc::RetryingDirectory::Hooks hooks;
+  hooks.is_final = [](const Error& e) { return e.code() == ErrorCode::kInvalidArgument; };
+  hooks.unresolved = [spec](const Error& e) {
     spdlog::warn("--peers {}: {}; no handoffs until it resolves", spec, e.what());
-    retry_ = std::thread([this] { retry_loop(); });
-  }
-}
-
-PeerRing::~PeerRing() {
-  {
-    std::lock_guard lock(mutex_);
-    stopping_ = true;
-  }
-  stop_cv_.notify_all();
-  if (retry_.joinable()) retry_.join();
-  std::shared_ptr<rpc::BackendDirectory> directory;
-  {
-    std::lock_guard lock(mutex_);
-    directory = std::move(directory_);
-  }
-  directory.reset();  // joins its resolver, which may still call on_change
-}
-
-void PeerRing::adopt(std::unique_ptr<rpc::BackendDirectory> directory) {
-  directory->on_change([this](const rpc::HashRing& ring) {
-    note(ring);
+  };
+  hooks.retry_failed = [](const Error& e) { spdlog::debug("--peers still unresolved: {}", e.what()); };
+  hooks.resolved_late = [](const rpc::BackendDirectory& directory) {
+    spdlog::info("--peers resolved: {} model servers", directory.ring()->backends().size());
+  };
+  hooks.prepare = [this](rpc::BackendDirectory& directory) {
+    directory.on_change([this](const rpc::HashRing& ring) {
+      note(ring);
+      std::lock_guard lock(callback_mutex_);
+      if (on_change_) on_change_();
+    });
+    note(*directory.ring());
+  };
+  hooks.adopted = [this] {
     std::lock_guard lock(callback_mutex_);
     if (on_change_) on_change_();
-  });
-  note(*directory->ring());
-  {
-    std::lock_guard lock(mutex_);
-    directory_ = std::move(directory);
-  }
-  std::lock_guard lock(callback_mutex_);
-  if (on_change_) on_change_();
-}
-
-void PeerRing::retry_loop() {
-  const auto interval = std::max(interval_, std::chrono::milliseconds(100));
-  std::unique_lock lock(mutex_);
-  while (!stop_cv_.wait_for(lock, interval, [&] { return stopping_; })) {
-    lock.unlock();
-    try {
-      auto directory = std::make_unique<rpc::BackendDirectory>(spec_, interval_);
-      spdlog::info("--peers resolved: {} model servers", directory->ring()->backends().size());
-      adopt(std::move(directory));
-      return;
-    } catch (const Error& e) {
-      spdlog::debug("--peers still unresolved: {}", e.what());
-    }
-    lock.lock();
-  }
+  };
+  directory_ = std::make_unique<rpc::RetryingDirectory>(rpc::parse_backend_spec(spec), resolve_interval, std::move(hooks));
 }
 
 std::shared_ptr<const rpc::HashRing> PeerRing::ring() const {
-  std::lock_guard lock(mutex_);
-  return directory_ ? directory_->ring() : nullptr;
+  const auto directory = directory_->current();
+  return directory ? directory->ring() : nullptr;
 }
 
 std::optional<std::string> PeerRing::owner(std::string_view scene) const {

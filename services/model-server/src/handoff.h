@@ -49,7 +49,6 @@ class PeerRing {
  public:
   // Error(kInvalidArgument) for a malformed spec.
   PeerRing(const std::string& spec, std::chrono::milliseconds resolve_interval);
-  ~PeerRing();
   PeerRing(const PeerRing&) = delete;
   PeerRing& operator=(const PeerRing&) = delete;
 
@@ -69,23 +68,17 @@ class PeerRing {
   void on_change(std::function<void()> callback);
 
  private:
-  void adopt(std::unique_ptr<rpc::BackendDirectory> directory);
-  void retry_loop();
   // Notes who left the ring and who is in it now.
   void note(const rpc::HashRing& ring);
 
-  const rpc::BackendSpec spec_;
-  const std::chrono::milliseconds interval_;
   std::string self_;
   mutable std::mutex mutex_;
-  std::condition_variable stop_cv_;
-  bool stopping_ = false;
-  std::shared_ptr<rpc::BackendDirectory> directory_;
   std::vector<std::string> members_;                  // of the ring noted last
   std::map<std::string, Clock::time_point> departed_;  // address -> when it left
   std::mutex callback_mutex_;  // held while on_change_ runs, so that clearing it waits
   std::function<void()> on_change_;
-  std::thread retry_;
+  // Last: destroyed first, so that no hook of it runs on the members above once they are gone.
+  std::unique_ptr<rpc::RetryingDirectory> directory_;
 };
 
 class HandoffCall;

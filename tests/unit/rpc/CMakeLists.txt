@@ -17,6 +17,7 @@ slamcast_test(rpc_tests
     client_identity_test.cpp
     client_test.cpp
     metrics_test.cpp
+    retrying_directory_test.cpp
     routing_test.cpp
     server_test.cpp
     status_test.cpp

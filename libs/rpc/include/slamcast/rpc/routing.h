@@ -24,6 +24,7 @@
 
 #include <grpcpp/channel.h>
 
+#include "slamcast/core/error.h"
 #include "slamcast/rpc/client.h"
 
 namespace slamcast::rpc {
@@ -99,6 +100,54 @@ class BackendDirectory {
   std::shared_ptr<const HashRing> ring_;
   std::function<void(const HashRing&)> on_change_;
   std::thread resolver_;
+};
+
+// A BackendDirectory whose spec may not resolve yet (a DNS name before its first pod is ready,
+// a ConfigMap not yet mounted): the constructor resolves once, and unless that error is final
+// keeps trying every resolve interval (at least 100 ms) on a background thread until it resolves,
+// then keeps the directory. What differs between users (which errors are final, what is logged,
+// what a new directory is given before and after it is published) are the hooks. Thread-safe.
+class RetryingDirectory {
+ public:
+  struct Hooks {
+    // Whether an error of the first resolution is final: the constructor rethrows it. Unset:
+    // every error is retried.
+    std::function<bool(const Error&)> is_final;
+    // Each is optional. `unresolved`: the first resolution failed and will be retried;
+    // `retry_failed`: a retry failed; `resolved_late`: a retry resolved (before `prepare`).
+    std::function<void(const Error&)> unresolved;
+    std::function<void(const Error&)> retry_failed;
+    std::function<void(const BackendDirectory&)> resolved_late;
+    // Called with a directory before current() returns it (its on_change is set here), then
+    // after; on the constructing thread or the retry thread.
+    std::function<void(BackendDirectory&)> prepare;
+    std::function<void()> adopted;
+  };
+
+  // Rethrows the first resolution's error when `hooks.is_final` says it is final.
+  RetryingDirectory(BackendSpec spec, std::chrono::milliseconds resolve_interval, Hooks hooks);
+  // Stops retrying and drops the directory (joining its resolver, so no hook runs afterwards
+  // unless someone else still holds current()'s result).
+  ~RetryingDirectory();
+  RetryingDirectory(const RetryingDirectory&) = delete;
+  RetryingDirectory& operator=(const RetryingDirectory&) = delete;
+
+  // nullptr until the spec was resolved once.
+  std::shared_ptr<BackendDirectory> current() const;
+  const BackendSpec& spec() const { return spec_; }
+
+ private:
+  void adopt(std::unique_ptr<BackendDirectory> directory);
+  void retry_loop();
+
+  const BackendSpec spec_;
+  const std::chrono::milliseconds interval_;
+  const Hooks hooks_;
+  mutable std::mutex mutex_;
+  std::condition_variable stop_cv_;
+  bool stopping_ = false;
+  std::shared_ptr<BackendDirectory> directory_;
+  std::thread retry_;
 };
 
 // One channel per backend address, created on first use with the given options (target

@@ -9,14 +9,12 @@
 // owner() throws Error(kUnavailable), so clients get UNAVAILABLE and retry.
 
 #include <chrono>
-#include <condition_variable>
 #include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <string>
 #include <string_view>
-#include <thread>
 #include <vector>
 
 #include <grpcpp/channel.h>
@@ -32,7 +30,6 @@ class Backends {
   // configured. Throws Error(kInvalidArgument) for a malformed spec.
   Backends(std::string what, std::string_view spec, std::chrono::milliseconds resolve_interval,
            ConnectionPool::Options connections);
-  ~Backends();
   Backends(const Backends&) = delete;
   Backends& operator=(const Backends&) = delete;
 
@@ -50,23 +47,16 @@ class Backends {
  private:
   // The current directory; throws Error(kUnavailable) when there is none.
   std::shared_ptr<rpc::BackendDirectory> directory() const;
-  void adopt(std::unique_ptr<rpc::BackendDirectory> directory);
-  void retry_loop();
 
   const std::string what_;
   const bool configured_;
-  rpc::BackendSpec spec_;
-  const std::chrono::milliseconds interval_;
   const ConnectionPool::Options connection_options_;
   std::mutex pools_mutex_;
   std::map<std::string, std::shared_ptr<ConnectionPool>> pools_;
-
-  mutable std::mutex mutex_;
-  std::condition_variable stop_cv_;
-  bool stopping_ = false;
-  std::shared_ptr<rpc::BackendDirectory> directory_;
+  std::mutex callback_mutex_;
   std::function<void(bool)> on_availability_;
-  std::thread retry_;
+  // Last: destroyed first, so that no hook of it runs on the members above once they are gone.
+  std::unique_ptr<rpc::RetryingDirectory> directory_;  // null when none are configured
 };
 
 }  // namespace slamcast::gateway
