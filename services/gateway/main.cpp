@@ -35,23 +35,8 @@ int main(int argc, char** argv) {
                  "Reconstruction replicas for Capture streams, same syntax; empty: none")
       ->capture_default_str();
   cli.add_duration_option("--resolve-interval", options.resolve_interval, "How often dns:/// names are resolved again");
-  // --model-server-tls... and --reconstruction-tls...: the same five flags per backend service.
-  const auto add_backend_tls_flags = [&app](const std::string& service, const std::string& replicas,
-                                            slamcast::gateway::BackendTls& tls) {
-    app.add_flag("--" + service + "-tls", tls.enabled, "Connect to the " + replicas + " with TLS");
-    app.add_option("--" + service + "-tls-ca", tls.ca_file,
-                   "PEM roots that sign the " + replicas + "' certificates (implies --" + service +
-                       "-tls; default: the system's roots)");
-    app.add_option("--" + service + "-tls-server-name", tls.server_name,
-                   "Name checked against the " + replicas + "' certificates instead of their addresses");
-    app.add_option("--" + service + "-tls-cert", tls.cert_file,
-                   "PEM certificate chain the gateway presents to the " + replicas +
-                       " (mutual TLS, for replicas started with --tls-client-ca; implies --" + service +
-                       "-tls; with --" + service + "-tls-key)");
-    app.add_option("--" + service + "-tls-key", tls.key_file, "PEM private key of --" + service + "-tls-cert");
-  };
-  add_backend_tls_flags("model-server", "model servers", options.model_server_tls);
-  add_backend_tls_flags("reconstruction", "reconstruction replicas", options.reconstruction_tls);
+  options.model_server_tls.add_to(app, "--model-server", "model servers");
+  options.reconstruction_tls.add_to(app, "--reconstruction", "reconstruction replicas");
   app.add_option("--token-secret-file", token_secret_file,
                  "File with the HMAC secret of the bearer tokens (slamcast-token --new-secret); required");
   app.add_option("--max-requests-per-second", options.max_requests_per_second,

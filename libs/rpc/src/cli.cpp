@@ -36,6 +36,41 @@ CommandLine::CommandLine(std::string program, std::string description) : app_(st
   app_.get_formatter()->column_width(36);
 }
 
+void ClientTlsFlags::add_to(CLI::App& app, const std::string& prefix, const std::string& servers) {
+  app.add_flag(prefix + "-tls", enabled, "Connect to the " + servers + " with TLS");
+  app.add_option(prefix + "-tls-ca", ca_file,
+                 "PEM roots that sign the " + servers + "' certificates (implies " + prefix +
+                     "-tls; default: the system's roots)");
+  app.add_option(prefix + "-tls-server-name", server_name,
+                 "Name checked against the " + servers + "' certificates instead of their addresses");
+  app.add_option(prefix + "-tls-cert", cert_file,
+                 "PEM certificate chain presented to the " + servers + " (mutual TLS, for servers started with "
+                     "--tls-client-ca; implies " + prefix + "-tls; with " + prefix + "-tls-key)");
+  app.add_option(prefix + "-tls-key", key_file, "PEM private key of " + prefix + "-tls-cert");
+}
+
+void ClientTlsFlags::validate(const std::string& prefix) const {
+  const auto bad = [](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, what); };
+  if (cert_file.empty() != key_file.empty()) {
+    bad(prefix + "-tls-cert and " + prefix + "-tls-key go together (the client certificate and its key)");
+  }
+  if (!server_name.empty() && !used()) {
+    bad(prefix + "-tls-server-name needs " + prefix + "-tls, " + prefix + "-tls-ca or " + prefix + "-tls-cert");
+  }
+}
+
+void ClientTlsFlags::apply_to(ChannelOptions& options, const std::string& prefix) const {
+  validate(prefix);
+  options.tls = used();
+  options.tls_ca_file = ca_file;
+  options.tls_server_name = server_name;
+  options.tls_cert_file = cert_file;
+  options.tls_key_file = key_file;
+  // The channel maker reads them too, but its errors do not name the flags.
+  if (!ca_file.empty()) read_pem_certificates(ca_file, prefix + "-tls-ca");
+  if (!cert_file.empty()) read_pem_key_pair(cert_file, prefix + "-tls-cert", key_file, prefix + "-tls-key");
+}
+
 std::string CommandLine::env_name(std::string_view long_flag) {
   while (!long_flag.empty() && long_flag.front() == '-') long_flag.remove_prefix(1);
   std::string name = "SLAMCAST_";

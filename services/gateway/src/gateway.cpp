@@ -102,30 +102,14 @@ struct Gateway::Impl {
   }
 
   // `service` is the flag prefix of the backend service ("--model-server"), for messages.
-  ConnectionPool::Options backend_channel_options(const BackendTls& tls, const std::string& service) const {
-    const auto bad = [&](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, what); };
-    if (tls.cert_file.empty() != tls.key_file.empty()) {
-      bad(service + "-tls-cert and " + service + "-tls-key go together (the client certificate and its key)");
-    }
-    if (!tls.server_name.empty() && !tls.used()) {
-      bad(service + "-tls-server-name needs " + service + "-tls, " + service + "-tls-ca or " + service + "-tls-cert");
-    }
+  ConnectionPool::Options backend_channel_options(const rpc::ClientTlsFlags& tls, const std::string& service) const {
     rpc::ChannelOptions channel;
     channel.max_message_bytes = options.max_message_bytes;
     // A replica that went away is noticed quickly, and found again soon after it is back.
     channel.max_reconnect_backoff = std::chrono::seconds(2);
     channel.own_connection = true;
-    channel.tls = tls.used();
-    channel.tls_ca_file = tls.ca_file;
-    channel.tls_server_name = tls.server_name;
-    channel.tls_cert_file = tls.cert_file;
-    channel.tls_key_file = tls.key_file;
+    tls.apply_to(channel, service);
     channel.tls_reload_interval = options.tls_reload_interval;
-    // Checked here for messages that name the flags; the ChannelMaker reads them once more.
-    if (!tls.ca_file.empty()) rpc::read_pem_certificates(tls.ca_file, service + "-tls-ca");
-    if (!tls.cert_file.empty()) {
-      rpc::read_pem_key_pair(tls.cert_file, service + "-tls-cert", tls.key_file, service + "-tls-key");
-    }
     ConnectionPool::Options connections;
     connections.channels = std::make_shared<const rpc::ChannelMaker>(std::move(channel));
     connections.streams_per_connection = options.streams_per_backend_connection;

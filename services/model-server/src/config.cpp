@@ -31,12 +31,7 @@ void ServerConfig::validate() const {
   }
   if (handoff_interval.count() <= 0) bad("--handoff-interval must be > 0");
   if (handoff_batch_blocks == 0 || handoff_batch_blocks > 65536) bad("--handoff-batch-blocks must be in [1, 65536]");
-  if (peer_tls_cert.empty() != peer_tls_key.empty()) {
-    bad("--peer-tls-cert and --peer-tls-key go together (the client certificate and its key)");
-  }
-  if (!peer_tls_server_name.empty() && !peer_tls_used()) {
-    bad("--peer-tls-server-name needs --peer-tls, --peer-tls-ca or --peer-tls-cert");
-  }
+  peer_tls.validate("--peer");
 }
 
 void add_flags(rpc::CommandLine& cli, ServerConfig& config) {
@@ -97,15 +92,7 @@ void add_flags(rpc::CommandLine& cli, ServerConfig& config) {
   cli.add_duration_option("--handoff-arrival-timeout", config.handoff_arrival_timeout,
                           "How long a scene stays arriving (viewers told to retry) after its handoff call broke off, "
                           "before it is served as it is");
-  app.add_flag("--peer-tls", config.peer_tls, "Connect to the other model servers with TLS");
-  app.add_option("--peer-tls-ca", config.peer_tls_ca,
-                 "PEM roots that sign the other model servers' certificates (implies --peer-tls; default: the system's)");
-  app.add_option("--peer-tls-server-name", config.peer_tls_server_name,
-                 "Name checked against the other model servers' certificates instead of the address's host");
-  app.add_option("--peer-tls-cert", config.peer_tls_cert,
-                 "PEM certificate chain presented to the other model servers (mutual TLS; implies --peer-tls; with "
-                 "--peer-tls-key)");
-  app.add_option("--peer-tls-key", config.peer_tls_key, "PEM private key of --peer-tls-cert");
+  config.peer_tls.add_to(app, "--peer", "other model servers");
   app.add_option("--peer-token-file", config.peer_token_file,
                  "File holding the bearer token sent on handoffs (an ingest token for '*' where the other model "
                  "servers check ingest tokens)");

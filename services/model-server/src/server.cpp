@@ -83,17 +83,8 @@ rpc::ChannelOptions peer_channel_options(const ServerConfig& config) {
   rpc::ChannelOptions options;
   options.max_message_bytes = config.flags.server.max_message_bytes;
   options.max_reconnect_backoff = std::chrono::seconds(2);
-  options.tls = config.peer_tls_used();
-  options.tls_ca_file = config.peer_tls_ca;
-  options.tls_server_name = config.peer_tls_server_name;
-  options.tls_cert_file = config.peer_tls_cert;
-  options.tls_key_file = config.peer_tls_key;
+  config.peer_tls.apply_to(options, "--peer");
   options.tls_reload_interval = config.flags.server.tls_reload_interval;
-  // Checked here for messages that name the flags; the channel pool reads them once more.
-  if (!options.tls_ca_file.empty()) rpc::read_pem_certificates(options.tls_ca_file, "--peer-tls-ca");
-  if (!options.tls_cert_file.empty()) {
-    rpc::read_pem_key_pair(options.tls_cert_file, "--peer-tls-cert", options.tls_key_file, "--peer-tls-key");
-  }
   if (!config.peer_token_file.empty()) {
     std::ifstream in(config.peer_token_file, std::ios::binary);
     if (!in) throw Error(ErrorCode::kInvalidArgument, "--peer-token-file: cannot read " + config.peer_token_file);

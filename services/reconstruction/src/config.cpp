@@ -13,10 +13,6 @@ rpc::ServerFlags ReconstructionConfig::default_flags() {
   return flags;
 }
 
-bool ReconstructionConfig::uplink_tls() const {
-  return model_server_tls || !model_server_tls_ca.empty() || !model_server_tls_cert.empty();
-}
-
 void ReconstructionConfig::validate() const {
   auto bad = [](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, what); };
   if (device != "auto" && device != "cpu" && device != "cuda") bad("--device must be auto, cpu or cuda");
@@ -32,12 +28,7 @@ void ReconstructionConfig::validate() const {
   if (pool_blocks < 1024) bad("--pool-blocks must be >= 1024");
   if (max_unacked_bytes == 0) bad("--max-unacked-bytes must be > 0");
   if (model_server.empty()) bad("--model-server is required");
-  if (model_server_tls_cert.empty() != model_server_tls_key.empty()) {
-    bad("--model-server-tls-cert and --model-server-tls-key go together (the client certificate and its key)");
-  }
-  if (!model_server_tls_server_name.empty() && !uplink_tls()) {
-    bad("--model-server-tls-server-name needs --model-server-tls, --model-server-tls-ca or --model-server-tls-cert");
-  }
+  model_server_tls.validate("--model-server");
 }
 
 void add_flags(rpc::CommandLine& cli, ReconstructionConfig& config) {
@@ -48,16 +39,7 @@ void add_flags(rpc::CommandLine& cli, ReconstructionConfig& config) {
                  "the replica the consistent-hash ring gives it (the gateway's choice for its viewers)")
       ->capture_default_str();
   cli.add_duration_option("--resolve-interval", config.resolve_interval, "How often dns:/// names are resolved again");
-  app.add_flag("--model-server-tls", config.model_server_tls, "Connect to the model servers with TLS");
-  app.add_option("--model-server-tls-ca", config.model_server_tls_ca,
-                 "PEM roots that sign the model servers' certificates (implies --model-server-tls; default: the "
-                 "system's roots)");
-  app.add_option("--model-server-tls-server-name", config.model_server_tls_server_name,
-                 "Name checked against the model servers' certificates instead of the address's host");
-  app.add_option("--model-server-tls-cert", config.model_server_tls_cert,
-                 "PEM certificate chain this service presents to the model servers (mutual TLS, for model servers "
-                 "started with --tls-client-ca; implies --model-server-tls; with --model-server-tls-key)");
-  app.add_option("--model-server-tls-key", config.model_server_tls_key, "PEM private key of --model-server-tls-cert");
+  config.model_server_tls.add_to(app, "--model-server", "model servers");
   app.add_option("--model-server-token-file", config.model_server_token_file,
                  "File holding the bearer token sent to the model servers (slamcast-token)");
   app.add_option("--device,--backend", config.device,

@@ -85,18 +85,8 @@ struct ReconstructionServer::Impl final : SessionHost {
     config.validate();
     rpc::ChannelOptions options;
     options.max_reconnect_backoff = std::chrono::seconds(2);
-    options.tls = config.uplink_tls();
-    options.tls_ca_file = config.model_server_tls_ca;
-    options.tls_server_name = config.model_server_tls_server_name;
-    options.tls_cert_file = config.model_server_tls_cert;
-    options.tls_key_file = config.model_server_tls_key;
+    config.model_server_tls.apply_to(options, "--model-server");
     options.tls_reload_interval = config.flags.server.tls_reload_interval;
-    // The channel pool checks these files too, but its errors do not name the flags.
-    if (!options.tls_ca_file.empty()) rpc::read_pem_certificates(options.tls_ca_file, "--model-server-tls-ca");
-    if (!options.tls_cert_file.empty()) {
-      rpc::read_pem_key_pair(options.tls_cert_file, "--model-server-tls-cert", options.tls_key_file,
-                             "--model-server-tls-key");
-    }
     if (!config.model_server_token_file.empty()) {
       options.bearer_token = read_setting_file(config.model_server_token_file, "--model-server-token-file");
       // A token is one line; what editors and `echo` add around it is not part of it.

@@ -42,8 +42,8 @@ struct InternalPki {
   // A backend server that requires client certificates of `ca`.
   TestBackendTls backend_tls() const { return {backend_cert, backend_key, roots, {}}; }
   // The gateway's settings towards such backends, presenting `cert` / `key` when given.
-  gateway::BackendTls gateway_tls(const std::string& cert = "", const std::string& key = "") const {
-    gateway::BackendTls tls;
+  rpc::ClientTlsFlags gateway_tls(const std::string& cert = "", const std::string& key = "") const {
+    rpc::ClientTlsFlags tls;
     tls.ca_file = roots;
     tls.server_name = "localhost";
     tls.cert_file = cert;
@@ -92,7 +92,7 @@ TEST(GatewayBackendTls, RelaysToBackendsThatRequireItsClientCertificate) {
 TEST(GatewayBackendTls, BackendsRefuseAGatewayWithoutTheirClientCertificate) {
   InternalPki pki;
   TestBackend backend(100, 0, pki.backend_tls());
-  const auto refused = [&](const gateway::BackendTls& tls, const char* what) {
+  const auto refused = [&](const rpc::ClientTlsFlags& tls, const char* what) {
     auto options = GatewayUnderTest::options(backend.address());
     options.model_server_tls = tls;
     GatewayUnderTest gateway(options);
@@ -103,7 +103,7 @@ TEST(GatewayBackendTls, BackendsRefuseAGatewayWithoutTheirClientCertificate) {
   };
   refused(pki.gateway_tls(), "no client certificate");
   refused(pki.gateway_tls(pki.foreign_cert, pki.foreign_key), "a certificate of another CA");
-  refused(gateway::BackendTls{}, "plaintext");
+  refused(rpc::ClientTlsFlags{}, "plaintext");
   EXPECT_EQ(backend.stats.explore_streams.load(), 0) << "a refused handshake must not reach the backend";
 
   auto options = GatewayUnderTest::options(backend.address());
@@ -147,26 +147,26 @@ TEST(GatewayBackendTls, BadSettingsAreRefusedAtStart) {
     }
     return "accepted";
   };
-  const auto with_model_server_tls = [](const gateway::BackendTls& tls) {
+  const auto with_model_server_tls = [](const rpc::ClientTlsFlags& tls) {
     auto options = GatewayUnderTest::options("127.0.0.1:1", "127.0.0.1:2");
     options.model_server_tls = tls;
     return options;
   };
-  gateway::BackendTls cert_only = pki.gateway_tls(pki.gateway_cert);
+  rpc::ClientTlsFlags cert_only = pki.gateway_tls(pki.gateway_cert);
   EXPECT_NE(error_of(with_model_server_tls(cert_only)).find("--model-server-tls-cert and --model-server-tls-key go together"),
             std::string::npos);
-  gateway::BackendTls missing_ca = pki.gateway_tls();
+  rpc::ClientTlsFlags missing_ca = pki.gateway_tls();
   missing_ca.ca_file = pki.dir.path() + "/missing.crt";
   EXPECT_EQ(error_of(with_model_server_tls(missing_ca)), "--model-server-tls-ca: cannot read '" + missing_ca.ca_file + "'");
-  gateway::BackendTls key_as_ca = pki.gateway_tls();
+  rpc::ClientTlsFlags key_as_ca = pki.gateway_tls();
   key_as_ca.ca_file = pki.gateway_key;
   EXPECT_EQ(error_of(with_model_server_tls(key_as_ca)),
             "--model-server-tls-ca: '" + pki.gateway_key + "' holds no PEM certificate");
-  gateway::BackendTls wrong_key = pki.gateway_tls(pki.gateway_cert, pki.foreign_key);
+  rpc::ClientTlsFlags wrong_key = pki.gateway_tls(pki.gateway_cert, pki.foreign_key);
   EXPECT_NE(error_of(with_model_server_tls(wrong_key)).find("--model-server-tls-key: '" + pki.foreign_key +
                                                             "' is not the key of the certificate"),
             std::string::npos);
-  gateway::BackendTls name_only;
+  rpc::ClientTlsFlags name_only;
   name_only.server_name = "localhost";
   auto reconstruction_name_only = GatewayUnderTest::options("127.0.0.1:1", "127.0.0.1:2");
   reconstruction_name_only.reconstruction_tls = name_only;

@@ -15,6 +15,7 @@ slamcast_test(rpc_tests
     auth_test.cpp
     cli_test.cpp
     client_identity_test.cpp
+    client_tls_flags_test.cpp
     client_test.cpp
     metrics_test.cpp
     retrying_directory_test.cpp

@@ -415,9 +415,9 @@ TEST_F(HandoffTest, AHandoffFromAnIdentityTheAllowListRefuses) {
     };
   };
   Replica a(ring_, [&](ServerConfig& config) {
-    config.peer_tls_ca = ca_file;
-    config.peer_tls_cert = a_cert;
-    config.peer_tls_key = a_key;
+    config.peer_tls.ca_file = ca_file;
+    config.peer_tls.cert_file = a_cert;
+    config.peer_tls.key_file = a_key;
   });
   Replica b(ring_);
   a.start();

@@ -430,10 +430,10 @@ TEST_F(ReconstructionTest, MutualTlsUplinkDeliversTheWholeModel) {
   EXPECT_EQ(status.error_code(), grpc::StatusCode::PERMISSION_DENIED) << status.error_message();
 
   reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_);
-  config.model_server_tls_ca = files.cert;
-  config.model_server_tls_server_name = "localhost";
-  config.model_server_tls_cert = files.client_cert;
-  config.model_server_tls_key = files.client_key;
+  config.model_server_tls.ca_file = files.cert;
+  config.model_server_tls.server_name = "localhost";
+  config.model_server_tls.cert_file = files.client_cert;
+  config.model_server_tls.key_file = files.client_key;
   config.model_server_token_file = files.ingest_token;
   start_reconstruction(std::move(config));
   const auto feed = seven_scenes_feed(30);
@@ -498,7 +498,7 @@ TEST_F(ReconstructionTest, TlsUplinkSendsTheTokenAndChecksTheCertificate) {
 
   // Trusted certificate: calls arrive with the token.
   reconstruction::ReconstructionConfig trusted = reconstruction_config(server.port(), reports_);
-  trusted.model_server_tls_ca = files.cert;
+  trusted.model_server_tls.ca_file = files.cert;
   trusted.model_server_token_file = files.token;
   capture_once(trusted, "tokens");
   const auto calls = recorder.calls();
@@ -511,7 +511,7 @@ TEST_F(ReconstructionTest, TlsUplinkSendsTheTokenAndChecksTheCertificate) {
   // Another CA, or plaintext: the handshake fails, no call arrives.
   TlsFiles other;
   reconstruction::ReconstructionConfig untrusted = reconstruction_config(server.port(), reports_);
-  untrusted.model_server_tls_ca = other.cert;
+  untrusted.model_server_tls.ca_file = other.cert;
   capture_once(untrusted, "untrusted");
   reconstruction::ReconstructionConfig plaintext = reconstruction_config(server.port(), reports_);
   capture_once(plaintext, "plaintext");
@@ -537,32 +537,32 @@ TEST_F(ReconstructionTest, UplinkSettingsAreCheckedAtStart) {
                  "--model-server-token-file: cannot read");
   const std::string blank = files.dir.write("blank", " \n");
   expect_invalid([&](auto& c) { c.model_server_token_file = blank; }, "is empty");
-  expect_invalid([&](auto& c) { c.model_server_tls_ca = files.dir.path() + "/missing.pem"; },
+  expect_invalid([&](auto& c) { c.model_server_tls.ca_file = files.dir.path() + "/missing.pem"; },
                  "--model-server-tls-ca: cannot read");
-  expect_invalid([&](auto& c) { c.model_server_tls_server_name = "model-server"; }, "needs --model-server-tls");
-  expect_invalid([&](auto& c) { c.model_server_tls_cert = files.client_cert; }, "go together");
-  expect_invalid([&](auto& c) { c.model_server_tls_key = files.client_key; }, "go together");
+  expect_invalid([&](auto& c) { c.model_server_tls.server_name = "model-server"; }, "needs --model-server-tls");
+  expect_invalid([&](auto& c) { c.model_server_tls.cert_file = files.client_cert; }, "go together");
+  expect_invalid([&](auto& c) { c.model_server_tls.key_file = files.client_key; }, "go together");
   expect_invalid(
       [&](auto& c) {
-        c.model_server_tls_cert = files.dir.path() + "/missing.crt";
-        c.model_server_tls_key = files.client_key;
+        c.model_server_tls.cert_file = files.dir.path() + "/missing.crt";
+        c.model_server_tls.key_file = files.client_key;
       },
       "--model-server-tls-cert: cannot read");
   expect_invalid(
       [&](auto& c) {
-        c.model_server_tls_cert = files.client_cert;
-        c.model_server_tls_key = files.key;  // the model server's key, not this certificate's
+        c.model_server_tls.cert_file = files.client_cert;
+        c.model_server_tls.key_file = files.key;  // the model server's key, not this certificate's
       },
       "--model-server-tls-key: '" + files.key + "' is not the key of the certificate");
-  expect_invalid([&](auto& c) { c.model_server_tls_ca = files.token; }, "--model-server-tls-ca: '" + files.token +
+  expect_invalid([&](auto& c) { c.model_server_tls.ca_file = files.token; }, "--model-server-tls-ca: '" + files.token +
                                                                              "' holds no PEM certificate");
   // A client certificate implies TLS (the server name needs nothing else).
   reconstruction::ReconstructionConfig implied = reconstruction_config(model_server_->port(), reports_);
-  implied.model_server_tls_cert = files.client_cert;
-  implied.model_server_tls_key = files.client_key;
-  implied.model_server_tls_server_name = "localhost";
+  implied.model_server_tls.cert_file = files.client_cert;
+  implied.model_server_tls.key_file = files.client_key;
+  implied.model_server_tls.server_name = "localhost";
   EXPECT_NO_THROW(implied.validate());
-  EXPECT_TRUE(implied.uplink_tls());
+  EXPECT_TRUE(implied.model_server_tls.used());
 }
 
 }  // namespace

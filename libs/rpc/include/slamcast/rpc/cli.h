@@ -19,6 +19,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "slamcast/rpc/client.h"
 #include "slamcast/rpc/server.h"
 
 namespace slamcast::rpc {
@@ -29,6 +30,31 @@ struct ServerFlags {
   std::string metrics_listen = "0.0.0.0:9090";
   // spdlog level: trace, debug, info, warn, error, critical, off.
   std::string log_level = "info";
+};
+
+// TLS of one kind of outgoing channel, the flags PREFIX-tls, PREFIX-tls-ca,
+// PREFIX-tls-server-name, PREFIX-tls-cert and PREFIX-tls-key (PREFIX e.g. "--model-server").
+struct ClientTlsFlags {
+  // TLS, implied by any file below, with the roots of ca_file (PEM) or the system's.
+  bool enabled = false;
+  std::string ca_file;
+  // Checked against the servers' certificates instead of their addresses (resolved dns:///
+  // replicas are IPs).
+  std::string server_name;
+  // This side's PEM certificate chain and key, for servers that require client certificates
+  // (mutual TLS); both or neither.
+  std::string cert_file;
+  std::string key_file;
+
+  bool used() const { return enabled || !ca_file.empty() || !cert_file.empty(); }
+  // The five flags; `servers` names the other side in their help ("model servers").
+  void add_to(CLI::App& app, const std::string& prefix, const std::string& servers);
+  // Error(kInvalidArgument), naming the flags, for a certificate without its key or the other
+  // way round, and for a server name without TLS.
+  void validate(const std::string& prefix) const;
+  // validate(), then sets the TLS fields of `options` and reads the files once, for errors that
+  // name the flags (unreadable, no PEM certificate, a key that does not match).
+  void apply_to(ChannelOptions& options, const std::string& prefix) const;
 };
 
 class CommandLine {

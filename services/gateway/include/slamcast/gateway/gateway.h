@@ -28,36 +28,20 @@
 #include <string>
 
 #include "slamcast/rpc/auth.h"
+#include "slamcast/rpc/cli.h"
 #include "slamcast/rpc/metrics.h"
 #include "slamcast/rpc/server.h"
 #include "slamcast/rpc/stream.h"
 
 namespace slamcast::gateway {
 
-// TLS towards the replicas of one backend service (flags --<service>-tls, --<service>-tls-ca,
-// --<service>-tls-server-name, --<service>-tls-cert, --<service>-tls-key).
-struct BackendTls {
-  // TLS, implied by any file below, with the roots of ca_file (PEM) or the system's.
-  bool enabled = false;
-  std::string ca_file;
-  // Checked against the replicas' certificates instead of their addresses (resolved dns:///
-  // replicas are IPs).
-  std::string server_name;
-  // The gateway's own PEM certificate chain and key, for replicas that require client
-  // certificates (mutual TLS); both or neither.
-  std::string cert_file;
-  std::string key_file;
-
-  bool used() const { return enabled || !ca_file.empty() || !cert_file.empty(); }
-};
-
 struct GatewayOptions {
   // rpc::parse_backend_spec syntax: "HOST:PORT[,HOST:PORT...]" or "dns:///NAME:PORT"; empty = none.
   std::string model_server;
   std::string reconstruction;
-  // Plaintext by default (an internal network).
-  BackendTls model_server_tls;
-  BackendTls reconstruction_tls;
+  // Plaintext by default (an internal network): --model-server-tls..., --reconstruction-tls...
+  rpc::ClientTlsFlags model_server_tls;
+  rpc::ClientTlsFlags reconstruction_tls;
   // How often the backend TLS files are re-read (rotation; --tls-reload-interval); 0 = once.
   std::chrono::milliseconds tls_reload_interval{std::chrono::seconds(60)};
   // How often dns:/// names are resolved again.

@@ -47,19 +47,12 @@ struct ServerConfig {
   uint32_t handoff_batch_blocks = 512;
   // An arrival no handoff call continues for this long is given up (the scene is served as it is).
   std::chrono::milliseconds handoff_arrival_timeout{std::chrono::minutes(2)};
-  // The handoff calls to the other model servers: TLS (implied by a CA or a client certificate)
-  // with these roots (empty: the system's), the name checked instead of the address's host,
-  // the client certificate and key (mutual TLS), and a file with the bearer token sent on
-  // every handoff (an ingest token for "*" where the peers check ingest tokens).
-  bool peer_tls = false;
-  std::string peer_tls_ca;
-  std::string peer_tls_server_name;
-  std::string peer_tls_cert;
-  std::string peer_tls_key;
+  // The handoff calls to the other model servers: TLS (--peer-tls...), and a file with the bearer
+  // token sent on every handoff (an ingest token for "*" where the peers check ingest tokens).
+  rpc::ClientTlsFlags peer_tls;
   std::string peer_token_file;
 
   static rpc::ServerFlags default_flags();
-  bool peer_tls_used() const { return peer_tls || !peer_tls_ca.empty() || !peer_tls_cert.empty(); }
   // Throws Error(kInvalidArgument) naming the first bad handoff setting.
   void validate() const;
 };

@@ -19,17 +19,9 @@ struct ReconstructionConfig {
   // consistent-hash ring gives it, the same one the gateway picks for its viewers.
   std::string model_server = "127.0.0.1:50052";
   std::chrono::milliseconds resolve_interval{std::chrono::seconds(10)};
-  // The Ingest connections to the model servers: TLS (implied by a CA file or a client
-  // certificate) with the roots of model_server_tls_ca or the system's, the name checked against
-  // the servers' certificates instead of the address's host (resolved dns:/// replicas are IPs),
-  // this service's own certificate and key for model servers that require one (mutual TLS, both
-  // or neither), and a file holding the bearer token sent on every call (the role a gateway
-  // would check).
-  bool model_server_tls = false;
-  std::string model_server_tls_ca;
-  std::string model_server_tls_server_name;
-  std::string model_server_tls_cert;
-  std::string model_server_tls_key;
+  // The Ingest connections to the model servers: TLS (--model-server-tls...), and a file holding
+  // the bearer token sent on every call (the role a gateway would check).
+  rpc::ClientTlsFlags model_server_tls;
   std::string model_server_token_file;
   // "auto" (CUDA when a GPU is present, else the CPU backend), "cpu" or "cuda".
   std::string device = "auto";
@@ -74,8 +66,6 @@ struct ReconstructionConfig {
   static rpc::ServerFlags default_flags();
   // Throws Error(kInvalidArgument) naming the first bad setting.
   void validate() const;
-  // Whether the Ingest connections use TLS (asked for, or implied by a CA file or a certificate).
-  bool uplink_tls() const;
 };
 
 // Adds the service's flags (common server flags included) bound to `config`.
