@@ -29,6 +29,14 @@ std::optional<int> parse(CommandLine& cli, std::vector<std::string> args) {
   return cli.parse(static_cast<int>(argv.size()), argv.data());
 }
 
+// Default flags with `set` applied.
+template <typename Set>
+ClientTlsFlags with(Set set) {
+  ClientTlsFlags tls;
+  set(tls);
+  return tls;
+}
+
 TEST(ClientTlsFlags, FiveFlagsUnderThePrefixEachWithItsVariable) {
   CommandLine cli("prog", "test");
   ClientTlsFlags uplink;
@@ -68,21 +76,24 @@ TEST(ClientTlsFlags, UsedWhenAskedForOrImpliedByAFile) {
   EXPECT_FALSE(tls.used());
   tls.key_file = "k.pem";
   EXPECT_FALSE(tls.used());
-  EXPECT_TRUE(ClientTlsFlags{.enabled = true}.used());
-  EXPECT_TRUE(ClientTlsFlags{.ca_file = "ca.pem"}.used());
-  EXPECT_TRUE(ClientTlsFlags{.cert_file = "c.pem"}.used());
+  EXPECT_TRUE(with([](ClientTlsFlags& t) { t.enabled = true; }).used());
+  EXPECT_TRUE(with([](ClientTlsFlags& t) { t.ca_file = "ca.pem"; }).used());
+  EXPECT_TRUE(with([](ClientTlsFlags& t) { t.cert_file = "c.pem"; }).used());
 }
 
 TEST(ClientTlsFlags, ValidateNamesTheFlags) {
-  EXPECT_EQ(invalid_argument([] { ClientTlsFlags{.cert_file = "c.pem"}.validate("--peer"); }),
+  const auto error_of = [](const ClientTlsFlags& tls, const std::string& prefix) {
+    return invalid_argument([&] { tls.validate(prefix); });
+  };
+  EXPECT_EQ(error_of(with([](ClientTlsFlags& t) { t.cert_file = "c.pem"; }), "--peer"),
             "--peer-tls-cert and --peer-tls-key go together (the client certificate and its key)");
-  EXPECT_EQ(invalid_argument([] { ClientTlsFlags{.key_file = "k.pem"}.validate("--model-server"); }),
+  EXPECT_EQ(error_of(with([](ClientTlsFlags& t) { t.key_file = "k.pem"; }), "--model-server"),
             "--model-server-tls-cert and --model-server-tls-key go together (the client certificate and its key)");
-  EXPECT_EQ(invalid_argument([] { ClientTlsFlags{.server_name = "ms"}.validate("--reconstruction"); }),
+  EXPECT_EQ(error_of(with([](ClientTlsFlags& t) { t.server_name = "ms"; }), "--reconstruction"),
             "--reconstruction-tls-server-name needs --reconstruction-tls, --reconstruction-tls-ca or "
             "--reconstruction-tls-cert");
-  EXPECT_EQ(invalid_argument([] { ClientTlsFlags{.enabled = true, .server_name = "ms"}.validate("--peer"); }), "");
-  EXPECT_EQ(invalid_argument([] { ClientTlsFlags{}.validate("--peer"); }), "");
+  EXPECT_EQ(error_of(with([](ClientTlsFlags& t) { t.enabled = true, t.server_name = "ms"; }), "--peer"), "");
+  EXPECT_EQ(error_of(ClientTlsFlags{}, "--peer"), "");
 }
 
 TEST(ClientTlsFlags, ApplyToSetsTheChannelAndChecksTheFiles) {
@@ -99,7 +110,11 @@ TEST(ClientTlsFlags, ApplyToSetsTheChannelAndChecksTheFiles) {
 
   ChannelOptions options;
   options.target = "kept:1";
-  const ClientTlsFlags tls{.ca_file = ca_file, .server_name = "localhost", .cert_file = cert_file, .key_file = key_file};
+  ClientTlsFlags tls;
+  tls.ca_file = ca_file;
+  tls.server_name = "localhost";
+  tls.cert_file = cert_file;
+  tls.key_file = key_file;
   tls.apply_to(options, "--peer");
   EXPECT_TRUE(options.tls);
   EXPECT_EQ(options.tls_ca_file, ca_file);
@@ -108,17 +123,20 @@ TEST(ClientTlsFlags, ApplyToSetsTheChannelAndChecksTheFiles) {
   EXPECT_EQ(options.tls_key_file, key_file);
   EXPECT_EQ(options.target, "kept:1");
 
-  ChannelOptions unused;
-  EXPECT_EQ(invalid_argument([&] { ClientTlsFlags{.server_name = "x"}.apply_to(unused, "--peer"); }),
+  const auto error_of = [](const ClientTlsFlags& tls, const std::string& prefix) {
+    ChannelOptions unused;
+    return invalid_argument([&] { tls.apply_to(unused, prefix); });
+  };
+  EXPECT_EQ(error_of(with([](ClientTlsFlags& t) { t.server_name = "x"; }), "--peer"),
             "--peer-tls-server-name needs --peer-tls, --peer-tls-ca or --peer-tls-cert");
-  EXPECT_EQ(invalid_argument([&] { ClientTlsFlags{.ca_file = dir.path() + "/missing"}.apply_to(unused, "--peer"); }),
-            "--peer-tls-ca: cannot read '" + dir.path() + "/missing'");
+  const std::string missing = dir.path() + "/missing";
+  EXPECT_EQ(error_of(with([&](ClientTlsFlags& t) { t.ca_file = missing; }), "--peer"),
+            "--peer-tls-ca: cannot read '" + missing + "'");
   const std::string other_key = dir.write("other.key", ca.issue("other").key_pem);
-  const std::string wrong_key = invalid_argument(
-      [&] { ClientTlsFlags{.cert_file = cert_file, .key_file = other_key}.apply_to(unused, "--model-server"); });
+  const std::string wrong_key =
+      error_of(with([&](ClientTlsFlags& t) { t.cert_file = cert_file, t.key_file = other_key; }), "--model-server");
   EXPECT_EQ(wrong_key.rfind("--model-server-tls-key: '" + other_key + "'", 0), 0u) << wrong_key;
-  const std::string key_as_ca =
-      invalid_argument([&] { ClientTlsFlags{.ca_file = key_file}.apply_to(unused, "--reconstruction"); });
+  const std::string key_as_ca = error_of(with([&](ClientTlsFlags& t) { t.ca_file = key_file; }), "--reconstruction");
   EXPECT_EQ(key_as_ca.rfind("--reconstruction-tls-ca: '" + key_file + "'", 0), 0u) << key_as_ca;
 }
 
