@@ -6,8 +6,10 @@ slamcast_library(model_server
     src/config.cpp
     src/explore_stream.cpp
     src/frustum.cpp
+    src/handoff.cpp
     src/ingest_stream.cpp
     src/journal.cpp
+    src/locator.cpp
     src/mc_record.cpp
     src/metrics.cpp
     src/proto_convert.cpp

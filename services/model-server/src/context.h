@@ -28,6 +28,10 @@ class IdSource {
   std::atomic<uint64_t> next_{1};
 };
 
+class PeerRing;
+class HandoffSender;
+class SceneLocator;
+
 struct ServiceContext {
   const ServerConfig& config;
   SceneRegistry& scenes;
@@ -36,6 +40,12 @@ struct ServiceContext {
   IdSource& ids;
   // Set: Ingest calls must carry an ingest token signed with it.
   const rpc::TokenSecret* ingest_secret = nullptr;
+  // Set with --peers: the model-server ring (handoff hellos need this server to own the scene),
+  // the sender of this server's handoffs (told when an Ingest call ends), and where viewers of
+  // scenes this server does not hold learn whether they are on their way (ingest.proto, step 8).
+  const PeerRing* peers = nullptr;
+  HandoffSender* handoffs = nullptr;
+  SceneLocator* locator = nullptr;
 };
 
 }  // namespace slamcast::model_server

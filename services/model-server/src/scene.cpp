@@ -1,6 +1,8 @@
 #include "slamcast/model_server/scene.h"
 
 #include <algorithm>
+#include <iterator>
+
 #include <spdlog/spdlog.h>
 
 #include "relay.h"
@@ -9,13 +11,16 @@
 namespace slamcast::model_server {
 
 Scene::Scene(SceneMeta meta, const SceneOptions& options, ThreadPool& pool, SceneMetrics metrics)
-    : meta_(std::move(meta)),
+    : id_(std::move(meta.scene_id)),
       pool_(pool),
       metrics_(metrics),
       tsdf_index_(hashing::TableOptions{.capacity = 1 << 14}),
       mc_index_(hashing::TableOptions{.capacity = 1 << 14}),
       relay_(std::make_unique<SceneRelay>(*this)) {
   codec_users_[mc_codec_index(options.default_codec)] = 1;  // the default is always encoded
+  state_.voxel_size = meta.voxel_size;
+  state_.truncation = meta.truncation;
+  arrival_touched_ = Clock::now();
 }
 
 Scene::~Scene() {
@@ -23,23 +28,112 @@ Scene::~Scene() {
   wait_snapshot();
 }
 
+// ---- State ---------------------------------------------------------------------------------
+
+SceneMeta Scene::meta() const {
+  std::lock_guard lock(state_mutex_);
+  return SceneMeta{id_, state_.voxel_size, state_.truncation};
+}
+
+float Scene::voxel_size() const {
+  std::lock_guard lock(state_mutex_);
+  return state_.voxel_size;
+}
+
+SceneState Scene::state() const {
+  std::lock_guard lock(state_mutex_);
+  return state_;
+}
+
+void Scene::restore_state(const SceneState& state) {
+  std::lock_guard lock(state_mutex_);
+  state_ = state;
+}
+
+void Scene::change_state(const SceneState& next) {
+  SceneState previous;
+  {
+    std::lock_guard lock(state_mutex_);
+    previous = state_;
+  }
+  if (next == previous) return;
+  if (storage_ != nullptr) {
+    LogRecord record;
+    record.type = LogRecord::Type::kState;
+    record.state = next;
+    storage_->append(record);
+  }
+  {
+    std::lock_guard lock(state_mutex_);
+    state_ = next;
+  }
+  if (next.voxel_size != previous.voxel_size || next.truncation != previous.truncation) {
+    relay_->end_viewers(kSceneRecreated);
+    std::lock_guard lock(sessions_mutex_);
+    sessions_.clear();
+  }
+  if (next.arriving && !previous.arriving) relay_->send_viewers_away(kSceneArriving);
+  if (!next.arriving && previous.arriving) {
+    convert_deferred();
+    relay_->welcome_viewers(kSceneArriving);
+  }
+}
+
+void Scene::log_capture() {
+  CaptureInfo capture = relay_->capture_info();
+  if (capture == logged_capture_) return;
+  if (storage_ != nullptr) {
+    LogRecord record;
+    record.type = LogRecord::Type::kCapture;
+    record.capture = capture;
+    storage_->append(record);
+  }
+  logged_capture_ = std::move(capture);
+}
+
+void Scene::restore_capture(const CaptureInfo& capture, uint64_t camera_peer_id) {
+  relay_->restore_capture(capture, camera_peer_id);
+  logged_capture_ = capture;
+}
+
+Clock::time_point Scene::arrival_touched() const {
+  std::lock_guard lock(state_mutex_);
+  return arrival_touched_;
+}
+
+void Scene::touch_arrival() {
+  std::lock_guard lock(state_mutex_);
+  arrival_touched_ = Clock::now();
+}
+
+void Scene::retire() {
+  retired_.store(true, std::memory_order_release);
+  relay_->send_viewers_away(kSceneMoved);
+  {
+    std::lock_guard lock(sessions_mutex_);
+    sessions_.clear();
+  }
+  if (metrics_.model_blocks) metrics_.model_blocks->Set(0);
+  if (metrics_.active_sessions) metrics_.active_sessions->Set(0);
+}
+
 // ---- Snapshots -------------------------------------------------------------------------------
 
 bool Scene::snapshot() {
-  if (!storage_ || snapshot_running_.exchange(true)) return false;
+  if (retired() || snapshot_running_.exchange(true)) return false;
   post([this] {
     auto done = [this] {
       std::lock_guard lock(snapshot_mutex_);
       snapshot_running_ = false;
       snapshot_done_.notify_all();
     };
-    if (model_version() == snapshot_version_) {
+    if (!storage_ || retired() || model_version() == snapshot_version_) {
       done();
       return;
     }
     SceneStorage::SnapshotCut cut;
     try {
-      cut = storage_->start_snapshot(applied_);
+      cut = storage_->start_snapshot(applied_, state(), relay_->capture_info());
     } catch (const std::exception& e) {
       spdlog::error("scene {}: snapshot not started: {}", id(), e.what());
       done();
@@ -199,6 +293,47 @@ size_t Scene::apply_blocks(std::span<const BlockKey> keys, std::span<const TsdfB
     for (size_t i = 0; i < keys.size(); ++i) store_tsdf(keys[i], blocks[i]);
   }
   return reconvert(mc::affected_mc_blocks(keys));
+}
+
+void Scene::apply_blocks_deferred(std::span<const BlockKey> keys, std::span<const TsdfBlock> blocks) {
+  restore_blocks(keys, blocks);
+  if (keys.empty()) return;
+  const auto [lowest, highest] = std::minmax_element(keys.begin(), keys.end());
+  if (deferred_high_ && !(*deferred_high_ < *lowest)) deferred_in_order_ = false;
+  if (!deferred_high_ || *deferred_high_ < *highest) deferred_high_ = *highest;
+  const std::vector<BlockKey> affected = mc::affected_mc_blocks(keys);
+  std::vector<BlockKey> merged;
+  merged.reserve(deferred_.size() + affected.size());
+  std::set_union(deferred_.begin(), deferred_.end(), affected.begin(), affected.end(), std::back_inserter(merged));
+  deferred_.swap(merged);
+  if (!deferred_in_order_) return;
+  // Ready: every block it reads (itself and its seven neighbours in positive direction) is at
+  // or below the largest key stored, so it came already or never comes.
+  const BlockKey high = *deferred_high_;
+  const auto waits = std::stable_partition(deferred_.begin(), deferred_.end(), [&](BlockKey key) {
+    const BlockCoord c = key.coord();
+    for (int i = 0; i < 8; ++i) {
+      const BlockCoord p = c + mc::neighbour_offset(i);
+      if (BlockKey::in_range(p.x, p.y, p.z) && high < BlockKey(p)) return false;
+    }
+    return true;
+  });
+  std::vector<BlockKey> ready(deferred_.begin(), waits);
+  deferred_.erase(deferred_.begin(), waits);
+  if (!ready.empty()) reconvert(ready);
+}
+
+void Scene::restart_deferred_order() {
+  deferred_high_.reset();
+  deferred_in_order_ = true;
+}
+
+void Scene::convert_deferred() {
+  restart_deferred_order();
+  if (deferred_.empty()) return;
+  const std::vector<BlockKey> keys = std::move(deferred_);
+  deferred_.clear();
+  reconvert(keys);
 }
 
 size_t Scene::apply_removal(std::span<const BlockKey> keys) {

@@ -33,6 +33,24 @@ class ServerMetrics {
   prometheus::Histogram& request_latency;
   prometheus::Histogram& ingest_lag;
   prometheus::Counter& scenes_moved;
+  // Handoffs of stored copies to their owners (this server sending), the copies it deleted
+  // after a handoff or a refusal, the bytes it sent, and the handoffs it took in completely.
+  prometheus::Counter& handoffs_started;
+  prometheus::Counter& handoffs_completed;
+  prometheus::Counter& handoffs_failed;
+  prometheus::Counter& handoffs_refused;
+  prometheus::Counter& copies_dropped;
+  prometheus::Counter& handoff_sent_bytes;
+  prometheus::Counter& handoffs_received;
+  prometheus::Counter& handoffs_declined;
+  // Viewers' hellos for scenes this server does not hold, by answer (ingest.proto, step 8):
+  // an announced handoff, a peer holds it, nobody does, too many lookups at once; and the
+  // FindScene calls to peers that failed or timed out.
+  prometheus::Counter& lookups_arriving;
+  prometheus::Counter& lookups_held;
+  prometheus::Counter& lookups_not_found;
+  prometheus::Counter& lookups_busy;
+  prometheus::Counter& peer_queries_failed;
 
  private:
   rpc::Metrics& metrics_;
