@@ -167,8 +167,14 @@ AbsoluteTrajectoryError absolute_trajectory_error(std::span<const Pose> estimate
 }
 
 double rotation_angle(const Mat3f& rotation) {
-  const double trace = static_cast<double>(rotation(0, 0)) + rotation(1, 1) + rotation(2, 2);
-  return std::acos(std::clamp((trace - 1.0) / 2.0, -1.0, 1.0));
+  // atan2 of sine (the antisymmetric part, R - R^T = 2 sin(angle) [axis]x) and cosine (the trace):
+  // acos of the trace alone resolves no small angle below sqrt(float epsilon), so a float rotation
+  // product of two equal rotations would read as up to 0.03 degrees.
+  const auto at = [&](int r, int c) { return static_cast<double>(rotation(r, c)); };
+  const double sine = 0.5 * std::sqrt(std::pow(at(2, 1) - at(1, 2), 2) + std::pow(at(0, 2) - at(2, 0), 2) +
+                                      std::pow(at(1, 0) - at(0, 1), 2));
+  const double cosine = 0.5 * (at(0, 0) + at(1, 1) + at(2, 2) - 1.0);
+  return std::atan2(sine, cosine);
 }
 
 RelativePoseError relative_pose_error(std::span<const Pose> estimate, std::span<const Pose> reference, size_t delta) {

@@ -189,5 +189,19 @@ TEST(RotationAngle, OfKnownRotations) {
   EXPECT_NEAR(rotation_angle(axis_angle({0, 0, 1}, 3.1f)), 3.1, 1e-3);
 }
 
+// The CPU/GPU tracking oracle compares poses to thousandths of a degree: the angle between two
+// float rotations must not read float rounding as a rotation.
+TEST(RotationAngle, ResolvesSmallAnglesBetweenFloatRotations) {
+  std::mt19937 rng(7);
+  std::normal_distribution<float> g;
+  for (int i = 0; i < 200; ++i) {
+    const Vec3f axis{g(rng), g(rng), g(rng)};
+    const Mat3f r = axis_angle(axis, std::uniform_real_distribution<float>(0, 3.1f)(rng));
+    EXPECT_NEAR(rotation_angle(r.transposed() * r), 0.0, 1e-6) << i;
+    const double small = 1e-5 * (1 + i % 10);  // 0.0006 to 0.006 degrees
+    EXPECT_NEAR(rotation_angle(r.transposed() * (r * axis_angle(axis, static_cast<float>(small)))), small, 1e-6) << i;
+  }
+}
+
 }  // namespace
 }  // namespace slamcast::dataset

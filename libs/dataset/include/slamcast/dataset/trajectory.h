@@ -75,7 +75,7 @@ struct RelativePoseError {
 RelativePoseError relative_pose_error(std::span<const Pose> estimate, std::span<const Pose> reference,
                                       size_t delta = 1);
 
-// Angle of a rotation matrix, radians in [0, pi].
+// Angle of a rotation matrix, radians in [0, pi]; exact to float rounding for small angles too.
 double rotation_angle(const Mat3f& rotation);
 
 }  // namespace slamcast::dataset
