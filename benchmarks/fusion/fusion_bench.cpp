@@ -101,7 +101,7 @@ struct Totals {
   double cpu_ms = 0;
   std::vector<double> alloc_integrate;
   size_t frames = 0, lost = 0;
-  double visible = 0;
+  double visible = 0, fresh = 0, swapped_in = 0, swapped_out = 0;
   uint64_t waits = 0;  // host waits for the device (CUDA)
   uint32_t most_waits = 0;
   void add(const FrameResult& r) {
@@ -115,6 +115,9 @@ struct Totals {
     sum.total_ms += t.total_ms;
     alloc_integrate.push_back(t.allocation_ms + t.integration_ms);
     visible += r.visible_blocks;
+    fresh += r.new_blocks;
+    swapped_in += r.swapped_in;
+    swapped_out += r.swapped_out;
     waits += r.host_waits;
     most_waits = std::max(most_waits, r.host_waits);
     ++frames;
@@ -220,6 +223,8 @@ int main(int argc, char** argv) {
                   best.sum.total_ms / n, ai[ai.size() / 2], 1000.0 / ai_mean, 1000.0 * n / best.sum.total_ms,
                   best.cpu_ms / n, blocks, best.lost, static_cast<double>(best.waits) / n, best.most_waits);
     std::printf("%s\n", line);
+    std::printf("       blocks per frame: %.0f visible, %.0f new, %.0f swapped in, %.0f swapped out\n",
+                best.visible / n, best.fresh / n, best.swapped_in / n, best.swapped_out / n);
     if (args.track) std::printf("       ATE against the dataset poses: %.4f m\n", ate);
     report += line;
     report += "\n";

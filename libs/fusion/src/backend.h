@@ -87,8 +87,10 @@ class Backend {
   // Gives the fresh visible blocks (in the order of the visible list) and the
   // swap-in blocks (in swap_in_list() order) their slots: inserts or re-points
   // their map entries, initialises or fills the slots. The map has room.
+  // swap_data[j] is swap-in block j's voxels in host storage, read during the
+  // call only (so the pipeline may release them after it).
   virtual void place_blocks(std::span<const uint32_t> fresh_slots, std::span<const uint32_t> swap_slots,
-                            std::span<const TsdfBlock> swap_data, std::span<const uint8_t> swap_dirty,
+                            std::span<const TsdfBlock* const> swap_data, std::span<const uint8_t> swap_dirty,
                             uint32_t frame) = 0;
   // Forgets the visible list of a frame that will not be integrated.
   virtual void discard_visible() = 0;
@@ -107,8 +109,15 @@ class Backend {
   virtual std::vector<SlotBlock> visible_blocks() = 0;
   virtual std::vector<SlotBlock> dirty_resident() = 0;
 
-  // Any thread (with the storage lock): copies slots' voxels to `out`.
-  virtual void read_blocks(std::span<const uint32_t> slots, TsdfBlock* out) = 0;
+  // Any thread (with the storage lock): copies slot i's voxels to *out[i]
+  // (swap-out writes them straight into host storage).
+  virtual void read_blocks(std::span<const uint32_t> slots, std::span<TsdfBlock* const> out) = 0;
+  // The same into consecutive blocks.
+  void read_blocks(std::span<const uint32_t> slots, TsdfBlock* out) {
+    std::vector<TsdfBlock*> to(slots.size());
+    for (size_t i = 0; i < to.size(); ++i) to[i] = out + i;
+    read_blocks(slots, to);
+  }
   virtual void clear_dirty(std::span<const uint32_t> slots) = 0;
   // The slots hold no block any more (swapped out or deleted).
   virtual void release_slots(std::span<const uint32_t> slots) = 0;

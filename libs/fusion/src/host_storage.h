@@ -16,7 +16,9 @@ class HostStorage {
  public:
   static constexpr uint32_t kChunkBlocks = 256;  // 1.5 MiB
 
-  uint32_t store(const TsdfBlock& block) {
+  // An index for a block that the caller writes to at(index) next (swap-out
+  // reads the device's voxels straight into it).
+  uint32_t acquire() {
     uint32_t index;
     if (!free_.empty()) {
       index = free_.back();
@@ -25,7 +27,6 @@ class HostStorage {
       index = next_++;
       if (index / kChunkBlocks >= chunks_.size()) chunks_.push_back(std::make_unique<TsdfBlock[]>(kChunkBlocks));
     }
-    at(index) = block;
     ++size_;
     return index;
   }

@@ -425,24 +425,27 @@ class FusionPipeline::Impl {
     std::vector<uint32_t> fresh_slots(v.fresh), swap_slots(v.on_host);
     for (uint32_t& s : fresh_slots) s = pop_slot();
     for (uint32_t& s : swap_slots) s = pop_slot();
-    std::vector<TsdfBlock> swap_data;
+    // The swap-ins are read where they lie in host storage, which frees them
+    // once the placement has them.
+    std::vector<const TsdfBlock*> swap_data;
     std::vector<uint8_t> swap_dirty;
+    std::vector<HostBlockRef> refs;
     if (v.on_host > 0) {
-      const std::vector<HostBlockRef> refs = backend_->swap_in_list();
+      refs = backend_->swap_in_list();
       std::vector<BlockKey> keys;
       swap_data.resize(refs.size());
       for (size_t i = 0; i < refs.size(); ++i) {
         keys.push_back(refs[i].key);
-        swap_data[i] = host_.at(refs[i].host_index);
+        swap_data[i] = &host_.at(refs[i].host_index);
       }
       // A block in host storage is dirty exactly while it waits in the stream
       // set (it was queued when it was swapped out, if it had changed).
       count_table_call();
       const std::vector<bool> queued = stream_set_.contains(keys);
       swap_dirty.assign(queued.begin(), queued.end());
-      for (const HostBlockRef& r : refs) host_.release(r.host_index);
     }
     backend_->place_blocks(fresh_slots, swap_slots, swap_data, swap_dirty, frame_counter_);
+    for (const HostBlockRef& r : refs) host_.release(r.host_index);
     result.new_blocks = v.fresh;
     result.swapped_in = v.on_host;
     stats_swapped_in_ += v.on_host;
@@ -466,10 +469,20 @@ class FusionPipeline::Impl {
     if (blocks.empty()) return 0;
     std::vector<uint32_t> slots(blocks.size());
     for (size_t i = 0; i < blocks.size(); ++i) slots[i] = blocks[i].slot;
-    std::vector<TsdfBlock> data(blocks.size());
-    backend_->read_blocks(slots, data.data());
-    std::vector<uint32_t> values(blocks.size());
-    for (size_t i = 0; i < blocks.size(); ++i) values[i] = detail::host_value(host_.store(data[i]));
+    // Straight into host storage: no copy of the voxels in between.
+    std::vector<uint32_t> indices(blocks.size()), values(blocks.size());
+    std::vector<TsdfBlock*> destinations(blocks.size());
+    for (size_t i = 0; i < blocks.size(); ++i) {
+      indices[i] = host_.acquire();
+      values[i] = detail::host_value(indices[i]);
+      destinations[i] = &host_.at(indices[i]);
+    }
+    try {
+      backend_->read_blocks(slots, destinations);
+    } catch (...) {
+      for (uint32_t index : indices) host_.release(index);
+      throw;
+    }
     backend_->move_to_host(blocks, values);
     free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
     queue(blocks);

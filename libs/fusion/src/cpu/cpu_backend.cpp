@@ -268,7 +268,7 @@ class CpuBackend final : public Backend {
   std::vector<HostBlockRef> swap_in_list() override { return swap_in_; }
 
   void place_blocks(std::span<const uint32_t> fresh_slots, std::span<const uint32_t> swap_slots,
-                    std::span<const TsdfBlock> swap_data, std::span<const uint8_t> swap_dirty,
+                    std::span<const TsdfBlock* const> swap_data, std::span<const uint8_t> swap_dirty,
                     uint32_t frame) override {
     const size_t first_fresh = visible_.size() - fresh_slots.size() - swap_slots.size();
     uint32_t top = 0;
@@ -286,7 +286,7 @@ class CpuBackend final : public Backend {
         const uint32_t slot = fresh ? fresh_slots[i] : swap_slots[j];
         const hashing::Status s = fresh ? map.insert(e.key, slot) : map.assign(e.key, slot);
         if (s != (fresh ? hashing::Status::kInserted : hashing::Status::kAssigned)) failed = true;
-        blocks()[slot] = fresh ? TsdfBlock{} : swap_data[j];
+        blocks()[slot] = fresh ? TsdfBlock{} : *swap_data[j];
         slot_key_[slot] = e.key.packed();
         last_seen_[slot] = frame;
         dirty_[slot] = fresh ? 1 : swap_dirty[j];
@@ -377,8 +377,8 @@ class CpuBackend final : public Backend {
     return out;
   }
 
-  void read_blocks(std::span<const uint32_t> slots, TsdfBlock* out) override {
-    for (size_t i = 0; i < slots.size(); ++i) out[i] = blocks()[slots[i]];
+  void read_blocks(std::span<const uint32_t> slots, std::span<TsdfBlock* const> out) override {
+    for (size_t i = 0; i < slots.size(); ++i) *out[i] = blocks()[slots[i]];
   }
   void clear_dirty(std::span<const uint32_t> slots) override {
     for (uint32_t s : slots) dirty_[s] = 0;

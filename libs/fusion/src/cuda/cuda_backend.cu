@@ -565,6 +565,18 @@ class UploadStage {
     SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(device, at, bytes, cudaMemcpyHostToDevice, stream));
     used_ += room(bytes);
   }
+  // Host pieces (one element each) to consecutive device elements, in one transfer.
+  template <class T>
+  void gather(T* device, std::span<const T* const> pieces, cudaStream_t stream) {
+    if (pieces.empty()) return;
+    Half& h = halves_[turn_];
+    const size_t bytes = pieces.size() * sizeof(T);
+    if (used_ + bytes > h.buffer.capacity()) throw_error(ErrorCode::kInternal, "fusion: upload batch overflows");
+    std::byte* at = h.buffer.data() + used_;
+    for (size_t i = 0; i < pieces.size(); ++i) std::memcpy(at + i * sizeof(T), pieces[i], sizeof(T));
+    SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(device, at, bytes, cudaMemcpyHostToDevice, stream));
+    used_ += room(bytes);
+  }
   void end(cudaStream_t stream) { halves_[turn_].done.record(stream); }
 
  private:
@@ -824,7 +836,7 @@ class CudaBackend final : public Backend {
   // Asynchronous: integrate() (next on the stream, and what the pipeline calls
   // next) waits for it and checks the map updates; any other call settles it first.
   void place_blocks(std::span<const uint32_t> fresh_slots, std::span<const uint32_t> swap_slots,
-                    std::span<const TsdfBlock> swap_data, std::span<const uint8_t> swap_dirty,
+                    std::span<const TsdfBlock* const> swap_data, std::span<const uint8_t> swap_dirty,
                     uint32_t frame) override {
     const DeviceScope scope(device_);
     const uint32_t n = static_cast<uint32_t>(fresh_slots.size() + swap_slots.size());
@@ -836,22 +848,26 @@ class CudaBackend final : public Backend {
     grow(place_slots_, n);
     grow(swap_dirty_, swap_dirty.size());
     grow(swap_data_, swap_data.size());
-    // Swapped-in voxels go through the stage unless they are a great many
-    // (then the pageable copy, which waits for the stream, is the lesser cost
-    // than as much pinned memory per session).
+    // Swapped-in voxels go from host storage through the stage with the slots,
+    // or when they are a great many in batches of kStageDataLimit (which bounds
+    // the pinned memory per session), each waiting for its half of the stage.
     const size_t data_bytes = swap_data.size() * sizeof(TsdfBlock);
     const bool stage_data = data_bytes <= kStageDataLimit;
     stage_.begin(UploadStage::room(slots.size() * sizeof(uint32_t)) + UploadStage::room(swap_dirty.size()) +
                  (stage_data ? UploadStage::room(data_bytes) : 0));
     stage_.copy(place_slots_.data(), slots.data(), slots.size(), stream_);
     stage_.copy(swap_dirty_.data(), swap_dirty.data(), swap_dirty.size(), stream_);
-    if (stage_data) {
-      stage_.copy(swap_data_.data(), swap_data.data(), swap_data.size(), stream_);
-    } else {
-      SLAMCAST_CUDA_CHECK(
-          cudaMemcpyAsync(swap_data_.data(), swap_data.data(), data_bytes, cudaMemcpyHostToDevice, stream_));
-    }
+    if (stage_data) stage_.gather(swap_data_.data(), swap_data, stream_);
     stage_.end(stream_);
+    if (!stage_data) {
+      constexpr size_t kBatch = kStageDataLimit / sizeof(TsdfBlock);
+      for (size_t i = 0; i < swap_data.size(); i += kBatch) {
+        const std::span<const TsdfBlock* const> batch = swap_data.subspan(i, std::min(kBatch, swap_data.size() - i));
+        stage_.begin(UploadStage::room(batch.size() * sizeof(TsdfBlock)));
+        stage_.gather(swap_data_.data() + i, batch, stream_);
+        stage_.end(stream_);
+      }
+    }
     counters_.fill_zero(stream_);
     const uint32_t first = visible_count_ - n;
     place_kernel<<<grid_for(n, kThreads), kThreads, 0, stream_>>>(
@@ -978,7 +994,7 @@ class CudaBackend final : public Backend {
     return out;
   }
 
-  void read_blocks(std::span<const uint32_t> slots, TsdfBlock* out) override {
+  void read_blocks(std::span<const uint32_t> slots, std::span<TsdfBlock* const> out) override {
     const DeviceScope scope(device_);
     settle();
     // The leading blocks that the last selection already wrote to host memory
@@ -987,7 +1003,7 @@ class CudaBackend final : public Backend {
     if (prefetch_valid_) {
       const size_t m = std::min(slots.size(), prefetched_slots_.size());
       while (done < m && slots[done] == prefetched_slots_[done]) ++done;
-      if (done > 0) std::memcpy(out, prefetch_.data(), done * sizeof(TsdfBlock));
+      for (size_t j = 0; j < done; ++j) std::memcpy(out[j], prefetch_.data() + j, sizeof(TsdfBlock));
       prefetch_valid_ = false;
     }
     for (size_t i = done; i < slots.size(); i += kReadChunk) {
@@ -999,7 +1015,7 @@ class CudaBackend final : public Backend {
                                                         read_chunk_.device_data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
       wait_stream();
-      std::memcpy(out + i, read_chunk_.data(), n * sizeof(TsdfBlock));
+      for (uint32_t j = 0; j < n; ++j) std::memcpy(out[i + j], read_chunk_.data() + j, sizeof(TsdfBlock));
     }
   }
 
