@@ -7,7 +7,8 @@
 #   SLAMCAST_PRESET=cpu scripts/test.sh    another configure preset
 #   SLAMCAST_SKIP_TSAN=1 scripts/test.sh   skip the ThreadSanitizer stage
 #   SLAMCAST_SKIP_FUZZ=1 scripts/test.sh   skip the short fuzz run (SLAMCAST_FUZZ_SECONDS per target, default 20)
-# Under ThreadSanitizer the tests run with SLAMCAST_TEST_SCALE=small (fewer operations).
+# Under ThreadSanitizer the tests run with SLAMCAST_TEST_SCALE=small (fewer operations) and the
+# suppressions of tests/tsan.supp.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -30,7 +31,9 @@ if [ "${SLAMCAST_SKIP_TSAN:-0}" != "1" ]; then
   mapfile -t tsan_tests < <(ctest --test-dir build/tsan -N -L tsan | sed -n 's/^ *Test *#[0-9]*: *//p')
   if [ ${#tsan_tests[@]} -gt 0 ]; then
     cmake --build --preset tsan -j "$jobs" --target "${tsan_tests[@]}"
-    SLAMCAST_TEST_SCALE=small TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1" \
+    # tests/tsan.supp: what the uninstrumented gRPC/Abseil/Protobuf libraries do (DEVELOPERS.md).
+    SLAMCAST_TEST_SCALE=small \
+      TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$PWD/tests/tsan.supp" \
       ctest --test-dir build/tsan -L tsan --output-on-failure --no-tests=error -j "$jobs" --timeout 1800
   fi
 fi

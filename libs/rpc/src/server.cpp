@@ -3,17 +3,21 @@
 #include <atomic>
 #include <csignal>
 #include <iostream>
+#include <optional>
+#include <string>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/security/auth_metadata_processor.h>
 #include <grpcpp/security/server_credentials.h>
 #include <grpcpp/security/tls_credentials_options.h>
+#include <grpcpp/support/server_interceptor.h>
 #include <spdlog/spdlog.h>
 
 #include "slamcast/core/error.h"
 #include "slamcast/rpc/address.h"
 #include "slamcast/rpc/client_identity.h"
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/rpc/metrics.h"
 #include "slamcast/rpc/tls.h"
 
@@ -42,27 +46,78 @@ double to_seconds(std::chrono::system_clock::time_point t) {
 }
 
 // tls_client_allow, checked when a call's headers arrive, before any service sees the call.
+// gRPC owns it (the credentials hold it), calls Process on its threads and drops it after the
+// last call; the annotations tell ThreadSanitizer (happens_before.h).
 class ClientIdentityCheck : public grpc::AuthMetadataProcessor {
  public:
-  ClientIdentityCheck(ClientAllowList allow, prometheus::Counter* denied) : allow_(std::move(allow)), denied_(denied) {}
+  ClientIdentityCheck(ClientAllowList allow, prometheus::Counter* denied) : allow_(std::move(allow)), denied_(denied) {
+    SLAMCAST_HAPPENS_BEFORE(this);
+  }
+  ~ClientIdentityCheck() override { SLAMCAST_HAPPENS_AFTER(&allow_); }
 
   bool IsBlocking() const override { return false; }  // no I/O: run inline
 
   grpc::Status Process(const InputMetadata& metadata, grpc::AuthContext* context, OutputMetadata*,
                        OutputMetadata*) override {
-    const auto path = metadata.find(":path");
-    const std::string method = path == metadata.end() ? "" : std::string(path->second.data(), path->second.size());
-    auto denial = allow_.check(method, PeerIdentity::from(*context));
+    SLAMCAST_HAPPENS_AFTER(this);
+    auto denial = check(metadata, *context);
+    SLAMCAST_HAPPENS_BEFORE(&allow_);
     if (!denial) return grpc::Status::OK;
-    if (denied_ != nullptr) denied_->Increment();
-    spdlog::warn("call refused: {}", *denial);
     return grpc::Status(grpc::StatusCode::PERMISSION_DENIED, *denial);
   }
 
  private:
+  std::optional<std::string> check(const InputMetadata& metadata, const grpc::AuthContext& context) const {
+    const auto path = metadata.find(":path");
+    const std::string method = path == metadata.end() ? "" : std::string(path->second.data(), path->second.size());
+    auto denial = allow_.check(method, PeerIdentity::from(context));
+    if (denial) {
+      if (denied_ != nullptr) denied_->Increment();
+      spdlog::warn("call refused: {}", *denial);
+    }
+    return denial;
+  }
+
   const ClientAllowList allow_;
   prometheus::Counter* const denied_;
 };
+
+#if defined(SLAMCAST_TSAN)
+// Under ThreadSanitizer only: gRPC asks interceptor factories first for every call it dispatches,
+// on the thread that then runs the handler, before its own code reads the service's method
+// table; so that thread sees what was set up before start() (happens_before.h). Adds no
+// interceptor.
+class DispatchAfterStart : public grpc::experimental::ServerInterceptorFactoryInterface {
+ public:
+  grpc::experimental::Interceptor* CreateServerInterceptor(grpc::experimental::ServerRpcInfo*) override {
+    SLAMCAST_HAPPENS_AFTER(&detail::server_started_key);
+    return nullptr;
+  }
+};
+
+// Under ThreadSanitizer only: server contexts are allocated and freed unseen (happens_before.h),
+// because gRPC fills and uses them on its threads and frees them after the call in an order that
+// only its library code's reference counts establish.
+class UnseenContexts : public grpc::ContextAllocator {
+ public:
+  grpc::CallbackServerContext* NewCallbackServerContext() override {
+    const GrpcCode unseen;
+    return new grpc::CallbackServerContext();
+  }
+  grpc::GenericCallbackServerContext* NewGenericCallbackServerContext() override {
+    const GrpcCode unseen;
+    return new grpc::GenericCallbackServerContext();
+  }
+  void Release(grpc::CallbackServerContext* context) override {
+    const GrpcCode unseen;
+    delete context;
+  }
+  void Release(grpc::GenericCallbackServerContext* context) override {
+    const GrpcCode unseen;
+    delete context;
+  }
+};
+#endif
 
 }  // namespace
 
@@ -123,8 +178,15 @@ void ServerRunner::start() {
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   for (const Registration& r : services_) builder.RegisterService(r.service);
   if (generic_service_ != nullptr) builder.RegisterCallbackGenericService(generic_service_);
+#if defined(SLAMCAST_TSAN)
+  std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> dispatch;
+  dispatch.push_back(std::make_unique<DispatchAfterStart>());
+  builder.experimental().SetInterceptorCreators(std::move(dispatch));
+  builder.SetContextAllocator(std::make_unique<UnseenContexts>());
+#endif
   for (const auto& configure : configure_) configure(builder);
 
+  SLAMCAST_HAPPENS_BEFORE(&detail::server_started_key);
   server_ = builder.BuildAndStart();
   if (!server_ || bound_port == 0) {
     server_.reset();
@@ -249,6 +311,7 @@ void ServerRunner::drain(std::chrono::milliseconds timeout) {
   }
   server_->Shutdown(std::chrono::system_clock::now() + timeout);
   server_->Wait();
+  SLAMCAST_HAPPENS_AFTER(&detail::calls_done_key);
   {
     std::lock_guard lock(mutex_);
     state_ = State::kStopped;

@@ -7,6 +7,7 @@
 #include <grpcpp/generic/generic_stub.h>
 
 #include "slamcast/core/error.h"
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/v1/admin.grpc.pb.h"
 
 namespace slamcast::gateway {
@@ -83,26 +84,42 @@ class ListScenesStream : public rpc::ServerBidiStream<grpc::ByteBuffer, grpc::By
       outstanding_ = replicas.size();
     }
     for (const std::string& replica : replicas) {
-      auto call = std::make_shared<Call>(settings_->backend_calls, relayed_->backends->channel(replica));
+      auto call = std::make_shared<Call>(self, settings_->backend_calls, relayed_->backends->channel(replica));
       call->request = buffer_of(request_);
-      if (!token_.empty()) call->context.AddMetadata("authorization", "Bearer " + token_);
-      call->context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
-      call->stub.UnaryCall(&call->context, kListScenes, grpc::StubOptions(), &call->request, &call->response,
-                           [self, call](grpc::Status status) { self->answered(*call, status); });
+      if (!token_.empty()) call->context->AddMetadata("authorization", "Bearer " + token_);
+      call->context->set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+      call->start(call);
     }
   }
 
   void on_done() override { relayed_->active_streams->Decrement(); }
 
  private:
-  struct Call {
-    Call(std::shared_ptr<LiveCalls> calls, std::shared_ptr<grpc::Channel> channel)
-        : live(std::move(calls)), stub(std::move(channel)) {}
+  // One replica's ListScenes call; keeps itself alive until its OnDone.
+  struct Call final : grpc::ClientUnaryReactor {
+    Call(std::shared_ptr<ListScenesStream> owner, std::shared_ptr<LiveCalls> calls, std::shared_ptr<grpc::Channel> channel)
+        : live(std::move(calls)), owner(std::move(owner)), stub(std::move(channel)) {}
+    void start(std::shared_ptr<Call> self) {
+      self_ = std::move(self);
+      SLAMCAST_HAPPENS_BEFORE(this);  // gRPC runs OnDone after the call started (happens_before.h)
+      const rpc::GrpcCode grpc;
+      stub.PrepareUnaryCall(context.get(), kListScenes, grpc::StubOptions(), &request, &response, this);
+      StartCall();
+    }
+    void OnDone(const grpc::Status& status) override {
+      const rpc::OurCode checked;
+      SLAMCAST_HAPPENS_AFTER(this);
+      const std::shared_ptr<Call> self = std::move(self_);  // may destroy this after answered()
+      owner->answered(*this, status);
+    }
+
     LiveCalls::Token live;  // first: goes last
+    std::shared_ptr<ListScenesStream> owner;
     grpc::GenericStub stub;
-    grpc::ClientContext context;
+    const std::unique_ptr<grpc::ClientContext> context = rpc::new_for_grpc<grpc::ClientContext>();
     grpc::ByteBuffer request;
     grpc::ByteBuffer response;
+    std::shared_ptr<Call> self_;
   };
 
   void answered(Call& call, const grpc::Status& status) {

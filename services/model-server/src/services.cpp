@@ -3,7 +3,9 @@
 #include <algorithm>
 
 #include "relay.h"
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/rpc/scene_id.h"
+#include "slamcast/rpc/server.h"
 #include "slamcast/rpc/status.h"
 
 namespace slamcast::model_server {
@@ -46,6 +48,8 @@ void describe(Scene& scene, const ServerConfig& config, v1::SceneInfo& info) {
 }
 
 // Streams a scene's blocks in key order; each batch is encoded on the pool, one write at a time.
+// Its state is guarded by mutex_; gRPC hands the new reactor to its threads in uninstrumented
+// code, hence the annotations (happens_before.h).
 class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
  public:
   ExportReactor(ServiceContext& context, std::shared_ptr<Scene> scene, const v1::ExportSceneRequest& request)
@@ -77,10 +81,12 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
   void begin(std::shared_ptr<ExportReactor> self) {
     self_ = std::move(self);
     std::lock_guard lock(mutex_);
+    SLAMCAST_HAPPENS_BEFORE(this);
     build_locked();
   }
 
   void OnWriteDone(bool ok) override {
+    SLAMCAST_HAPPENS_AFTER(this);
     std::lock_guard lock(mutex_);
     writing_ = false;
     if (!ok || cancelled_) {
@@ -90,18 +96,27 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
     build_locked();
   }
   void OnCancel() override {
+    SLAMCAST_HAPPENS_AFTER(this);
     std::lock_guard lock(mutex_);
     cancelled_ = true;
     if (!writing_ && !building_) finish_locked(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"));
   }
   void OnDone() override {
-    std::shared_ptr<ExportReactor> self = std::move(self_);  // may destroy this: nothing may follow
+    SLAMCAST_HAPPENS_AFTER(this);
+    std::shared_ptr<ExportReactor> self;
+    {
+      std::lock_guard lock(mutex_);
+      self = std::move(self_);
+    }
+    self.reset();  // may destroy this: nothing of it may be used after
+    SLAMCAST_HAPPENS_BEFORE(&rpc::detail::calls_done_key);
   }
 
  private:
   void finish_locked(const grpc::Status& status) {
     if (finished_) return;
     finished_ = true;
+    const rpc::GrpcCode grpc;
     Finish(status);
   }
 
@@ -128,6 +143,7 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
       } else {
         current_ = std::move(batch);
         writing_ = true;
+        const rpc::GrpcCode grpc;
         StartWrite(&current_);
       }
     });
@@ -179,14 +195,23 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
 // A write reactor that only reports an error.
 class FailedWrite final : public grpc::ServerWriteReactor<v1::BlockBatch> {
  public:
-  explicit FailedWrite(const grpc::Status& status) { Finish(status); }
-  void OnDone() override { delete this; }
+  explicit FailedWrite(const grpc::Status& status) {
+    SLAMCAST_HAPPENS_BEFORE(this);
+    const rpc::GrpcCode grpc;
+    Finish(status);
+  }
+  void OnDone() override {
+    SLAMCAST_HAPPENS_AFTER(this);
+    delete this;
+    SLAMCAST_HAPPENS_BEFORE(&rpc::detail::calls_done_key);
+  }
 };
 
 }  // namespace
 
 grpc::ServerUnaryReactor* AdminService::ListScenes(grpc::CallbackServerContext* ctx, const v1::ListScenesRequest*,
                                                    v1::ListScenesResponse* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   for (const auto& scene : context_.scenes.all()) describe(*scene, context_.config, *response->add_scenes());
   reactor->Finish(grpc::Status::OK);
@@ -195,6 +220,7 @@ grpc::ServerUnaryReactor* AdminService::ListScenes(grpc::CallbackServerContext* 
 
 grpc::ServerUnaryReactor* AdminService::GetScene(grpc::CallbackServerContext* ctx, const v1::GetSceneRequest* request,
                                                  v1::SceneInfo* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   try {
     rpc::require_valid_scene_id(request->scene_id());
@@ -210,6 +236,7 @@ grpc::ServerUnaryReactor* AdminService::GetScene(grpc::CallbackServerContext* ct
 
 grpc::ServerWriteReactor<v1::BlockBatch>* AdminService::ExportScene(grpc::CallbackServerContext*,
                                                                     const v1::ExportSceneRequest* request) {
+  const rpc::HandlerScope handler;
   try {
     rpc::require_valid_scene_id(request->scene_id());
     auto scene = context_.scenes.find(request->scene_id());

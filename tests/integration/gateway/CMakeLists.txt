@@ -6,7 +6,7 @@ slamcast_test(gateway_tests
     gateway_tls_test.cpp
     test_backend.cpp
   DEPS slamcast::gateway rpc_test_support
-  LABELS integration
+  LABELS integration tsan
   TIMEOUT 300)
 target_include_directories(gateway_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/rpc)
 target_compile_definitions(gateway_tests PRIVATE

@@ -673,18 +673,27 @@ TEST(GatewayAdmin, OtherMethodsAreUnimplemented) {
   rpc::add_bearer_token(context, token("*", Role::kAdmin));
   grpc::Slice slice(std::string("x"));
   grpc::ByteBuffer request(&slice, 1), response;
-  std::mutex mutex;
-  std::condition_variable cv;
-  std::optional<grpc::Status> result;
-  stub.UnaryCall(&context, "/slamcast.v1.Ingest/Stream", grpc::StubOptions(), &request, &response,
-                 [&](grpc::Status status) {
-                   std::lock_guard lock(mutex);
-                   result = status;
-                   cv.notify_all();
-                 });
-  std::unique_lock lock(mutex);
-  cv.wait(lock, [&] { return result.has_value(); });
-  EXPECT_EQ(result->error_code(), StatusCode::UNIMPLEMENTED) << "Ingest is internal";
+  // A unary call of a method the gateway does not relay.
+  struct Call final : grpc::ClientUnaryReactor {
+    void OnDone(const grpc::Status& status) override {
+      SLAMCAST_HAPPENS_AFTER(this);  // gRPC runs OnDone after StartCall (rpc/happens_before.h)
+      std::lock_guard lock(mutex);
+      result = status;
+      cv.notify_all();
+    }
+    std::mutex mutex;
+    std::condition_variable cv;
+    std::optional<grpc::Status> result;
+  } call;
+  SLAMCAST_HAPPENS_BEFORE(&call);
+  {
+    const rpc::GrpcCode grpc;
+    stub.PrepareUnaryCall(&context, "/slamcast.v1.Ingest/Stream", grpc::StubOptions(), &request, &response, &call);
+    call.StartCall();
+  }
+  std::unique_lock lock(call.mutex);
+  call.cv.wait(lock, [&] { return call.result.has_value(); });
+  EXPECT_EQ(call.result->error_code(), StatusCode::UNIMPLEMENTED) << "Ingest is internal";
   EXPECT_EQ(backend.stats.explore_streams.load(), 0);
 }
 

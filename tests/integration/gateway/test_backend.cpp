@@ -4,6 +4,7 @@
 #include <optional>
 
 #include "slamcast/rpc/auth.h"
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/rpc/routing.h"
 
 namespace slamcast::test {
@@ -218,6 +219,7 @@ class TestBackend::AdminService : public v1::Admin::CallbackService {
 
   grpc::ServerUnaryReactor* ListScenes(grpc::CallbackServerContext* context, const v1::ListScenesRequest*,
                                        v1::ListScenesResponse* response) override {
+    const rpc::HandlerScope handler;
     record_call(backend_->stats, context);
     ++backend_->stats.list_calls;
     for (const std::string& scene : backend_->scenes()) response->add_scenes()->set_scene_id(scene);
@@ -228,6 +230,7 @@ class TestBackend::AdminService : public v1::Admin::CallbackService {
 
   grpc::ServerUnaryReactor* GetScene(grpc::CallbackServerContext* context, const v1::GetSceneRequest* request,
                                      v1::SceneInfo* response) override {
+    const rpc::HandlerScope handler;
     record_call(backend_->stats, context);
     auto* reactor = context->DefaultReactor();
     if (!known(request->scene_id())) {
@@ -242,27 +245,33 @@ class TestBackend::AdminService : public v1::Admin::CallbackService {
 
   grpc::ServerWriteReactor<v1::BlockBatch>* ExportScene(grpc::CallbackServerContext* context,
                                                         const v1::ExportSceneRequest* request) override {
+    const rpc::HandlerScope handler;
     record_call(backend_->stats, context);
-    // Writes the batches one after the other.
+    // Writes the batches one after the other; annotated for ThreadSanitizer like every reactor
+    // of ours (rpc/happens_before.h).
     class Export : public grpc::ServerWriteReactor<v1::BlockBatch> {
      public:
       Export(std::string scene, uint64_t blocks, uint32_t per_batch, bool known)
           : scene_(std::move(scene)), blocks_(blocks), per_batch_(per_batch == 0 ? 100 : per_batch) {
         if (!known) {
-          Finish(grpc::Status(grpc::StatusCode::NOT_FOUND, "unknown scene '" + scene_ + "'"));
+          finish(grpc::Status(grpc::StatusCode::NOT_FOUND, "unknown scene '" + scene_ + "'"));
           return;
         }
         next();
       }
       void OnWriteDone(bool ok) override {
-        if (!ok) return Finish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed"));
+        SLAMCAST_HAPPENS_AFTER(this);
+        if (!ok) return finish(grpc::Status(grpc::StatusCode::CANCELLED, "write failed"));
         next();
       }
-      void OnDone() override { delete this; }
+      void OnDone() override {
+        SLAMCAST_HAPPENS_AFTER(this);
+        delete this;
+      }
 
      private:
       void next() {
-        if (sent_ == blocks_) return Finish(grpc::Status::OK);
+        if (sent_ == blocks_) return finish(grpc::Status::OK);
         const uint64_t n = std::min<uint64_t>(per_batch_, blocks_ - sent_);
         batch_.Clear();
         std::string payload;
@@ -270,7 +279,14 @@ class TestBackend::AdminService : public v1::Admin::CallbackService {
         batch_.set_payload(std::move(payload));
         batch_.set_block_count(static_cast<uint32_t>(n));
         sent_ += n;
+        SLAMCAST_HAPPENS_BEFORE(this);
+        const rpc::GrpcCode grpc;
         StartWrite(&batch_);
+      }
+      void finish(const grpc::Status& status) {
+        SLAMCAST_HAPPENS_BEFORE(this);
+        const rpc::GrpcCode grpc;
+        Finish(status);
       }
       std::string scene_;
       uint64_t blocks_;

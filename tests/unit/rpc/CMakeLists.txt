@@ -24,7 +24,7 @@ slamcast_test(rpc_tests
     tls_reload_test.cpp
     token_tool_test.cpp
   DEPS rpc_test_support slamcast::protos
-  LABELS unit)
+  LABELS unit tsan)
 target_compile_definitions(rpc_tests PRIVATE
   RPC_TEST_SERVER="$<TARGET_FILE:rpc_test_server>"
   SLAMCAST_TOKEN_TOOL="$<TARGET_FILE:slamcast-token>")

@@ -13,6 +13,7 @@
 #include <prometheus/counter.h>
 
 #include "slamcast/rpc/auth.h"
+#include "slamcast/rpc/server.h"
 #include "slamcast/rpc/stream.h"
 #include "slamcast/test/pipe.grpc.pb.h"
 
@@ -153,6 +154,7 @@ class PipeService final : public Pipe::CallbackService {
   }
 
   grpc::ServerUnaryReactor* Ping(grpc::CallbackServerContext* context, const Chunk* request, Chunk* response) override {
+    const rpc::HandlerScope handler;
     auto* reactor = context->DefaultReactor();
     const std::string token = rpc::bearer_token(*context);
     if (secret_) {

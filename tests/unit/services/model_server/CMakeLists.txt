@@ -2,7 +2,8 @@ add_library(model_server_test_support STATIC support.cpp)
 target_link_libraries(model_server_test_support PUBLIC slamcast::model_server)
 target_compile_options(model_server_test_support PRIVATE ${SLAMCAST_WARNINGS})
 
-# Real servers on loopback (in-process and the binary as a child process).
+# Real servers on loopback (in-process and the binary as a child process); also under
+# ThreadSanitizer (label tsan): ingest, explore, sync and persistence are the concurrent paths.
 slamcast_test(model_server_tests
   SOURCES
     bad_input_test.cpp
@@ -14,7 +15,7 @@ slamcast_test(model_server_tests
     service_test.cpp
     sync_test.cpp
   DEPS model_server_test_support rpc_test_support slamcast::explore_bench slamcast::protos
-  LABELS integration
+  LABELS integration tsan
   TIMEOUT 300)
 target_include_directories(model_server_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/rpc)
 target_compile_definitions(model_server_tests PRIVATE

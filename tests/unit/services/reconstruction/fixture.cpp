@@ -6,8 +6,10 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <stdexcept>
+#include <string_view>
 
 #include "slamcast/dataset/layout.h"
 
@@ -19,6 +21,12 @@ std::filesystem::path data_dir() {
 }
 
 std::filesystem::path seven_scenes() { return data_dir() / "7scenes-300"; }
+
+size_t scaled_frames(size_t frames) {
+  const char* scale = std::getenv("SLAMCAST_TEST_SCALE");
+  if (scale == nullptr || std::string_view(scale) != "small") return frames;
+  return std::max<size_t>(frames / 4, 2);
+}
 
 std::unique_ptr<capture::FrameFeed> seven_scenes_feed(size_t count, size_t stride) {
   dataset::DatasetOptions slice;

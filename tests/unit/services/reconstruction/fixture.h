@@ -24,6 +24,9 @@
 
 namespace slamcast::test {
 
+// `frames`, or a quarter of them (at least 2) with SLAMCAST_TEST_SCALE=small (ThreadSanitizer).
+size_t scaled_frames(size_t frames);
+
 // $SLAMCAST_DATA_DIR or ../shared/data beside the checkout.
 std::filesystem::path data_dir();
 std::filesystem::path seven_scenes();

@@ -54,15 +54,16 @@ class ReconstructionTest : public ::testing::Test {
 
 TEST_F(ReconstructionTest, HundredFramesEndEqualAtTheModelServer) {
   start_reconstruction();
-  const auto feed = seven_scenes_feed(100);
+  const size_t frames = scaled_frames(100);
+  const auto feed = seven_scenes_feed(frames);
   const capture::PlayResult result = capture::play(*feed, channel_, fast_play("office"));
   ASSERT_TRUE(result.status.ok()) << result.status.error_message();
   ASSERT_TRUE(result.complete);
   EXPECT_EQ(result.accepted.backend(), "cpu");
   EXPECT_FLOAT_EQ(result.accepted.voxel_size(), 0.01f);
-  EXPECT_EQ(result.progress.sent, 100u);
-  EXPECT_EQ(result.complete->frames_received(), 100u);
-  EXPECT_EQ(result.complete->frames_fused(), 100u) << "rate 0 with the window must drop nothing";
+  EXPECT_EQ(result.progress.sent, frames);
+  EXPECT_EQ(result.complete->frames_received(), frames);
+  EXPECT_EQ(result.complete->frames_fused(), frames) << "rate 0 with the window must drop nothing";
   EXPECT_EQ(result.complete->frames_dropped(), 0u);
   EXPECT_EQ(result.progress.tracking, v1::TRACKING_STATE_PROVIDED);
 
@@ -197,7 +198,7 @@ TEST_F(ReconstructionTest, SessionLimitsAndOneCapturePerScene) {
   auto slow = fast_play("scene-a");
   slow.rate = 10;
   capture::PlayResult a, b;
-  std::thread ta([&] { a = capture::play(*feed, channel_, slow); });
+  std::jthread ta([&] { a = capture::play(*feed, channel_, slow); });
   ASSERT_TRUE(eventually([&] { return reconstruction_->active_sessions() == 1; }));
   {
     const capture::PlayResult same = capture::play_frames(feed->hello(), {}, channel_, fast_play("scene-a"));
@@ -205,7 +206,7 @@ TEST_F(ReconstructionTest, SessionLimitsAndOneCapturePerScene) {
   }
   auto slow_b = slow;
   slow_b.scene_id = "scene-b";
-  std::thread tb([&] { b = capture::play(*feed, channel_, slow_b); });
+  std::jthread tb([&] { b = capture::play(*feed, channel_, slow_b); });
   ASSERT_TRUE(eventually([&] { return reconstruction_->active_sessions() == 2; }));
   {
     const capture::PlayResult third = capture::play_frames(feed->hello(), {}, channel_, fast_play("scene-c"));
@@ -230,7 +231,7 @@ TEST_F(ReconstructionTest, ResetsAndTexturesReachTheCapture) {
   auto options = fast_play("live");
   options.rate = 15;
   capture::PlayResult result;
-  std::thread player([&] { result = capture::play(*feed, channel_, options); });
+  std::jthread player([&] { result = capture::play(*feed, channel_, options); });
 
   auto viewer = std::make_shared<Viewer>();
   ASSERT_TRUE(eventually([&] { return model_server_->scenes().find("live") != nullptr; }, 20s));
@@ -238,10 +239,15 @@ TEST_F(ReconstructionTest, ResetsAndTexturesReachTheCapture) {
   ASSERT_TRUE(viewer->welcome());
   std::this_thread::sleep_for(500ms);  // some frames fused
 
-  v1::ExploreRequest texture;
-  texture.mutable_texture_request()->set_request_id(41);
-  viewer->send(texture);
-  const auto image = viewer->wait_other([](const v1::ExploreResponse& m) { return m.has_texture(); }, 20s);
+  // A texture answer is best effort (the uplink drops it when its queue is full, as under a
+  // slow sanitizer run): the viewer asks again until one comes.
+  std::optional<v1::ExploreResponse> image;
+  for (int attempt = 0; attempt < 10 && !image; ++attempt) {
+    v1::ExploreRequest texture;
+    texture.mutable_texture_request()->set_request_id(41);
+    viewer->send(texture);
+    image = viewer->wait_other([](const v1::ExploreResponse& m) { return m.has_texture(); }, 3s);
+  }
   ASSERT_TRUE(image);
   EXPECT_EQ(image->texture().request_id(), 41u);
   EXPECT_EQ(image->texture().image().codec(), v1::COLOR_CODEC_JPEG);
@@ -290,10 +296,10 @@ v1::ExploreRequest box_reset(uint64_t id, Vec3f min, Vec3f max) {
 // still ends with exactly the reconstruction's model.
 TEST_F(ReconstructionTest, RegionResetsDeleteOnlyTheBlocksInside) {
   start_reconstruction();
-  constexpr size_t kHold = 30;
-  HeldFeed feed(seven_scenes_feed(40), kHold);
+  const size_t kHold = scaled_frames(30);
+  HeldFeed feed(seven_scenes_feed(scaled_frames(40)), kHold);
   capture::PlayResult result;
-  std::thread player([&] { result = capture::play(feed, channel_, fast_play("regions")); });
+  std::jthread player([&] { result = capture::play(feed, channel_, fast_play("regions")); });
   const auto fused = [&] {
     const std::string text = http_get("127.0.0.1", reconstruction_->metrics_port(), "/metrics").body;
     return prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"fused\"").value_or(0);
@@ -348,17 +354,18 @@ TEST_F(ReconstructionTest, RegionResetsDeleteOnlyTheBlocksInside) {
 
 TEST_F(ReconstructionTest, MetricsCountFramesBytesAndSessions) {
   start_reconstruction();
-  const auto feed = seven_scenes_feed(20, 5);
+  const size_t frames = scaled_frames(20);
+  const auto feed = seven_scenes_feed(frames, 5);
   const capture::PlayResult result = capture::play(*feed, channel_, fast_play("metrics"));
   ASSERT_TRUE(result.status.ok()) << result.status.error_message();
   ASSERT_TRUE(eventually([&] { return reconstruction_->active_sessions() == 0; }));
   const std::string text = http_get("127.0.0.1", reconstruction_->metrics_port(), "/metrics").body;
-  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"received\""), 20.0);
-  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"fused\""), 20.0);
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"received\""), static_cast<double>(frames));
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_frames_total", "state=\"fused\""), static_cast<double>(frames));
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_sent_bytes_total").value_or(0), 1000.0);
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_sent_blocks_total").value_or(0), 100.0);
   EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_sessions", "device=\"cpu\""), 0.0);
-  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_stage_seconds_count", "stage=\"integrate\""), 20.0);
+  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_stage_seconds_count", "stage=\"integrate\""), static_cast<double>(frames));
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_ack_latency_seconds_count").value_or(0), 0.0);
 }
 
@@ -436,7 +443,7 @@ TEST_F(ReconstructionTest, MutualTlsUplinkDeliversTheWholeModel) {
   config.model_server_tls_key = files.client_key;
   config.model_server_token_file = files.ingest_token;
   start_reconstruction(std::move(config));
-  const auto feed = seven_scenes_feed(30);
+  const auto feed = seven_scenes_feed(scaled_frames(30));
   const capture::PlayResult result = capture::play(*feed, channel_, fast_play("secure"));
   ASSERT_TRUE(result.status.ok()) << result.status.error_message();
   ASSERT_TRUE(result.complete);
@@ -465,8 +472,15 @@ class RecordingServer final : public grpc::CallbackGenericService {
 
  private:
   struct Refusal final : grpc::ServerGenericBidiReactor {
-    Refusal() { Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "recording only")); }
-    void OnDone() override { delete this; }
+    Refusal() {
+      SLAMCAST_HAPPENS_BEFORE(this);  // gRPC hands the reactor to another thread (rpc/happens_before.h)
+      const rpc::GrpcCode grpc;
+      Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "recording only"));
+    }
+    void OnDone() override {
+      SLAMCAST_HAPPENS_AFTER(this);
+      delete this;
+    }
   };
   std::mutex mutex_;
   std::vector<std::pair<std::string, std::string>> calls_;
@@ -490,7 +504,7 @@ TEST_F(ReconstructionTest, TlsUplinkSendsTheTokenAndChecksTheCertificate) {
     auto play = fast_play(scene);
     play.complete_timeout = std::chrono::seconds(1);
     const auto feed = seven_scenes_feed(2);
-    std::thread player([&] { capture::play(*feed, channel_, play); });
+    std::jthread player([&] { capture::play(*feed, channel_, play); });
     std::this_thread::sleep_for(1500ms);  // hello, frames, a few connection attempts
     reconstruction_.reset();              // stops the session that cannot deliver
     player.join();

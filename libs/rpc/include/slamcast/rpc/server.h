@@ -23,9 +23,22 @@
 #include <grpcpp/server.h>
 #include <grpcpp/server_builder.h>
 
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/rpc/tls.h"
 
 namespace slamcast::rpc {
+
+// The first statement of a unary or server-streaming handler: `const rpc::HandlerScope handler;`
+// (bidirectional streams need none, rpc::ServerBidiStream does it in OnDone). Under
+// ThreadSanitizer it makes what the handler did visible once ServerRunner's drain returned, as
+// gRPC orders it in uninstrumented code (happens_before.h). Empty otherwise.
+class HandlerScope {
+ public:
+  HandlerScope() {}
+  ~HandlerScope() { SLAMCAST_HAPPENS_BEFORE(&detail::calls_done_key); }
+  HandlerScope(const HandlerScope&) = delete;
+  HandlerScope& operator=(const HandlerScope&) = delete;
+};
 
 class Metrics;
 

@@ -53,6 +53,7 @@
 #include <grpcpp/support/server_callback.h>
 #include <grpcpp/support/status.h>
 
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/rpc/status.h"
 
 namespace slamcast::rpc {
@@ -169,6 +170,34 @@ class OutboundQueue {
   bool saw_full_ = false;
 };
 
+// What gRPC orders between a reactor's operations and its reactions, for ThreadSanitizer
+// (happens_before.h): a reaction comes after the start of the call and of the operation it
+// reports; OnDone after every other reaction. One key per kind of operation (each kind has at
+// most one in flight), so that reactions to different operations stay unordered as they are.
+enum class Handoff : unsigned char { kStart, kRead, kWrite, kWritesDone, kDone };
+
+inline const void* handoff_key(const void* reactor, Handoff handoff) {
+  return static_cast<const char*>(reactor) + static_cast<unsigned char>(handoff);
+}
+
+// Scope of one reaction (not OnDone, which may destroy the reactor).
+class Reaction {
+ public:
+#if defined(SLAMCAST_TSAN)
+  Reaction(const void* reactor, Handoff handoff) : reactor_(reactor) {
+    SLAMCAST_HAPPENS_AFTER(handoff_key(reactor, Handoff::kStart));
+    SLAMCAST_HAPPENS_AFTER(handoff_key(reactor, handoff));
+  }
+  ~Reaction() { SLAMCAST_HAPPENS_BEFORE(handoff_key(reactor_, Handoff::kDone)); }
+
+ private:
+  const OurCode checked_;
+  const void* reactor_;
+#else
+  Reaction(const void*, Handoff) {}
+#endif
+};
+
 }  // namespace detail
 
 // ---------------------------------------------------------------------------------------------
@@ -190,7 +219,7 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       if (finish_requested_) return SendResult::kClosed;
       result = queue_.push(message, &write_now);
     }
-    if (write_now != nullptr) this->StartWrite(write_now);
+    if (write_now != nullptr) start_write(write_now);
     return result;
   }
 
@@ -206,7 +235,7 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       queue_.close();
       finish_now = !queue_.writing() && take_finish_locked();
     }
-    if (finish_now) this->Finish(final_status_);
+    if (finish_now) finish_call();
   }
 
   void pause_reads() {
@@ -223,7 +252,7 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       reading_ = true;
       ++starting_reads_;
     }
-    this->StartRead(&request_);
+    start_read();
     bool finish_now = false;
     {
       // A finish that came in while the read was being started was deferred to here, so that
@@ -233,7 +262,7 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       finish_now = finish_deferred_ && starting_reads_ == 0 && !finish_called_;
       if (finish_now) finish_called_ = true;
     }
-    if (finish_now) this->Finish(final_status_);
+    if (finish_now) finish_call();
   }
 
   // Finishing, cancelled or done: sends are refused.
@@ -282,7 +311,24 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       std::lock_guard lock(mutex_);
       reading_ = true;
     }
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kStart));
+    start_read();
+  }
+
+  void start_read() {
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kRead));
+    const GrpcCode grpc;
     this->StartRead(&request_);
+  }
+  void start_write(const Response* message) {
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kWrite));
+    const GrpcCode grpc;
+    this->StartWrite(message);
+  }
+  void finish_call() {
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kDone));
+    const GrpcCode grpc;
+    this->Finish(final_status_);
   }
 
   // Whether this caller is the one to call Finish (exactly once, never while a read is being
@@ -307,6 +353,7 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
   }
 
   void OnReadDone(bool ok) final {
+    const detail::Reaction reaction(this, detail::Handoff::kRead);
     if (!ok) {
       bool notify = false;
       {
@@ -326,10 +373,11 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       reading_ = again;
     }
     // Inside a reaction the call cannot complete, so starting the read after unlocking is safe.
-    if (again) this->StartRead(&request_);
+    if (again) start_read();
   }
 
   void OnWriteDone(bool ok) final {
+    const detail::Reaction reaction(this, detail::Handoff::kWrite);
     const Response* next = nullptr;
     bool finish_now = false;
     bool writable = false;
@@ -344,12 +392,13 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       writable = after.writable && !finish_requested_;
       finish_now = after.idle && finish_requested_ && take_finish_locked();
     }
-    if (next != nullptr) this->StartWrite(next);
-    if (finish_now) this->Finish(final_status_);
+    if (next != nullptr) start_write(next);
+    if (finish_now) finish_call();
     if (writable) guarded([this] { on_writable(); });
   }
 
   void OnCancel() final {
+    const detail::Reaction reaction(this, detail::Handoff::kStart);
     bool finish_now = false;
     {
       std::lock_guard lock(mutex_);
@@ -366,16 +415,21 @@ class ServerBidiStream : public grpc::ServerBidiReactor<Request, Response>,
       on_cancel();
     } catch (...) {
     }
-    if (finish_now) this->Finish(final_status_);
+    if (finish_now) finish_call();
   }
 
   void OnDone() final {
+    const OurCode checked;
+    SLAMCAST_HAPPENS_AFTER(detail::handoff_key(this, detail::Handoff::kStart));
+    SLAMCAST_HAPPENS_AFTER(detail::handoff_key(this, detail::Handoff::kDone));
     try {
       on_done();
     } catch (...) {
     }
-    // May destroy this object: nothing may follow.
+    // May destroy this object: nothing of it may be used after.
     std::shared_ptr<ServerBidiStream> self = std::move(self_);
+    self.reset();
+    SLAMCAST_HAPPENS_BEFORE(&detail::calls_done_key);
   }
 
   grpc::CallbackServerContext* context_;
@@ -458,16 +512,19 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
   using ResponseType = Response;
   using Attach = std::function<void(grpc::ClientContext*, grpc::ClientBidiReactor<Request, Response>*)>;
 
-  explicit ClientBidiStream(QueueLimits limits = {}) : queue_(limits) {}
+  explicit ClientBidiStream(QueueLimits limits = {}) : context_(new_for_grpc<grpc::ClientContext>()), queue_(limits) {}
 
   // Set deadline, metadata, compression here before start().
-  grpc::ClientContext& context() { return context_; }
+  grpc::ClientContext& context() { return *context_; }
 
-  // Binds the call (`attach` calls e.g. stub->async()->Stream(context, reactor)) and starts it.
-  // Messages sent before start() go out first.
+  // Binds the call (`attach` calls e.g. stub->async()->Stream(context, reactor), nothing else) and
+  // starts it. Messages sent before start() go out first.
   void start(const Attach& attach) {
     self_ = this->shared_from_this();
-    attach(&context_, this);
+    {
+      const GrpcCode grpc;
+      attach(context_.get(), this);
+    }
     const Request* first_write = nullptr;
     bool writes_done_now = false;
     {
@@ -479,10 +536,15 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
     }
     // The hold keeps the call open while sends, writes_done() and resumed reads may still come
     // from outside reactions; it goes once both directions are over.
-    this->AddHold();
-    this->StartRead(&response_);
-    if (first_write != nullptr) this->StartWrite(first_write);
-    if (writes_done_now) this->StartWritesDone();
+    {
+      const GrpcCode grpc;
+      this->AddHold();
+    }
+    start_read();
+    if (first_write != nullptr) start_write(first_write);
+    if (writes_done_now) start_writes_done();
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kStart));
+    const GrpcCode grpc;
     this->StartCall();
   }
 
@@ -496,7 +558,7 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
       result = queue_.push(message, &write_now);
       if (!started_) write_now = nullptr;  // start() writes it
     }
-    if (write_now != nullptr) this->StartWrite(write_now);
+    if (write_now != nullptr) start_write(write_now);
     return result;
   }
 
@@ -510,7 +572,7 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
       queue_.close();
       now = start_writes_done_locked();
     }
-    if (now) this->StartWritesDone();
+    if (now) start_writes_done();
   }
 
   // Cancels the call (thread-safe, idempotent); the stream ends with CANCELLED.
@@ -524,8 +586,12 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
       writes_done_requested_ = true;
       release = release_hold_locked();
     }
-    context_.TryCancel();
-    if (release) this->RemoveHold();
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kDone));
+    {
+      const GrpcCode grpc;
+      context_->TryCancel();
+    }
+    if (release) remove_hold();
   }
 
   void pause_reads() {
@@ -541,7 +607,7 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
       if (reading_ || reads_over_) return;
       reading_ = true;  // the hold stays while a read is in flight
     }
-    this->StartRead(&response_);
+    start_read();
   }
 
   bool done() const {
@@ -598,6 +664,28 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
     }
   }
 
+  void start_read() {
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kRead));
+    const GrpcCode grpc;
+    this->StartRead(&response_);
+  }
+  void start_write(const Request* message) {
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kWrite));
+    const GrpcCode grpc;
+    this->StartWrite(message);
+  }
+  void start_writes_done() {
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kWritesDone));
+    const GrpcCode grpc;
+    this->StartWritesDone();
+  }
+  // The last hold may end the call: OnDone can then run on another thread at once.
+  void remove_hold() {
+    SLAMCAST_HAPPENS_BEFORE(detail::handoff_key(this, detail::Handoff::kDone));
+    const GrpcCode grpc;
+    this->RemoveHold();
+  }
+
   bool start_writes_done_locked() {
     if (!started_ || writes_done_started_ || queue_.writing() || reads_over_ || cancel_requested_) return false;
     writes_done_started_ = true;
@@ -614,6 +702,7 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
   }
 
   void OnReadDone(bool ok) final {
+    const detail::Reaction reaction(this, detail::Handoff::kRead);
     if (ok) {
       guarded([this] { on_message(response_); });
       bool again = false;
@@ -624,7 +713,7 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
         if (cancel_requested_) reads_over_ = true;
       }
       if (again) {
-        this->StartRead(&response_);
+        start_read();
         return;
       }
       bool release = false;
@@ -632,7 +721,7 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
         std::lock_guard lock(mutex_);
         release = release_hold_locked();
       }
-      if (release) this->RemoveHold();
+      if (release) remove_hold();
       return;
     }
     // The server ended the call (or it broke): nothing more to read or to write.
@@ -644,10 +733,11 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
       queue_.drop_pending();
       release = release_hold_locked();
     }
-    if (release) this->RemoveHold();
+    if (release) remove_hold();
   }
 
   void OnWriteDone(bool ok) final {
+    const detail::Reaction reaction(this, detail::Handoff::kWrite);
     const Request* next = nullptr;
     bool writes_done_now = false;
     bool writable = false;
@@ -660,23 +750,27 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
       if (after.idle && writes_done_requested_) writes_done_now = start_writes_done_locked();
       release = after.idle && release_hold_locked();
     }
-    if (next != nullptr) this->StartWrite(next);
-    if (writes_done_now) this->StartWritesDone();
+    if (next != nullptr) start_write(next);
+    if (writes_done_now) start_writes_done();
     if (writable) guarded([this] { on_writable(); });
-    if (release) this->RemoveHold();
+    if (release) remove_hold();
   }
 
   void OnWritesDoneDone(bool ok) final {
+    const detail::Reaction reaction(this, detail::Handoff::kWritesDone);
     bool release = false;
     {
       std::lock_guard lock(mutex_);
       writes_done_in_flight_ = false;
       release = release_hold_locked();
     }
-    if (release) this->RemoveHold();
+    if (release) remove_hold();
   }
 
   void OnDone(const grpc::Status& status) final {
+    const OurCode checked;
+    SLAMCAST_HAPPENS_AFTER(detail::handoff_key(this, detail::Handoff::kStart));
+    SLAMCAST_HAPPENS_AFTER(detail::handoff_key(this, detail::Handoff::kDone));
     {
       std::lock_guard lock(mutex_);
       status_ = local_status_ ? *local_status_ : status;
@@ -694,7 +788,8 @@ class ClientBidiStream : public grpc::ClientBidiReactor<Request, Response>,
     std::shared_ptr<ClientBidiStream> self = std::move(self_);
   }
 
-  grpc::ClientContext context_;
+  // Apart, so that its memory is gRPC's only (new_for_grpc).
+  const std::unique_ptr<grpc::ClientContext> context_;
   mutable std::mutex mutex_;
   std::condition_variable done_cv_;
   detail::OutboundQueue<Request> queue_;
