@@ -10,6 +10,7 @@
 #include <grpcpp/security/credentials.h>
 
 #include "slamcast/mc/convert.h"
+#include "slamcast/rpc/happens_before.h"
 #include "test_support.h"
 #include "slamcast/mc/sdf_sampler.h"
 
@@ -20,8 +21,9 @@ namespace {
 // server or channel using it and destroyed with the last; tests create and destroy servers
 // many times a second, and gRPC 1.51 can abort while that queue's thread from the last round
 // still runs. A channel that made one callback call and lives as long as the process holds
-// the queue.
+// the queue. All of it is gRPC's (rpc/happens_before.h: GrpcCode).
 const bool callback_queue_kept = [] {
+  const rpc::GrpcCode grpc;
   static auto* channel = new std::shared_ptr<grpc::Channel>(
       grpc::CreateChannel("127.0.0.1:1", grpc::InsecureChannelCredentials()));
   static grpc::GenericStub stub(*channel);
