@@ -5,6 +5,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "locator.h"
 #include "relay.h"
 #include "slamcast/codec/block_batch.h"
 #include "slamcast/rpc/stream.h"
@@ -24,76 +25,72 @@ constexpr uint64_t kMessageOverhead = 4096;
 // there and sends its whole model anyway (its hello may simply not have arrived yet); once it
 // has, the owner refuses this copy as older.
 constexpr auto kMovedGrace = std::chrono::seconds(3);
+constexpr auto kAnnounceTimeout = std::chrono::seconds(1);
 
 }  // namespace
 
 // ---- PeerRing ----------------------------------------------------------------------------------
 
-PeerRing::PeerRing(const std::string& spec, std::chrono::milliseconds resolve_interval)
-    : spec_(rpc::parse_backend_spec(spec)), interval_(resolve_interval) {
-  try {
-    adopt(std::make_unique<rpc::BackendDirectory>(spec_, interval_));
-  } catch (const Error& e) {
-    if (e.code() == ErrorCode::kInvalidArgument) throw;
+PeerRing::PeerRing(const std::string& spec, std::chrono::milliseconds resolve_interval) {
+  rpc::RetryingDirectory::Hooks hooks;
+  hooks.is_final = [](const Error& e) { return e.code() == ErrorCode::kInvalidArgument; };
+  hooks.unresolved = [spec](const Error& e) {
     spdlog::warn("--peers {}: {}; no handoffs until it resolves", spec, e.what());
-    retry_ = std::thread([this] { retry_loop(); });
-  }
-}
-
-PeerRing::~PeerRing() {
-  {
-    std::lock_guard lock(mutex_);
-    stopping_ = true;
-  }
-  stop_cv_.notify_all();
-  if (retry_.joinable()) retry_.join();
-  std::shared_ptr<rpc::BackendDirectory> directory;
-  {
-    std::lock_guard lock(mutex_);
-    directory = std::move(directory_);
-  }
-  directory.reset();  // joins its resolver, which may still call on_change
-}
-
-void PeerRing::adopt(std::unique_ptr<rpc::BackendDirectory> directory) {
-  directory->on_change([this](const rpc::HashRing&) {
+  };
+  hooks.retry_failed = [](const Error& e) { spdlog::debug("--peers still unresolved: {}", e.what()); };
+  hooks.resolved_late = [](const rpc::BackendDirectory& directory) {
+    spdlog::info("--peers resolved: {} model servers", directory.ring()->backends().size());
+  };
+  hooks.prepare = [this](rpc::BackendDirectory& directory) {
+    directory.on_change([this](const rpc::HashRing& ring) {
+      note(ring);
+      std::lock_guard lock(callback_mutex_);
+      if (on_change_) on_change_();
+    });
+    note(*directory.ring());
+  };
+  hooks.adopted = [this] {
     std::lock_guard lock(callback_mutex_);
     if (on_change_) on_change_();
-  });
-  {
-    std::lock_guard lock(mutex_);
-    directory_ = std::move(directory);
-  }
-  std::lock_guard lock(callback_mutex_);
-  if (on_change_) on_change_();
-}
-
-void PeerRing::retry_loop() {
-  const auto interval = std::max(interval_, std::chrono::milliseconds(100));
-  std::unique_lock lock(mutex_);
-  while (!stop_cv_.wait_for(lock, interval, [&] { return stopping_; })) {
-    lock.unlock();
-    try {
-      auto directory = std::make_unique<rpc::BackendDirectory>(spec_, interval_);
-      spdlog::info("--peers resolved: {} model servers", directory->ring()->backends().size());
-      adopt(std::move(directory));
-      return;
-    } catch (const Error& e) {
-      spdlog::debug("--peers still unresolved: {}", e.what());
-    }
-    lock.lock();
-  }
+  };
+  directory_ = std::make_unique<rpc::RetryingDirectory>(rpc::parse_backend_spec(spec), resolve_interval, std::move(hooks));
 }
 
 std::shared_ptr<const rpc::HashRing> PeerRing::ring() const {
-  std::lock_guard lock(mutex_);
-  return directory_ ? directory_->ring() : nullptr;
+  const auto directory = directory_->current();
+  return directory ? directory->ring() : nullptr;
 }
 
 std::optional<std::string> PeerRing::owner(std::string_view scene) const {
   const auto current = ring();
   if (!current || current->empty()) return std::nullopt;
   return current->owner(scene);
+}
+
+void PeerRing::note(const rpc::HashRing& ring) {
+  std::lock_guard lock(mutex_);
+  const auto now = Clock::now();
+  for (const auto& member : members_) {
+    if (std::find(ring.backends().begin(), ring.backends().end(), member) == ring.backends().end()) {
+      departed_[member] = now;
+    }
+  }
+  for (const auto& member : ring.backends()) departed_.erase(member);
+  std::erase_if(departed_, [&](const auto& entry) { return now - entry.second > kDepartedMemory; });
+  members_ = ring.backends();
+}
+
+std::vector<std::string> PeerRing::others() const {
+  std::lock_guard lock(mutex_);
+  const auto now = Clock::now();
+  std::vector<std::string> out;
+  for (const auto& member : members_) {
+    if (member != self_) out.push_back(member);
+  }
+  for (const auto& [member, left] : departed_) {
+    if (member != self_ && now - left <= kDepartedMemory) out.push_back(member);
+  }
+  return out;
 }
 
 void PeerRing::on_change(std::function<void()> callback) {
@@ -156,8 +153,8 @@ class HandoffCall final : public rpc::ClientBidiStream<v1::IngestRequest, v1::In
 
 // ---- HandoffSender -------------------------------------------------------------------------------
 
-HandoffSender::HandoffSender(ServiceContext& context, PeerRing& peers, rpc::ChannelOptions channel)
-    : context_(context), peers_(peers), channels_(std::move(channel)), interval_(context.config.handoff_interval) {}
+HandoffSender::HandoffSender(ServiceContext& context, PeerRing& peers, rpc::ChannelPool& channels)
+    : context_(context), peers_(peers), channels_(channels), interval_(context.config.handoff_interval) {}
 
 HandoffSender::~HandoffSender() { stop(); }
 
@@ -180,10 +177,12 @@ void HandoffSender::start() {
       std::lock_guard lock(mutex_);
       ring_changed_ = true;
       nudged_ = true;
+      announce_nudged_ = true;
     }
     cv_.notify_all();
   });
   thread_ = std::thread([this] { loop(); });
+  announcer_ = std::thread([this] { announce_loop(); });
 }
 
 void HandoffSender::stop() {
@@ -193,6 +192,7 @@ void HandoffSender::stop() {
     std::lock_guard lock(mutex_);
     stopping_ = true;
     call = active_;
+    if (announcing_ != nullptr) announcing_->TryCancel();
   }
   cv_.notify_all();
   if (call) {
@@ -200,11 +200,22 @@ void HandoffSender::stop() {
     call->poke();
   }
   if (thread_.joinable()) thread_.join();
+  if (announcer_.joinable()) announcer_.join();
 }
 
 void HandoffSender::nudge() {
   {
     std::lock_guard lock(mutex_);
+    nudged_ = true;
+  }
+  cv_.notify_all();
+}
+
+void HandoffSender::prefer(const std::string& scene) {
+  {
+    std::lock_guard lock(mutex_);
+    // Bounded by the scenes held here: only those are preferred (services.cpp).
+    if (!preferred_.insert(scene).second) return;
     nudged_ = true;
   }
   cv_.notify_all();
@@ -241,8 +252,18 @@ void HandoffSender::round() {
   const auto ring = peers_.ring();
   if (!ring || ring->empty()) return;
   const std::string& self = peers_.self();
+  std::set<std::string> preferred;
+  {
+    std::lock_guard lock(mutex_);
+    preferred.swap(preferred_);
+  }
+  // Scenes viewers wait for elsewhere first, without their backoff.
+  auto scenes = context_.scenes.all();
+  std::stable_partition(scenes.begin(), scenes.end(),
+                        [&](const std::shared_ptr<Scene>& scene) { return preferred.count(scene->id()) != 0; });
+  for (const auto& id : preferred) retries_.erase(id);
   std::map<std::string, Retry> kept;
-  for (const auto& scene : context_.scenes.all()) {
+  for (const auto& scene : scenes) {
     {
       std::lock_guard lock(mutex_);
       if (stopping_) return;
@@ -276,6 +297,66 @@ void HandoffSender::round() {
     }
   }
   retries_.swap(kept);
+}
+
+void HandoffSender::announce_loop() {
+  while (true) {
+    {
+      std::unique_lock lock(mutex_);
+      cv_.wait_for(lock, interval_, [&] { return stopping_ || announce_nudged_; });
+      if (stopping_) return;
+      announce_nudged_ = false;
+    }
+    try {
+      announce();
+    } catch (const std::exception& e) {
+      spdlog::error("handoff announcements: {}", e.what());
+    }
+  }
+}
+
+void HandoffSender::announce() {
+  const auto ring = peers_.ring();
+  if (!ring || ring->empty()) return;
+  const std::string& self = peers_.self();
+  std::map<std::string, v1::AnnounceHandoffsRequest> by_owner;
+  // Repeated every interval: valid until a few announcements were missed.
+  const auto valid_for = std::min<std::chrono::milliseconds>(3 * interval_ + std::chrono::seconds(2),
+                                                            std::chrono::minutes(10));
+  for (const auto& scene : context_.scenes.all()) {
+    if (scene->retired() || scene->relay().capture_active()) continue;
+    const std::string& owner = ring->owner(scene->id());
+    const uint64_t revision = scene->revision();
+    if (owner == self || revision == 0) continue;
+    auto& request = by_owner[owner];
+    if (request.handoffs_size() >= static_cast<int>(SceneLocator::kMaxAnnouncedPerCall)) continue;  // the rest next time
+    request.set_sender(self);
+    request.set_valid_for_ms(static_cast<uint32_t>(valid_for.count()));
+    auto* handoff = request.add_handoffs();
+    handoff->set_scene_id(scene->id());
+    handoff->set_revision(revision);
+  }
+  for (const auto& [owner, request] : by_owner) {
+    grpc::ClientContext call;
+    call.set_deadline(std::chrono::system_clock::now() + kAnnounceTimeout);
+    {
+      std::lock_guard lock(mutex_);
+      if (stopping_) return;
+      announcing_ = &call;
+    }
+    v1::AnnounceHandoffsResponse response;
+    const grpc::Status status = v1::Ingest::NewStub(channels_.get(owner))->AnnounceHandoffs(&call, request, &response);
+    {
+      std::lock_guard lock(mutex_);
+      announcing_ = nullptr;
+    }
+    if (status.ok()) {
+      spdlog::debug("handoffs: announced {} copies to their owner {}", request.handoffs_size(), owner);
+    } else {
+      spdlog::debug("handoffs: {} took no announcement: {} {}", owner, static_cast<int>(status.error_code()),
+                    status.error_message());
+    }
+  }
 }
 
 HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& scene, const std::string& owner) {
@@ -330,7 +411,7 @@ HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& sce
                                                [&](const HandoffCall::Progress& p) { return sequence <= p.acked + kWindow; });
         if (progress.done || sequence > progress.acked + kWindow) return false;
       }
-      const auto result = call->send(v1::IngestRequest(request));
+      const auto result = call->send(std::move(request));  // left with us when full
       if (result == rpc::SendResult::kQueued) break;
       if (result == rpc::SendResult::kClosed) return false;
       call->wait_until(Clock::now() + std::chrono::milliseconds(50), [](const HandoffCall::Progress&) { return false; });
@@ -394,36 +475,50 @@ HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& sce
     clear.mutable_clear()->set_sequence(sequence);
     if (!send(std::move(clear), sequence)) return failed("the call ended");
   }
-  std::vector<BlockKey> batch_keys;
-  std::vector<TsdfBlock> batch_blocks;
+  // Blocks are encoded one by one (each its own zstd frame, as the per-block batch layout
+  // wants) on the worker pool, then assembled; a batch takes as many as fit the owner's limit.
+  const codec::CodecId codec = codec::CodecId::kTsdfShuffleZstd;
+  std::vector<std::vector<uint8_t>> payloads;
+  std::vector<uint8_t> present;
+  std::vector<uint8_t> bytes;
   size_t next = 0;
   while (next < keys.size()) {
     if (scene->retired() || scene->relay().capture_active() || scene->model_version() != version ||
         peers_.owner(id) != owner) {
       return failed("the scene or its owner changed meanwhile");
     }
-    size_t count = std::min<size_t>(context_.config.handoff_batch_blocks, keys.size() - next);
-    std::vector<uint8_t> bytes;
-    while (true) {
-      batch_keys.clear();
-      batch_blocks.clear();
+    const size_t count = std::min<size_t>(context_.config.handoff_batch_blocks, keys.size() - next);
+    payloads.resize(count);
+    present.assign(count, 0);
+    context_.pool.parallel_for(0, count, 16, [&](size_t begin, size_t end) {
       TsdfBlock block;
-      for (size_t i = next; i < next + count; ++i) {
-        if (!scene->copy_tsdf_block(keys[i], block)) continue;
-        batch_keys.push_back(keys[i]);
-        batch_blocks.push_back(block);
+      for (size_t i = begin; i < end; ++i) {
+        payloads[i].clear();
+        if (!scene->copy_tsdf_block(keys[next + i], block)) continue;  // removed meanwhile
+        codec::encode_tsdf_block(codec, block, payloads[i]);
+        present[i] = 1;
       }
-      bytes = codec::encode_tsdf_batch(codec::CodecId::kTsdfShuffleZstd, batch_keys, batch_blocks);
-      if (bytes.size() <= limit || count == 1) break;
-      count = (count + 1) / 2;  // keep every message under the owner's limit
+    });
+    codec::BatchBuilder builder(codec);
+    size_t taken = 0;
+    uint64_t batch_bytes = 0;
+    for (; taken < count; ++taken) {
+      if (!present[taken]) continue;
+      // Keys, lengths and the header take a few bytes per block besides the payloads.
+      const uint64_t more = payloads[taken].size() + 24;
+      if (builder.size() > 0 && batch_bytes + more > limit) break;  // the rest goes in the next message
+      builder.add(keys[next + taken], payloads[taken]);
+      batch_bytes += more;
     }
-    next += count;
-    if (batch_keys.empty()) continue;
+    next += taken;
+    if (builder.size() == 0) continue;
+    const auto blocks_in_batch = static_cast<uint32_t>(builder.size());
+    builder.finish(bytes);
     v1::IngestRequest request;
     auto* blocks = request.mutable_blocks();
     blocks->set_sequence(++sequence);
     blocks->mutable_batch()->set_codec(v1::BLOCK_CODEC_TSDF_SHUFFLE_ZSTD);
-    blocks->mutable_batch()->set_block_count(static_cast<uint32_t>(batch_keys.size()));
+    blocks->mutable_batch()->set_block_count(blocks_in_batch);
     blocks->mutable_batch()->set_payload(bytes.data(), bytes.size());
     if (!send(std::move(request), sequence)) return failed("the call ended");
   }
@@ -455,17 +550,17 @@ HandoffSender::Outcome HandoffSender::hand_off(const std::shared_ptr<Scene>& sce
     std::lock_guard lock(mutex_);
     active_.reset();
   }
-  if (!drop(scene, state, version)) {
+  if (!drop(scene, state, version, &metrics.handoffs_completed)) {
     spdlog::warn("scene {}: changed here while it was handed to {}; it is handed off again", id, owner);
     return Outcome::kFailed;
   }
-  metrics.handoffs_completed.Increment();
   spdlog::info("scene {}: handed to {} ({} blocks, {} bytes); the copy here is deleted", id, owner, keys.size(),
                sent_bytes);
   return Outcome::kCompleted;
 }
 
-bool HandoffSender::drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version) {
+bool HandoffSender::drop(const std::shared_ptr<Scene>& scene, const SceneState& state, uint64_t model_version,
+                         prometheus::Counter* outcome) {
   std::promise<bool> retired;
   auto future = retired.get_future();
   // On the strand, ordered with every hello and message: nothing may have changed the copy.
@@ -482,10 +577,12 @@ bool HandoffSender::drop(const std::shared_ptr<Scene>& scene, const SceneState& 
     retired.set_value(unchanged);
   });
   if (!future.get()) return false;
+  // Counted once retired, before the copy leaves the registry: whoever sees it gone sees it counted.
+  if (outcome != nullptr) outcome->Increment();
+  context_.metrics.copies_dropped.Increment();
   scene->drain();
   scene->wait_snapshot();
   context_.scenes.remove(scene);
-  context_.metrics.copies_dropped.Increment();
   return true;
 }
 

@@ -213,7 +213,7 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
                                                         ") gives scene '" + hello.scene_id() + "' to " + *owner);
       }
     }
-    auto scene = service_.scenes.get_or_create(SceneMeta{hello.scene_id(), voxel, truncation});
+    auto scene = service_.scenes.get_or_create(SceneMeta{hello.scene_id(), voxel, truncation}, hello.has_handoff());
     auto self = std::static_pointer_cast<IngestStream>(shared_from_this());
     // On the strand: ordered with the work of a call this one replaces.
     scene->post([self, scene, hello] {
@@ -228,6 +228,7 @@ void IngestStream::hello(const v1::IngestHello& hello, const std::string& token)
         if (previous) {
           previous->fail(grpc::Status(grpc::StatusCode::ABORTED, "replaced by a new call of the same source"));
         }
+        scene->log_capture();  // the device's name (a new capture's camera is not known yet)
         const auto durable = scene->durable_sequences().find(hello.source_id());
         const uint64_t last_durable = durable == scene->durable_sequences().end() ? 0 : durable->second;
         v1::IngestResponse response;
@@ -416,7 +417,11 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
         record.type = LogRecord::Type::kBlocks;
         record.batch.assign(bytes.begin(), bytes.end());
         if (storage != nullptr) storage->append(record);
-        scene.apply_blocks(decoded.keys, decoded.blocks);
+        if (handoff_ && scene.arriving()) {
+          scene.apply_blocks_deferred(decoded.keys, decoded.blocks);  // converted once, at the end
+        } else {
+          scene.apply_blocks(decoded.keys, decoded.blocks);
+        }
         break;
       }
       case v1::IngestRequest::kRemoval: {
@@ -441,12 +446,14 @@ void IngestStream::apply(v1::IngestRequest& request, Clock::time_point received)
         std::sort(record.keys.begin(), record.keys.end());
         if (storage != nullptr) storage->append(record);
         const size_t removed = scene.apply_removal(record.keys);
+        if (handoff_) scene.restart_deferred_order();  // its blocks come in key order from here
         spdlog::info("scene {}: cleared {} blocks for source {}", scene.id(), removed, source_id_);
         break;
       }
       default:
         record.type = LogRecord::Type::kEnd;
         if (storage != nullptr) storage->append(record);
+        scene.log_capture();  // the camera as the capture ended, durable with the end
         break;
     }
     update_state(scene, request);
@@ -556,6 +563,16 @@ void IngestStream::on_done() {
   if (!scene) return;
   scene->relay().release_source(this);
   if (handoff) scene->touch_arrival();
+  // The camera as the call left it (an end without EndOfScene), kept with the scene's data.
+  scene->post([scene] {
+    if (scene->retired()) return;
+    try {
+      scene->log_capture();
+      if (scene->storage() != nullptr) scene->storage()->sync();
+    } catch (const std::exception& e) {
+      spdlog::warn("scene {}: the capture camera is not stored: {}", scene->id(), e.what());
+    }
+  });
   // The scene may be one this server holds but no longer owns: its handoff can begin.
   if (service_.handoffs != nullptr) service_.handoffs->nudge();
 }

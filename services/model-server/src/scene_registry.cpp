@@ -39,7 +39,7 @@ std::shared_ptr<Scene> SceneRegistry::make_scene(const SceneMeta& meta) {
   return std::make_shared<Scene>(meta, options, pool_, metrics_.scene(meta.scene_id));
 }
 
-void SceneRegistry::recover() {
+void SceneRegistry::recover(const std::function<uint64_t()>& next_peer_id) {
   if (config_.data_dir.empty()) return;
   const fs::path root = fs::path(config_.data_dir) / "scenes";
   std::error_code ec;
@@ -55,15 +55,21 @@ void SceneRegistry::recover() {
     }
     auto scene = make_scene(meta);
     SourceSequences applied;
+    CaptureInfo capture;
     RecoveryVisitor visitor;
     visitor.snapshot_sources = [&](const SourceSequences& sources) { applied = sources; };
     visitor.snapshot_state = [&](const SceneState& state) { scene->restore_state(state); };
+    visitor.snapshot_capture = [&](const CaptureInfo& stored) { capture = stored; };
     visitor.snapshot_blocks = [&](std::vector<BlockKey>& keys, std::vector<TsdfBlock>& blocks) {
       scene->restore_blocks(keys, blocks);
     };
     visitor.record = [&](LogRecord& record) {
       if (record.type == LogRecord::Type::kState) {
         scene->restore_state(record.state);
+        return;
+      }
+      if (record.type == LogRecord::Type::kCapture) {
+        capture = record.capture;
         return;
       }
       uint64_t& sequence = applied[record.source_id];
@@ -86,6 +92,7 @@ void SceneRegistry::recover() {
     scene->applied_sequences() = applied;
     scene->durable_sequences() = applied;
     scene->rebuild_mc();
+    scene->restore_capture(capture, next_peer_id());
     scene->attach_storage(std::move(storage));
     if (!report.state_found && scene->tsdf_block_count() > 0) {
       // Stored before scenes had revisions: stamped with its last write, once.
@@ -110,12 +117,18 @@ std::shared_ptr<Scene> SceneRegistry::find(const std::string& id) const {
   return it == scenes_.end() ? nullptr : it->second;
 }
 
-std::shared_ptr<Scene> SceneRegistry::get_or_create(const SceneMeta& meta) {
+std::shared_ptr<Scene> SceneRegistry::get_or_create(const SceneMeta& meta, bool arriving) {
   std::lock_guard lock(mutex_);
   if (const auto it = scenes_.find(meta.scene_id); it != scenes_.end()) return it->second;
   auto scene = make_scene(meta);
   if (!config_.data_dir.empty()) {
     scene->attach_storage(SceneStorage::create(fs::path(config_.data_dir) / "scenes" / meta.scene_id, meta));
+  }
+  if (arriving) {
+    // Not yet shared: nobody may see the empty scene a handoff is about to fill.
+    SceneState state = scene->state();
+    state.arriving = true;
+    scene->change_state(state);
   }
   scenes_[meta.scene_id] = scene;
   moved_.erase(meta.scene_id);

@@ -12,6 +12,7 @@
 #include <iterator>
 
 #include "handoff.h"
+#include "locator.h"
 #include "relay.h"
 #include "services.h"
 #include "slamcast/rpc/address.h"
@@ -82,17 +83,8 @@ rpc::ChannelOptions peer_channel_options(const ServerConfig& config) {
   rpc::ChannelOptions options;
   options.max_message_bytes = config.flags.server.max_message_bytes;
   options.max_reconnect_backoff = std::chrono::seconds(2);
-  options.tls = config.peer_tls_used();
-  options.tls_ca_file = config.peer_tls_ca;
-  options.tls_server_name = config.peer_tls_server_name;
-  options.tls_cert_file = config.peer_tls_cert;
-  options.tls_key_file = config.peer_tls_key;
+  config.peer_tls.apply_to(options, "--peer");
   options.tls_reload_interval = config.flags.server.tls_reload_interval;
-  // Checked here for messages that name the flags; the channel pool reads them once more.
-  if (!options.tls_ca_file.empty()) rpc::read_pem_certificates(options.tls_ca_file, "--peer-tls-ca");
-  if (!options.tls_cert_file.empty()) {
-    rpc::read_pem_key_pair(options.tls_cert_file, "--peer-tls-cert", options.tls_key_file, "--peer-tls-key");
-  }
   if (!config.peer_token_file.empty()) {
     std::ifstream in(config.peer_token_file, std::ios::binary);
     if (!in) throw Error(ErrorCode::kInvalidArgument, "--peer-token-file: cannot read " + config.peer_token_file);
@@ -121,9 +113,12 @@ struct ModelServer::Impl {
         admin(context),
         peers(peers_of(config)) {
     if (peers) {
-      handoffs = std::make_unique<HandoffSender>(context, *peers, peer_channel_options(config));
+      peer_channels = std::make_unique<rpc::ChannelPool>(peer_channel_options(config));
+      handoffs = std::make_unique<HandoffSender>(context, *peers, *peer_channels);
+      locator = std::make_unique<SceneLocator>(*peers, *peer_channels, metrics);
       context.peers = peers.get();
       context.handoffs = handoffs.get();
+      context.locator = locator.get();
     }
   }
 
@@ -142,7 +137,9 @@ struct ModelServer::Impl {
   IngestService ingest;
   AdminService admin;
   std::unique_ptr<PeerRing> peers;
+  std::unique_ptr<rpc::ChannelPool> peer_channels;
   std::unique_ptr<HandoffSender> handoffs;
+  std::unique_ptr<SceneLocator> locator;
   std::optional<rpc::MetricsExposer> exposer;
   std::unique_ptr<rpc::ServerRunner> runner;
 
@@ -208,10 +205,11 @@ void ModelServer::Impl::housekeeping(Clock::time_point now) {
   metrics.stream_set_blocks.Set(static_cast<double>(pending));
   metrics.scenes.Set(static_cast<double>(all.size()));
   scenes.expire_moved(now, config.session_ttl);
+  if (locator) locator->expire(now);
 }
 
 ModelServer::ModelServer(ServerConfig config) : impl_(std::make_unique<Impl>(std::move(config))) {
-  impl_->scenes.recover();
+  impl_->scenes.recover([this] { return impl_->ids.next(); });
 }
 
 ModelServer::~ModelServer() {
@@ -253,6 +251,7 @@ int ModelServer::metrics_port() const { return impl_->exposer ? impl_->exposer->
 void ModelServer::shutdown() {
   Impl& s = *impl_;
   if (s.handoffs) s.handoffs->stop();  // a handoff in progress is cancelled; the copy stays
+  if (s.locator) s.locator->stop();    // lookups in flight answer their viewers now
   if (s.runner) s.runner->shutdown();
   {
     std::lock_guard lock(s.tick_mutex);
