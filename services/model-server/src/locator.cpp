@@ -7,6 +7,7 @@
 #include "handoff.h"
 #include "relay.h"
 #include "slamcast/core/error.h"
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/rpc/scene_id.h"
 
 namespace slamcast::model_server {
@@ -37,7 +38,10 @@ SceneLocator::~SceneLocator() { stop(); }
 void SceneLocator::stop() {
   std::unique_lock lock(mutex_);
   stopping_ = true;
-  for (const auto& query : in_flight_) query->context.TryCancel();
+  for (const auto& query : in_flight_) {
+    const rpc::GrpcCode grpc;
+    query->context.TryCancel();
+  }
   idle_.wait(lock, [&] { return in_flight_.empty(); });
 }
 
@@ -92,8 +96,14 @@ void SceneLocator::locate(const std::string& scene, Done done) {
   for (const auto& query : queries) {
     try {
       query->stub = v1::Ingest::NewStub(channels_.get(query->peer));
+      SLAMCAST_HAPPENS_BEFORE(query.get());  // gRPC calls back after the call started (rpc/happens_before.h)
+      const rpc::GrpcCode grpc;
       query->stub->async()->FindScene(&query->context, &query->request, &query->response,
-                               [this, query](grpc::Status result) { answered(query, result); });
+                                      [this, query](grpc::Status result) {
+                                        const rpc::OurCode checked;
+                                        SLAMCAST_HAPPENS_AFTER(query.get());
+                                        answered(query, result);
+                                      });
     } catch (const std::exception& e) {
       answered(query, grpc::Status(grpc::StatusCode::INTERNAL, e.what()));
     }

@@ -43,6 +43,7 @@ void check_ingest_token(const ServiceContext& context, const grpc::CallbackServe
 
 grpc::ServerUnaryReactor* IngestService::FindScene(grpc::CallbackServerContext* ctx, const v1::FindSceneRequest* request,
                                                    v1::FindSceneResponse* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   try {
     rpc::require_valid_scene_id(request->scene_id());
@@ -71,6 +72,7 @@ grpc::ServerUnaryReactor* IngestService::FindScene(grpc::CallbackServerContext* 
 grpc::ServerUnaryReactor* IngestService::AnnounceHandoffs(grpc::CallbackServerContext* ctx,
                                                           const v1::AnnounceHandoffsRequest* request,
                                                           v1::AnnounceHandoffsResponse* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   try {
     if (context_.locator == nullptr) {

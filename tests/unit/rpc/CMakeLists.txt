@@ -10,6 +10,14 @@ add_executable(rpc_test_server pipe_server_main.cpp)
 target_link_libraries(rpc_test_server PRIVATE slamcast::rpc rpc_test_protos)
 target_compile_options(rpc_test_server PRIVATE ${SLAMCAST_WARNINGS})
 
+# Under ThreadSanitizer (preset tsan) the child-process tools' tests and TLS rotation are left out
+# (run in the normal stage): the tools start no threads of ours, and rotation hands files to
+# gRPC's certificate provider, whose handshakes under TSAN time out on 2 busy cores (and once
+# crashed in gRPC's uninstrumented teardown of a TLS transport).
+set(rpc_tsan_args)
+if(SLAMCAST_SANITIZER STREQUAL "thread")
+  set(rpc_tsan_args --gtest_filter=-Healthcheck.*:TokenTool.*:TlsReload*)
+endif()
 slamcast_test(rpc_tests
   SOURCES
     auth_test.cpp
@@ -26,11 +34,15 @@ slamcast_test(rpc_tests
     tls_reload_test.cpp
     token_tool_test.cpp
   DEPS rpc_test_support slamcast::protos
+  ARGS ${rpc_tsan_args}
   LABELS unit tsan)
 target_compile_definitions(rpc_tests PRIVATE
   RPC_TEST_SERVER="$<TARGET_FILE:rpc_test_server>"
   SLAMCAST_TOKEN_TOOL="$<TARGET_FILE:slamcast-token>")
-add_dependencies(rpc_tests rpc_test_server slamcast-token)
+add_dependencies(rpc_tests rpc_test_server)
+if(NOT SLAMCAST_SANITIZER STREQUAL "thread")
+  add_dependencies(rpc_tests slamcast-token)  # the TokenTool tests, left out under TSAN
+endif()
 
 slamcast_test(proto_convert_tests
   SOURCES proto_convert_test.cpp

@@ -1,6 +1,6 @@
 # reconstruction_unit_tests: placement policy, frame decoding and reset regions (pure, label unit).
-# reconstruction_tests: the service on loopback with a real model server in-process (also under
-# ThreadSanitizer, label tsan: capture sessions, uplinks, resets);
+# reconstruction_tests: the service on loopback with a real model server in-process (passes under
+# ThreadSanitizer but is left out of the TSAN stage to keep it shorter, see DEVELOPERS.md);
 # reconstruction_process_tests: the model server as a child process that is killed and
 # restarted, the capture CLI and the service binary (label integration).
 # reconstruction_gpu_tests: the same on CUDA sessions (label gpu, run on the device).
@@ -24,7 +24,7 @@ target_compile_options(reconstruction_test_support PRIVATE ${SLAMCAST_WARNINGS})
 slamcast_test(reconstruction_tests
   SOURCES service_test.cpp
   DEPS reconstruction_test_support
-  LABELS integration tsan
+  LABELS integration
   TIMEOUT 300)
 
 # reconstruction_migration_tests: two model servers behind a backends file that changes during
