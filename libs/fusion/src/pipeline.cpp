@@ -11,7 +11,6 @@
 
 #include "slamcast/fusion/pipeline.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -45,11 +44,6 @@ using detail::BlockMap;
 using detail::HostBlockRef;
 using detail::SlotBlock;
 using StreamSet = hashing::HashSet<BlockKey>;
-using Vector6d = Eigen::Matrix<double, 6, 1>;
-
-// Fewer reference pixels than this (a fraction of the image) means the model is
-// not in view: tracking cannot work.
-constexpr double kMinReferenceFraction = 0.02;
 
 // Throws Error(kUnavailable) unless the backend can run here; makes the CUDA
 // device current, so that the tables are created on it.
@@ -97,43 +91,6 @@ Eigen::Matrix3d to_eigen(const Mat3f& m) {
   return r;
 }
 
-Mat3f to_mat3f(const Eigen::Matrix3d& r) {
-  Mat3f m;
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) m(i, j) = static_cast<float>(r(i, j));
-  }
-  return m;
-}
-
-// Solves the 6x6 Gauss-Newton system of the sums; false when it is singular.
-bool solve_icp(const double sums[detail::kIcpSums], Vector6d& step) {
-  Eigen::Matrix<double, 6, 6> a;
-  int k = 0;
-  for (int i = 0; i < 6; ++i) {
-    for (int j = i; j < 6; ++j) a(i, j) = a(j, i) = sums[k++];
-  }
-  Vector6d b;
-  for (int i = 0; i < 6; ++i) b(i) = sums[21 + i];
-  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(a);
-  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return false;
-  step = ldlt.solve(-b);
-  return step.allFinite();
-}
-
-// Rotation about the camera centre, then translation (see common/icp.h).
-Pose apply_icp_step(const Pose& pose, const Vector6d& step) {
-  const Eigen::Vector3d w = step.head<3>();
-  const double angle = w.norm();
-  Eigen::Matrix3d delta = Eigen::Matrix3d::Identity();
-  if (angle > 0.0) delta = Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
-  const Eigen::Quaterniond q(delta * to_eigen(pose.rotation));
-  Pose out;
-  out.rotation = to_mat3f(q.normalized().toRotationMatrix());
-  out.translation = pose.translation + Vec3f{static_cast<float>(step(3)), static_cast<float>(step(4)),
-                                             static_cast<float>(step(5))};
-  return out;
-}
-
 double rotation_angle_between(const Mat3f& a, const Mat3f& b) {
   const Eigen::Matrix3d r = to_eigen(a) * to_eigen(b).transpose();
   return Eigen::AngleAxisd(r).angle();
@@ -165,8 +122,9 @@ class FusionPipeline::Impl {
     FrameResult result;
     result.frame_number = frame_number_++;
 
+    const uint64_t waits = backend_->host_waits() + table_calls_.load();
     Stopwatch stage;
-    const uint32_t valid_pixels = upload(frame);
+    upload(frame);
     result.timings.upload_ms = stage.elapsed_ms();
 
     Pose pose;
@@ -177,14 +135,14 @@ class FusionPipeline::Impl {
       pose = last_pose_;
       result.tracking = TrackingState::kInitial;
     } else {
-      result.tracking = track(frame.intrinsics, valid_pixels, pose, result);
+      result.tracking = track(frame.intrinsics, pose, result);
     }
     ++stats_frames_;
     if (result.tracking == TrackingState::kLost) {
       ++stats_lost_;
       previous_pose_ = last_pose_;  // no motion known any more
       result.pose = last_pose_;
-      finish_frame(frame.timestamp, result, total);
+      finish_frame(frame.timestamp, result, total, waits);
       return result;
     }
     result.pose = pose;
@@ -195,14 +153,16 @@ class FusionPipeline::Impl {
       const bool allocated = allocate(pose, result);
       result.timings.allocation_ms = stage.elapsed_ms();
       if (allocated) {
+        // On CUDA the swap-out selection's wait finishes the integration: the
+        // backend reports the integration's own time, swap-out gets the rest.
         stage.reset();
         backend_->integrate(pose);
-        result.timings.integration_ms = stage.elapsed_ms();
-        stage.reset();
         const detail::ViewFrustum frustum = detail::ViewFrustum::make(
             pose, frame.intrinsics, options_.min_depth, options_.max_depth + options_.truncation);
         result.swapped_out = swap_out(backend_->swap_out_candidates(frustum, frame_counter_, options_.swap_out_frames));
-        result.timings.swap_out_ms = stage.elapsed_ms();
+        const double elapsed = stage.elapsed_ms();
+        result.timings.integration_ms = std::min(backend_->integration_ms(), elapsed);
+        result.timings.swap_out_ms = elapsed - result.timings.integration_ms;
       }
       ++frame_counter_;
     }
@@ -213,11 +173,11 @@ class FusionPipeline::Impl {
       reference_reset_ = false;
       ++stats_integrated_;
     }
-    finish_frame(frame.timestamp, result, total);
+    finish_frame(frame.timestamp, result, total, waits);
     return result;
   }
 
-  size_t stream_set_size() const { return stream_set_.size(); }
+  size_t stream_set_size() const { return queued_.load(); }
 
   size_t extract_package(size_t max_blocks, Package& out) {
     out.keys.clear();
@@ -228,7 +188,9 @@ class FusionPipeline::Impl {
     // be queued again (still dirty) before its flag clears, and sent twice.
     std::lock_guard lock(storage_mutex_);
     const std::vector<BlockKey> keys = stream_set_.extract(max_blocks);
+    queued_ -= keys.size();
     if (keys.empty()) return 0;
+    backend_->finish_map_updates();
     const hashing::FindResult<uint32_t> found = map_.find(keys);
     std::vector<uint32_t> slots;
     std::vector<size_t> host;
@@ -255,16 +217,23 @@ class FusionPipeline::Impl {
   size_t finish() {
     std::lock_guard lock(storage_mutex_);
     queue(backend_->dirty_resident());
-    return stream_set_.size();
+    return queued_.load();
   }
 
   size_t queue_all_blocks() {
     // Under the storage lock, like all queueing: a host block is dirty exactly while it
     // waits in the stream set, and a resident one's flag clears when it is extracted.
+    // The size is counted from the insert's results, as everywhere (no device read).
     std::lock_guard lock(storage_mutex_);
+    backend_->finish_map_updates();
+    count_table_call();
     const std::vector<BlockKey> keys = map_.keys();
-    if (!keys.empty()) stream_set_.insert(keys);
-    return stream_set_.size();
+    if (keys.empty()) return queued_.load();
+    count_table_call();
+    size_t inserted = 0;
+    for (hashing::Status s : stream_set_.insert(keys)) inserted += s == hashing::Status::kInserted;
+    queued_ += inserted;
+    return queued_.load();
   }
 
   // `selected` empty: every visible block.
@@ -283,10 +252,14 @@ class FusionPipeline::Impl {
       slots.push_back(b.slot);
     }
     if (keys.empty() && !visible.empty()) return keys;  // none selected: nothing changes
+    backend_->finish_map_updates();
     map_.erase(keys);
+    blocks_ -= keys.size();
     // Backends insert through views, which never reuse erased slots: give them back.
     map_.reclaim_erased();
-    stream_set_.erase(keys);
+    size_t unqueued = 0;
+    for (hashing::Status s : stream_set_.erase(keys)) unqueued += s == hashing::Status::kErased;
+    queued_ -= unqueued;
     backend_->release_slots(slots);
     free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
     if (kept.empty()) {
@@ -313,6 +286,7 @@ class FusionPipeline::Impl {
 
   void for_each_block(const std::function<void(BlockKey, const TsdfBlock&)>& fn) const {
     std::lock_guard lock(storage_mutex_);
+    backend_->finish_map_updates();
     std::vector<std::pair<BlockKey, uint32_t>> items = map_.items();
     std::sort(items.begin(), items.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     constexpr size_t kBatch = 256;
@@ -379,63 +353,41 @@ class FusionPipeline::Impl {
     require(!given_pose || finite_pose(*given_pose), ErrorCode::kInvalidArgument, "fusion: the given pose is not finite");
   }
 
-  // Range filter and upload; returns the number of valid depth pixels.
-  uint32_t upload(const dataset::Frame& frame) {
-    const std::span<const float> in = frame.depth.pixels();
-    depth_.resize(in.size());
-    uint32_t valid = 0;
-    for (size_t i = 0; i < in.size(); ++i) {
-      const float d = in[i];
-      const bool ok = d >= options_.min_depth && d <= options_.max_depth;  // false for NaN
-      depth_[i] = ok ? d : 0.0f;
-      valid += ok ? 1u : 0u;
-    }
-    backend_->upload_frame(depth_.data(), frame.has_color() ? frame.color.data() : nullptr, frame.intrinsics);
-    return valid;
+  void upload(const dataset::Frame& frame) {
+    backend_->upload_frame(frame.depth.data(), frame.has_color() ? frame.color.data() : nullptr, frame.intrinsics);
   }
 
-  TrackingState track(const Intrinsics& k, uint32_t valid_pixels, Pose& pose, FrameResult& result) {
-    Stopwatch stage;
-    const uint32_t reference = backend_->raycast_reference(last_pose_, k);
-    result.timings.raycast_ms = stage.elapsed_ms();
-    stage.reset();
+  // Raycast and the ICP loop run in the backend (on CUDA without a wait per
+  // step); the rules for a lost frame are applied here.
+  TrackingState track(const Intrinsics& k, Pose& pose, FrameResult& result) {
+    const Stopwatch stage;
     const TrackingOptions& t = options_.tracking;
-    const double image = static_cast<double>(k.width) * k.height;
-    if (reference < kMinReferenceFraction * image || valid_pixels == 0) {
-      result.timings.icp_ms = stage.elapsed_ms();
-      return TrackingState::kLost;
-    }
-    const float min_normal_dot = std::cos(t.max_normal_angle_deg * static_cast<float>(M_PI) / 180.0f);
+    detail::TrackRequest request;
+    request.reference_pose = last_pose_;
     // Constant velocity: start where the last motion would take the camera.
-    Pose estimate = last_pose_ * (previous_pose_.inverse() * last_pose_);
-    double sums[detail::kIcpSums];
-    bool solved = true;
-    for (int level = detail::kPyramidLevels - 1; level >= 0 && solved; --level) {
-      const detail::IcpStep step_options{estimate, t.max_pair_distance[level], min_normal_dot};
-      for (int it = 0; it < t.iterations[level]; ++it) {
-        detail::IcpStep s = step_options;
-        s.estimate = estimate;
-        backend_->icp_sums(level, s, sums);
-        ++result.icp.iterations;
-        Vector6d step;
-        if (sums[28] < 6.0 || !solve_icp(sums, step)) {
-          solved = false;
-          break;
-        }
-        estimate = apply_icp_step(estimate, step);
-        if (step.head<3>().norm() < t.min_rotation_step && step.tail<3>().norm() < t.min_translation_step) break;
-      }
+    request.initial = last_pose_ * (previous_pose_.inverse() * last_pose_);
+    for (int l = 0; l < detail::kPyramidLevels; ++l) {
+      request.loop.iterations[l] = t.iterations[l];
+      request.loop.max_distance[l] = t.max_pair_distance[l];
     }
-    // Quality at the finest level, at the final estimate.
-    backend_->icp_sums(0, detail::IcpStep{estimate, t.max_pair_distance[0], min_normal_dot}, sums);
-    result.icp.inliers = static_cast<uint32_t>(sums[28]);
-    result.icp.inlier_ratio = static_cast<float>(sums[28] / valid_pixels);
-    result.icp.residual = sums[28] > 0 ? static_cast<float>(std::sqrt(sums[27] / sums[28])) : 0.0f;
-    result.timings.icp_ms = stage.elapsed_ms();
+    request.loop.min_normal_dot = std::cos(t.max_normal_angle_deg * static_cast<float>(M_PI) / 180.0f);
+    request.loop.min_rotation_step = t.min_rotation_step;
+    request.loop.min_translation_step = t.min_translation_step;
+    const detail::TrackOutcome out = backend_->track(request, k);
+    const double elapsed = stage.elapsed_ms();
+    result.timings.raycast_ms = std::min(out.raycast_ms, elapsed);
+    result.timings.icp_ms = elapsed - result.timings.raycast_ms;
+    if (out.loop.not_started) return TrackingState::kLost;
+    const Pose& estimate = out.loop.estimate;
+    const double pairs = out.quality[28];
+    result.icp.iterations = out.loop.iterations;
+    result.icp.inliers = static_cast<uint32_t>(pairs);
+    result.icp.inlier_ratio = static_cast<float>(pairs / out.valid_pixels);
+    result.icp.residual = pairs > 0 ? static_cast<float>(std::sqrt(out.quality[27] / pairs)) : 0.0f;
     const bool jumped = norm(estimate.translation - last_pose_.translation) > t.max_translation_jump ||
                         rotation_angle_between(estimate.rotation, last_pose_.rotation) >
                             t.max_rotation_jump_deg * M_PI / 180.0;
-    if (!solved || !finite_pose(estimate) || result.icp.inlier_ratio < t.min_inlier_ratio ||
+    if (out.loop.failed || !finite_pose(estimate) || result.icp.inlier_ratio < t.min_inlier_ratio ||
         result.icp.residual > t.max_residual || jumped) {
       return TrackingState::kLost;
     }
@@ -460,7 +412,16 @@ class FusionPipeline::Impl {
       }
       swap_out(backend_->eviction_candidates(needed - static_cast<uint32_t>(free_slots_.size()), frame_counter_));
     }
-    map_.reserve(map_.size() + v.fresh);
+    // Room for the new blocks (the placement inserts through views, which do not
+    // grow the map), grown geometrically: a rehash is a rebuild on the device.
+    // blocks_ is the map's size without asking the device.
+    const size_t needed_entries = blocks_ + v.fresh;
+    if (needed_entries > map_.capacity() * 4 / 5) {
+      backend_->finish_map_updates();  // a rehash replaces the table under running kernels otherwise
+      count_table_call();
+      map_.reserve(2 * needed_entries);
+    }
+    blocks_ += v.fresh;
     std::vector<uint32_t> fresh_slots(v.fresh), swap_slots(v.on_host);
     for (uint32_t& s : fresh_slots) s = pop_slot();
     for (uint32_t& s : swap_slots) s = pop_slot();
@@ -476,6 +437,7 @@ class FusionPipeline::Impl {
       }
       // A block in host storage is dirty exactly while it waits in the stream
       // set (it was queued when it was swapped out, if it had changed).
+      count_table_call();
       const std::vector<bool> queued = stream_set_.contains(keys);
       swap_dirty.assign(queued.begin(), queued.end());
       for (const HostBlockRef& r : refs) host_.release(r.host_index);
@@ -486,6 +448,10 @@ class FusionPipeline::Impl {
     stats_swapped_in_ += v.on_host;
     result.integrated = true;
     return true;
+  }
+
+  void count_table_call() {
+    if (options_.backend == Backend::kCuda) table_calls_.fetch_add(1, std::memory_order_relaxed);
   }
 
   uint32_t pop_slot() {
@@ -499,20 +465,12 @@ class FusionPipeline::Impl {
   uint32_t swap_out(const std::vector<SlotBlock>& blocks) {
     if (blocks.empty()) return 0;
     std::vector<uint32_t> slots(blocks.size());
-    std::vector<BlockKey> keys(blocks.size());
-    for (size_t i = 0; i < blocks.size(); ++i) {
-      slots[i] = blocks[i].slot;
-      keys[i] = blocks[i].key;
-    }
+    for (size_t i = 0; i < blocks.size(); ++i) slots[i] = blocks[i].slot;
     std::vector<TsdfBlock> data(blocks.size());
     backend_->read_blocks(slots, data.data());
     std::vector<uint32_t> values(blocks.size());
     for (size_t i = 0; i < blocks.size(); ++i) values[i] = detail::host_value(host_.store(data[i]));
-    const std::vector<hashing::Status> status = map_.assign(keys, values);
-    for (hashing::Status s : status) {
-      if (s != hashing::Status::kAssigned) throw_error(ErrorCode::kInternal, "fusion: a swapped-out block left the map");
-    }
-    backend_->release_slots(slots);
+    backend_->move_to_host(blocks, values);
     free_slots_.insert(free_slots_.end(), slots.begin(), slots.end());
     queue(blocks);
     stats_swapped_out_ += blocks.size();
@@ -525,12 +483,16 @@ class FusionPipeline::Impl {
     for (const SlotBlock& b : blocks) {
       if (b.dirty) keys.push_back(b.key);
     }
-    if (!keys.empty()) stream_set_.insert(keys);
+    if (keys.empty()) return;
+    count_table_call();
+    size_t inserted = 0;
+    for (hashing::Status s : stream_set_.insert(keys)) inserted += s == hashing::Status::kInserted;
+    queued_ += inserted;
   }
 
-  void finish_frame(double timestamp, FrameResult& result, const Stopwatch& total) {
+  void finish_frame(double timestamp, FrameResult& result, const Stopwatch& total, uint64_t waits_before) {
     Stopwatch stage;
-    if (prefetch_.update(timestamp, static_cast<double>(stream_set_.size()))) {
+    if (prefetch_.update(timestamp, static_cast<double>(queued_.load()))) {
       std::lock_guard lock(storage_mutex_);
       queue(backend_->visible_blocks());
       result.prefetched = true;
@@ -538,6 +500,7 @@ class FusionPipeline::Impl {
     result.stream_set_ema = prefetch_.ema();
     result.timings.swap_out_ms += stage.elapsed_ms();
     result.timings.total_ms = total.elapsed_ms();
+    result.host_waits = static_cast<uint32_t>(backend_->host_waits() + table_calls_.load() - waits_before);
   }
 
   const FusionOptions options_;
@@ -546,10 +509,16 @@ class FusionPipeline::Impl {
   std::unique_ptr<detail::Backend> backend_;
   detail::HostStorage host_;
   std::vector<uint32_t> free_slots_;  // stack, top at the back
+  size_t blocks_ = 0;                 // entries of map_ (with the storage lock)
+  // Keys in stream_set_, from the results of the calls that change it (all with
+  // the storage lock): the size without asking the device.
+  std::atomic<size_t> queued_{0};
+  // Host calls on the block map and the stream set of a CUDA pipeline, each of
+  // which waits for the device (FrameResult::host_waits).
+  std::atomic<uint64_t> table_calls_{0};
   mutable std::mutex storage_mutex_;
   PrefetchRule prefetch_;
 
-  std::vector<float> depth_;
   Pose last_pose_;
   Pose previous_pose_;  // the integrated pose before last_pose_
   bool have_model_ = false;
