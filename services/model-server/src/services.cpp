@@ -5,7 +5,9 @@
 #include "handoff.h"
 #include "locator.h"
 #include "relay.h"
+#include "slamcast/rpc/happens_before.h"
 #include "slamcast/rpc/scene_id.h"
+#include "slamcast/rpc/server.h"
 #include "slamcast/rpc/status.h"
 
 namespace slamcast::model_server {
@@ -41,6 +43,7 @@ void check_ingest_token(const ServiceContext& context, const grpc::CallbackServe
 
 grpc::ServerUnaryReactor* IngestService::FindScene(grpc::CallbackServerContext* ctx, const v1::FindSceneRequest* request,
                                                    v1::FindSceneResponse* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   try {
     rpc::require_valid_scene_id(request->scene_id());
@@ -69,6 +72,7 @@ grpc::ServerUnaryReactor* IngestService::FindScene(grpc::CallbackServerContext* 
 grpc::ServerUnaryReactor* IngestService::AnnounceHandoffs(grpc::CallbackServerContext* ctx,
                                                           const v1::AnnounceHandoffsRequest* request,
                                                           v1::AnnounceHandoffsResponse* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   try {
     if (context_.locator == nullptr) {
@@ -115,6 +119,8 @@ void describe(Scene& scene, const ServerConfig& config, v1::SceneInfo& info) {
 }
 
 // Streams a scene's blocks in key order; each batch is encoded on the pool, one write at a time.
+// Its state is guarded by mutex_; gRPC hands the new reactor to its threads in uninstrumented
+// code, hence the annotations (happens_before.h).
 class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
  public:
   ExportReactor(ServiceContext& context, std::shared_ptr<Scene> scene, const v1::ExportSceneRequest& request)
@@ -146,10 +152,12 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
   void begin(std::shared_ptr<ExportReactor> self) {
     self_ = std::move(self);
     std::lock_guard lock(mutex_);
+    SLAMCAST_HAPPENS_BEFORE(this);
     build_locked();
   }
 
   void OnWriteDone(bool ok) override {
+    SLAMCAST_HAPPENS_AFTER(this);
     std::lock_guard lock(mutex_);
     writing_ = false;
     if (!ok || cancelled_) {
@@ -159,18 +167,27 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
     build_locked();
   }
   void OnCancel() override {
+    SLAMCAST_HAPPENS_AFTER(this);
     std::lock_guard lock(mutex_);
     cancelled_ = true;
     if (!writing_ && !building_) finish_locked(grpc::Status(grpc::StatusCode::CANCELLED, "cancelled"));
   }
   void OnDone() override {
-    std::shared_ptr<ExportReactor> self = std::move(self_);  // may destroy this: nothing may follow
+    SLAMCAST_HAPPENS_AFTER(this);
+    std::shared_ptr<ExportReactor> self;
+    {
+      std::lock_guard lock(mutex_);
+      self = std::move(self_);
+    }
+    self.reset();  // may destroy this: nothing of it may be used after
+    SLAMCAST_HAPPENS_BEFORE(&rpc::detail::calls_done_key);
   }
 
  private:
   void finish_locked(const grpc::Status& status) {
     if (finished_) return;
     finished_ = true;
+    const rpc::GrpcCode grpc;
     Finish(status);
   }
 
@@ -197,6 +214,7 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
       } else {
         current_ = std::move(batch);
         writing_ = true;
+        const rpc::GrpcCode grpc;
         StartWrite(&current_);
       }
     });
@@ -248,14 +266,23 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::BlockBatch> {
 // A write reactor that only reports an error.
 class FailedWrite final : public grpc::ServerWriteReactor<v1::BlockBatch> {
  public:
-  explicit FailedWrite(const grpc::Status& status) { Finish(status); }
-  void OnDone() override { delete this; }
+  explicit FailedWrite(const grpc::Status& status) {
+    SLAMCAST_HAPPENS_BEFORE(this);
+    const rpc::GrpcCode grpc;
+    Finish(status);
+  }
+  void OnDone() override {
+    SLAMCAST_HAPPENS_AFTER(this);
+    delete this;
+    SLAMCAST_HAPPENS_BEFORE(&rpc::detail::calls_done_key);
+  }
 };
 
 }  // namespace
 
 grpc::ServerUnaryReactor* AdminService::ListScenes(grpc::CallbackServerContext* ctx, const v1::ListScenesRequest*,
                                                    v1::ListScenesResponse* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   for (const auto& scene : context_.scenes.all()) describe(*scene, context_.config, *response->add_scenes());
   reactor->Finish(grpc::Status::OK);
@@ -264,6 +291,7 @@ grpc::ServerUnaryReactor* AdminService::ListScenes(grpc::CallbackServerContext* 
 
 grpc::ServerUnaryReactor* AdminService::GetScene(grpc::CallbackServerContext* ctx, const v1::GetSceneRequest* request,
                                                  v1::SceneInfo* response) {
+  const rpc::HandlerScope handler;
   auto* reactor = ctx->DefaultReactor();
   try {
     rpc::require_valid_scene_id(request->scene_id());
@@ -279,6 +307,7 @@ grpc::ServerUnaryReactor* AdminService::GetScene(grpc::CallbackServerContext* ct
 
 grpc::ServerWriteReactor<v1::BlockBatch>* AdminService::ExportScene(grpc::CallbackServerContext*,
                                                                     const v1::ExportSceneRequest* request) {
+  const rpc::HandlerScope handler;
   try {
     rpc::require_valid_scene_id(request->scene_id());
     auto scene = context_.scenes.find(request->scene_id());

@@ -3,7 +3,13 @@ target_link_libraries(model_server_test_support PUBLIC slamcast::model_server rp
 target_include_directories(model_server_test_support PUBLIC ${PROJECT_SOURCE_DIR}/tests/unit/rpc)
 target_compile_options(model_server_test_support PRIVATE ${SLAMCAST_WARNINGS})
 
-# Real servers on loopback (in-process and the binary as a child process).
+# Real servers on loopback (in-process and the binary as a child process); also under
+# ThreadSanitizer (label tsan): ingest, explore, sync and persistence are the concurrent paths
+# (there without the bad-input and bench-client tests, single calls of one thread each).
+set(model_server_tsan_args)
+if(SLAMCAST_SANITIZER STREQUAL "thread")
+  set(model_server_tsan_args --gtest_filter=-BadInputTest.*:BenchClientTest.*)
+endif()
 slamcast_test(model_server_tests
   SOURCES
     bad_input_test.cpp
@@ -15,7 +21,8 @@ slamcast_test(model_server_tests
     service_test.cpp
     sync_test.cpp
   DEPS model_server_test_support rpc_test_support slamcast::explore_bench slamcast::protos
-  LABELS integration
+  ARGS ${model_server_tsan_args}
+  LABELS integration tsan
   TIMEOUT 300)
 target_include_directories(model_server_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/rpc)
 target_compile_definitions(model_server_tests PRIVATE
@@ -24,9 +31,17 @@ add_dependencies(model_server_tests slamcast-model-server)
 
 # Handoffs of stored copies between model servers of a ring (in-process, real ports, data
 # directories, mutual TLS for the allow-list case); viewers of moving scenes through the gateway.
+# Under ThreadSanitizer (label tsan): a complete handoff, one that waits for a capture, one broken
+# off and completed after a restart, and viewers asking the ring for a scene that moves.
+set(handoff_tsan_args)
+if(SLAMCAST_SANITIZER STREQUAL "thread")
+  set(handoff_tsan_args
+    --gtest_filter=HandoffTest.TheNewestOfTwoOldHoldersWins:HandoffTest.ACaptureWaitsForTheArrival:HandoffTest.AnInterruptedHandoffCompletesNextTime:LocateTest.AViewerAtTheNewOwnerWaitsForTheHandoffToBegin:LocateTest.BadPeerQueriesAndAPeerThatHangs)
+endif()
 slamcast_test(model_server_handoff_tests
   SOURCES handoff_test.cpp locate_test.cpp
   DEPS model_server_test_support rpc_test_support slamcast::protos slamcast::gateway slamcast::client
-  LABELS integration
+  ARGS ${handoff_tsan_args}
+  LABELS integration tsan
   TIMEOUT 300)
 target_include_directories(model_server_handoff_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/rpc)
