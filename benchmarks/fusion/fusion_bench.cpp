@@ -53,6 +53,7 @@ struct Args {
   size_t threads = 0;
   uint32_t pool_blocks = FusionOptions{}.pool_blocks;
   size_t sessions = 1;
+  CudaWait cuda_wait = CudaWait::kAuto;
 };
 
 // Exits (through CLI11) on --help and on bad or unknown options.
@@ -64,7 +65,7 @@ Args parse(int argc, char** argv) {
   a.source = std::filesystem::exists(packed) ? packed.string() : "synthetic";
 #endif
   CLI::App app("Milliseconds per frame of the fusion pipeline, per stage and in total");
-  std::string mode = "given", backend(to_string(a.backend));
+  std::string mode = "given", backend(to_string(a.backend)), cuda_wait(to_string(a.cuda_wait));
   app.add_option("--source", a.source, "7scenes, synthetic or a packed frame file")->capture_default_str();
   app.add_option("--frames", a.frames)->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--voxel", a.voxels, "voxel sizes in metres")
@@ -79,6 +80,9 @@ Args parse(int argc, char** argv) {
   app.add_option("--threads", a.threads, "0: all cores")->capture_default_str();
   app.add_option("--pool", a.pool_blocks, "GPU pool blocks")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--sessions", a.sessions, "pipelines at once")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--cuda-wait", cuda_wait, "how host threads wait for the GPU")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"auto", "spin", "yield", "block"}));
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -86,6 +90,7 @@ Args parse(int argc, char** argv) {
   }
   a.track = mode == "track";
   a.backend = parse_backend(backend);
+  a.cuda_wait = parse_cuda_wait(cuda_wait);
   return a;
 }
 
@@ -170,11 +175,14 @@ void run_sessions(const Args& args, const std::vector<dataset::Frame>& frames, T
 
 int main(int argc, char** argv) {
   const Args args = parse(argc, argv);
+  if (args.backend == Backend::kCuda) set_cuda_wait(args.cuda_wait);
   ThreadPool pool(args.threads);
-  std::printf("fusion_bench: source %s, %zu frames, backend %s, mode %s, %zu threads%s%s\n", args.source.c_str(),
+  std::printf("fusion_bench: source %s, %zu frames, backend %s, mode %s, %zu threads%s%s%s%s\n", args.source.c_str(),
               args.frames, std::string(to_string(args.backend)).c_str(), args.track ? "track" : "given",
               pool.concurrency(), args.backend == Backend::kCuda ? ", device " : "",
-              args.backend == Backend::kCuda ? cuda_device_name(0).c_str() : "");
+              args.backend == Backend::kCuda ? cuda_device_name(0).c_str() : "",
+              args.backend == Backend::kCuda ? ", CUDA wait " : "",
+              args.backend == Backend::kCuda ? std::string(to_string(cuda_wait())).c_str() : "");
   const std::vector<dataset::Frame> frames = bench::load_frames(args.source, args.frames);
   const Intrinsics k = frames.at(0).intrinsics;
   std::printf("%zu frames of %dx%d\n\n", frames.size(), k.width, k.height);

@@ -57,6 +57,7 @@ struct Options {
   size_t frames = 300;
   float voxel = 0.01f;
   std::string device = "auto";
+  std::string cuda_wait = "auto";
   std::string source = "auto";
   uint32_t package_blocks = 512;
   std::string codec = "tsdf-shuffle-zstd";
@@ -114,6 +115,7 @@ Run run_once(const Options& o, int sessions, const v1::CaptureHello& hello, cons
   rc.flags.metrics_listen = "";
   rc.model_server = "127.0.0.1:" + std::to_string(model_server.port());
   rc.device = o.device;
+  rc.cuda_wait = o.cuda_wait;
   rc.voxel_size = o.voxel;
   rc.package_blocks = o.package_blocks;
   rc.codec = codec::codec_from_name(o.codec);
@@ -189,6 +191,8 @@ int main(int argc, char** argv) {
   app.add_option("--frames", o.frames, "Frames per session");
   app.add_option("--voxel", o.voxel, "Voxel size, metres");
   app.add_option("--device", o.device, "auto, cpu or cuda");
+  app.add_option("--cuda-wait", o.cuda_wait, "auto, spin, yield or block (--cuda-wait of the service)")
+      ->check(CLI::IsMember({"auto", "spin", "yield", "block"}));
   app.add_option("--source", o.source, "7scenes, synthetic or auto (7-Scenes when the data folder exists)");
   app.add_option("--package-blocks", o.package_blocks, "Blocks per package");
   app.add_option("--codec", o.codec, "tsdf-shuffle-zstd or tsdf-zstd");

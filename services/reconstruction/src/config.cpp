@@ -16,6 +16,9 @@ rpc::ServerFlags ReconstructionConfig::default_flags() {
 void ReconstructionConfig::validate() const {
   auto bad = [](const std::string& what) { throw Error(ErrorCode::kInvalidArgument, what); };
   if (device != "auto" && device != "cpu" && device != "cuda") bad("--device must be auto, cpu or cuda");
+  if (cuda_wait != "auto" && cuda_wait != "spin" && cuda_wait != "yield" && cuda_wait != "block") {
+    bad("--cuda-wait must be auto, spin, yield or block");
+  }
   if (!(voxel_size >= kMinVoxelSize && voxel_size <= kMaxVoxelSize)) {
     bad("--voxel-size must be in [" + std::to_string(kMinVoxelSize) + ", " + std::to_string(kMaxVoxelSize) + "] metres");
   }
@@ -46,6 +49,11 @@ void add_flags(rpc::CommandLine& cli, ReconstructionConfig& config) {
                  "Fusion backend of new sessions: auto (CUDA on the least-loaded GPU when one is present, else the "
                  "CPU), cpu or cuda")
       ->check(CLI::IsMember({"auto", "cpu", "cuda"}))
+      ->capture_default_str();
+  app.add_option("--cuda-wait", config.cuda_wait,
+                 "How the fusion threads wait for their GPU: auto (the driver's choice), spin (lowest latency, a "
+                 "core each), yield (spins but gives its core away) or block (sleeps; least CPU with many sessions)")
+      ->check(CLI::IsMember({"auto", "spin", "yield", "block"}))
       ->capture_default_str();
   app.add_option("--voxel-size", config.voxel_size,
                  "Voxel size of a capture session whose hello asks for none, metres (0.002 to 0.05)")

@@ -71,6 +71,7 @@ struct ReconstructionServer::Impl final : SessionHost {
     model_servers->on_change([this](const rpc::HashRing& ring) { follow_ring(ring); });
     if (cfg.device != "cpu") {
       if (cuda_available()) {
+        set_cuda_wait(parse_cuda_wait(cfg.cuda_wait));
         gpus = probe_gpus(cfg.gpu_reserve_bytes);
         placement = std::make_unique<GpuPlacement>(gpus);
       }

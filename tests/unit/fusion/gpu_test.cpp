@@ -530,5 +530,31 @@ TEST_F(GpuOracle, ASmallPoolLosesNothing) {
   EXPECT_EQ(refused.block_count(), 0u);
 }
 
+// Every wait mode reaches the device, and a pipeline gives the same model under each.
+TEST(CudaWaitModes, ReachTheDeviceAndChangeNoResult) {
+  ASSERT_TRUE(cuda_available()) << "fusion_gpu_tests needs a CUDA device";
+  const dataset::SyntheticSequence seq(test::synthetic_options(3, test_camera()));
+  std::vector<BlockRecord> first;
+  for (CudaWait w : {CudaWait::kSpin, CudaWait::kYield, CudaWait::kBlock, CudaWait::kAuto}) {
+    set_cuda_wait(w);
+    EXPECT_EQ(cuda_wait(), w) << to_string(w);
+    FusionPipeline gpu(options_for(Backend::kCuda, 0.01f));
+    dataset::Frame f;
+    for (size_t i = 0; i < seq.size(); ++i) {
+      seq.render_into(i, f);
+      EXPECT_TRUE(gpu.process(f, f.ground_truth).integrated) << to_string(w) << " frame " << i;
+    }
+    const std::vector<BlockRecord> blocks = gpu.blocks();
+    if (first.empty()) {
+      first = blocks;
+      EXPECT_GT(first.size(), 0u);
+      continue;
+    }
+    const VoxelDifference d = compare_models(first, blocks);
+    EXPECT_EQ(d.key_mismatches, 0u) << to_string(w);
+    EXPECT_EQ(d.max_tsdf, 0.0f) << to_string(w);
+  }
+}
+
 }  // namespace
 }  // namespace slamcast::fusion

@@ -91,7 +91,8 @@ TEST_F(CaptureCli, ReconstructionBinaryServesAndDrains) {
   EXPECT_EQ(server.wait(std::chrono::seconds(20)), 0);
   const auto help = run_command({SLAMCAST_RECONSTRUCTION_BINARY, "--help"});
   ASSERT_EQ(help.exit_code, 0);
-  for (const char* text : {"--model-server", "SLAMCAST_MODEL_SERVER", "--device", "SLAMCAST_DEVICE", "--voxel-size",
+  for (const char* text : {"--model-server", "SLAMCAST_MODEL_SERVER", "--device", "SLAMCAST_DEVICE", "--cuda-wait",
+                           "SLAMCAST_CUDA_WAIT", "--voxel-size",
                            "--package-blocks", "--package-rate", "--max-sessions", "--frame-queue", "50053", "9103"}) {
     EXPECT_NE(help.out.find(text), std::string::npos) << text;
   }

@@ -32,9 +32,11 @@ class GpuReconstruction : public ::testing::Test {
     return scale && std::string(scale) == "small";
   }
 
-  std::unique_ptr<reconstruction::ReconstructionServer> start(const std::string& device) {
-    auto server = std::make_unique<reconstruction::ReconstructionServer>(
-        reconstruction_config(model_server_->port(), reports_, device));
+  std::unique_ptr<reconstruction::ReconstructionServer> start(const std::string& device,
+                                                              const std::string& cuda_wait = "auto") {
+    reconstruction::ReconstructionConfig config = reconstruction_config(model_server_->port(), reports_, device);
+    config.cuda_wait = cuda_wait;
+    auto server = std::make_unique<reconstruction::ReconstructionServer>(config);
     server->start();
     return server;
   }
@@ -70,8 +72,10 @@ TEST_F(GpuReconstruction, CudaFusesExactlyWhatTheCpuFuses) {
   EXPECT_EQ(difference(to_map(rb->blocks), to_map(ra->blocks)), "");
 }
 
+// With the fusion threads sleeping while they wait (--cuda-wait block, the mode for many sessions).
 TEST_F(GpuReconstruction, ConcurrentSessionsShareTheGpu) {
-  auto server = start("cuda");
+  auto server = start("cuda", "block");
+  EXPECT_EQ(cuda_wait(), CudaWait::kBlock);
   const int sessions = small() ? 2 : 8;
   std::vector<capture::PlayResult> results(sessions);
   std::vector<std::thread> players;

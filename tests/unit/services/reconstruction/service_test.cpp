@@ -547,6 +547,7 @@ TEST_F(ReconstructionTest, UplinkSettingsAreCheckedAtStart) {
       EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
     }
   };
+  expect_invalid([&](auto& c) { c.cuda_wait = "busy"; }, "--cuda-wait must be auto, spin, yield or block");
   expect_invalid([&](auto& c) { c.model_server_token_file = files.dir.path() + "/missing"; },
                  "--model-server-token-file: cannot read");
   const std::string blank = files.dir.write("blank", " \n");

@@ -20,4 +20,20 @@ bool cuda_available();
 // Human-readable name of device `index`, or "" when there is none.
 std::string cuda_device_name(int index);
 
+// How a host thread waits for a CUDA device: kSpin polls (the lowest latency,
+// but a core per waiting thread), kYield polls and yields its core between
+// polls, kBlock sleeps until the device signals (the least CPU: many capture
+// sessions per GPU, each with its own thread); kAuto leaves the driver's
+// choice (it spins unless the process has more contexts than cores).
+enum class CudaWait { kAuto, kSpin, kYield, kBlock };
+
+std::string_view to_string(CudaWait wait);
+// Parses "auto" / "spin" / "yield" / "block"; throws Error(kInvalidArgument) otherwise.
+CudaWait parse_cuda_wait(std::string_view name);
+// Sets how this process's threads wait for every CUDA device; does nothing
+// without CUDA or a GPU. Throws Error(kInternal) when the driver refuses.
+void set_cuda_wait(CudaWait wait);
+// The mode of the calling thread's current device (kAuto without CUDA or a GPU).
+CudaWait cuda_wait();
+
 }  // namespace slamcast

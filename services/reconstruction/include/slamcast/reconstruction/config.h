@@ -25,6 +25,9 @@ struct ReconstructionConfig {
   std::string model_server_token_file;
   // "auto" (CUDA when a GPU is present, else the CPU backend), "cpu" or "cuda".
   std::string device = "auto";
+  // How the fusion threads wait for their GPU: auto, spin, yield or block (CudaWait in
+  // slamcast/core/device.h); many sessions per GPU, each with a thread, want fewer spinning cores.
+  std::string cuda_wait = "auto";
   // Defaults of a capture session (a hello may choose its own).
   float voxel_size = 0.005f;
   // 0 = kDefaultTruncationVoxels voxel sizes.
