@@ -53,6 +53,14 @@ __global__ void churn_one_key(SetView<uint64_t> view, uint64_t key, uint32_t cyc
   out[0] = c;
 }
 
+// Thread i: the unchanging lookup of keys[i] (value, or ~0 when absent).
+__global__ void unchanging_lookups(MapView<uint64_t, uint32_t> view, const uint64_t* keys, size_t n, uint32_t* out) {
+  const size_t i = blockIdx.x * static_cast<size_t>(blockDim.x) + threadIdx.x;
+  if (i >= n) return;
+  uint32_t v = 0;
+  out[i] = view.find_unchanging(keys[i], &v) ? v : ~0u;
+}
+
 class DeviceViewTest : public ::testing::TestWithParam<Insertion> {};
 
 TEST_P(DeviceViewTest, MixedKernelOpsMatchTheOracle) {
@@ -145,6 +153,40 @@ TEST_P(DeviceViewTest, ChurnReportsFullUntilReclaimed) {
   SLAMCAST_CUDA_CHECK_LAUNCH();
   EXPECT_EQ(out.to_host()[0], 100u);
   EXPECT_VALID(set);
+}
+
+// Read-only kernels (raycasting, allocation's first pass) look blocks up with
+// cacheable loads: the same answers as the host's find for stored, displaced,
+// erased and absent keys.
+TEST_P(DeviceViewTest, UnchangingLookupsMatchFind) {
+  HashMap<uint64_t, uint32_t> map(
+      TableOptions{.capacity = 1 << 16, .backend = Backend::kCuda, .insertion = GetParam(), .grow = false});
+  const std::vector<uint64_t> keys = distinct_keys(map.capacity() * 9 / 10, 61);
+  std::vector<uint32_t> values(keys.size());
+  for (size_t i = 0; i < keys.size(); ++i) values[i] = static_cast<uint32_t>(i * 3 + 1);
+  map.insert(keys, values);
+  map.erase(std::span<const uint64_t>(keys.data(), keys.size() / 4));
+  std::vector<uint64_t> probes = keys;
+  const std::vector<uint64_t> absent = distinct_keys(10000, 62);
+  probes.insert(probes.end(), absent.begin(), absent.end());
+  const FindResult<uint32_t> want = map.find(probes);
+  cuda::DeviceBuffer<uint64_t> d_probes;
+  d_probes.upload(probes);
+  cuda::DeviceBuffer<uint32_t> d_out(probes.size());
+  unchanging_lookups<<<cuda::grid_for(probes.size(), 256), 256>>>(map.view(), d_probes.data(), probes.size(),
+                                                                  d_out.data());
+  SLAMCAST_CUDA_CHECK_LAUNCH();
+  const std::vector<uint32_t> got = d_out.to_host();
+  size_t found = 0;
+  for (size_t i = 0; i < probes.size(); ++i) {
+    if (want.status[i] == Status::kFound) {
+      ASSERT_EQ(got[i], want.values[i]) << "key " << i;
+      ++found;
+    } else {
+      ASSERT_EQ(got[i], ~0u) << "key " << i;
+    }
+  }
+  EXPECT_EQ(found, keys.size() - keys.size() / 4);
 }
 
 INSTANTIATE_TEST_SUITE_P(Insertions, DeviceViewTest, ::testing::Values(Insertion::kLockFree, Insertion::kLocked),

@@ -201,6 +201,40 @@ TEST_P(MapTest, GrowsKeepingValues) {
   EXPECT_VALID(map);
 }
 
+// The view's lookup for a table nobody changes agrees with find() on every
+// kind of key: in its home bucket, displaced along the probe sequence (a table
+// filled to the brim), erased, and never stored.
+TEST_P(MapTest, UnchangingLookupsMatchFind) {
+  if (on_gpu(GetParam())) GTEST_SKIP() << "host threads read only CPU tables (device_view_test covers the GPU)";
+  HashMap<uint64_t, uint32_t> map(options_for(GetParam(), 4096, /*grow=*/false));
+  const std::vector<uint64_t> keys = distinct_keys(map.capacity() * 9 / 10, 41);
+  std::vector<uint32_t> values(keys.size());
+  for (size_t i = 0; i < keys.size(); ++i) values[i] = static_cast<uint32_t>(i * 5 + 3);
+  map.insert(keys, values);
+  const std::vector<uint64_t> erased(keys.begin(), keys.begin() + keys.size() / 4);
+  map.erase(erased);
+  std::vector<uint64_t> probes = keys;
+  const std::vector<uint64_t> absent = distinct_keys(2000, 42);
+  probes.insert(probes.end(), absent.begin(), absent.end());
+  const FindResult<uint32_t> want = map.find(probes);
+  const auto lookup = [&](uint64_t key, uint32_t* value) {
+    return GetParam().layout == Layout::kPaper ? map.view<Layout::kPaper>().find_unchanging(key, value)
+                                               : map.view().find_unchanging(key, value);
+  };
+  size_t found = 0;
+  for (size_t i = 0; i < probes.size(); ++i) {
+    uint32_t value = 0;
+    const bool hit = lookup(probes[i], &value);
+    ASSERT_EQ(hit, want.status[i] == Status::kFound) << "key " << i;
+    if (hit) {
+      ASSERT_EQ(value, want.values[i]) << "key " << i;
+      ++found;
+    }
+  }
+  EXPECT_EQ(found, map.size());
+  EXPECT_EQ(found, keys.size() - erased.size());
+}
+
 INSTANTIATE_TEST_SUITE_P(Backends, MapTest, ::testing::ValuesIn(params()), param_name);
 
 }  // namespace

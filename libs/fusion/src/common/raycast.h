@@ -11,7 +11,9 @@ namespace slamcast::fusion::detail {
 
 using BlockMapView = hashing::MapView<BlockKey, uint32_t>;
 
-// The resident model as kernels and host loops read it.
+// The resident model as kernels and host loops read it, while nothing changes
+// the block map (a raycast runs on the backend's stream, or under the storage
+// lock, between allocations): lookups use the map's unchanging reads.
 struct ModelView {
   BlockMapView map;
   const TsdfBlock* pool = nullptr;
@@ -26,7 +28,7 @@ struct BlockCache {
 
 SLAMCAST_HD SLAMCAST_FORCEINLINE const TsdfBlock* resident_block(const ModelView& m, BlockKey key) {
   uint32_t value;
-  if (!m.map.find(key, &value) || on_host(value)) return nullptr;
+  if (!m.map.find_unchanging(key, &value) || on_host(value)) return nullptr;
   return m.pool + value;
 }
 

@@ -16,12 +16,14 @@
 // first frames' long lists.
 //
 // Allocation: each pixel walks the blocks of its truncation band (the same walk
-// as the CPU) and offers every block once to a per-frame candidate map through
-// its device view (find_or_insert: the first thread to offer a key gives it its
-// index in the candidate list; the others find it); threads of a warp that
-// offer the same key at once elect one of them first. A second kernel sorts
-// the candidates by where the block map has them (pool slot, host storage, not
-// present) and empties the candidate map again.
+// as the CPU); threads of a warp that reach the same block at once elect one of
+// them. A block in the pool (most of a frame's: ~97 % at 5 mm) is listed by the
+// thread that first marks its slot with the pass number; the map is only read
+// (find_unchanging), so these blocks take no lock and no insertion. The others
+// (new, or on the host) are offered to a per-frame candidate map
+// (find_or_insert: the first thread to offer a key gives it its index in the
+// candidate list; the others find it). A second kernel sorts the candidates
+// into new and swapped-in blocks and empties the candidate map again.
 
 #include <cuda_runtime.h>
 
@@ -79,8 +81,8 @@ struct HostEntry {
 
 // Counters of one allocation pass, on the device.
 struct CollectCounters {
-  uint32_t candidates;
-  uint32_t overflow;  // the candidate map or list had no room
+  uint32_t candidates;  // blocks not in the pool
+  uint32_t overflow;    // the candidate map or a list had no room
   uint32_t resident;
   uint32_t fresh;
   uint32_t on_host;
@@ -297,14 +299,40 @@ __global__ void range_filter_kernel(const float* raw, uint32_t count, VolumePara
 
 // --- allocation -------------------------------------------------------------
 
-__global__ void collect_kernel(DepthView depth, BandFrame band, CandidateView candidates, BlockKey* list,
-                               uint32_t list_capacity, CollectCounters* counters) {
+// The slots of a pass's resident blocks, their list, and the frame's marks.
+struct ResidentListing {
+  uint32_t* pass_mark;  // per slot: the last pass that listed the slot
+  uint32_t pass;
+  uint32_t* last_seen;
+  uint32_t frame;
+  VisibleEntry* list;
+  uint32_t capacity;
+};
+
+__global__ void collect_kernel(DepthView depth, BandFrame band, BlockMapView map, ResidentListing resident,
+                               CandidateView candidates, BlockKey* list, uint32_t list_capacity,
+                               CollectCounters* counters) {
   const int x = blockIdx.x * blockDim.x + threadIdx.x, y = blockIdx.y * blockDim.y + threadIdx.y;
   if (x >= depth.width || y >= depth.height) return;
   visit_pixel_blocks(depth, band, x, y, [&](BlockKey key) {
     // Threads of the warp offering the same key now: the lowest one offers it.
     const unsigned peers = __match_any_sync(__activemask(), key.packed());
     if (static_cast<unsigned>(__ffs(peers) - 1) != lane_id()) return;
+    uint32_t value;
+    if (map.find_unchanging(key, &value) && !on_host(value)) {
+      // A stale plain read only costs the exchange, which decides.
+      if (resident.pass_mark[value] == resident.pass || atomicExch(&resident.pass_mark[value], resident.pass) == resident.pass) {
+        return;
+      }
+      resident.last_seen[value] = resident.frame;
+      const uint32_t index = atomicAdd(&counters->resident, 1u);
+      if (index < resident.capacity) {
+        resident.list[index] = VisibleEntry{key, value};
+      } else {
+        atomicExch(&counters->overflow, 1u);
+      }
+      return;
+    }
     uint32_t index;
     const hashing::Status s = candidates.find_or_insert(
         key, [&] { return atomicAdd(&counters->candidates, 1u); }, &index);
@@ -320,23 +348,21 @@ __global__ void collect_kernel(DepthView depth, BandFrame band, CandidateView ca
   });
 }
 
-// Sorts the candidates by where the block map has them; marks resident slots
-// seen in `frame`.
+// Sorts the candidates into new blocks and blocks on the host, and empties the
+// candidate map of them.
 __global__ void classify_kernel(const BlockKey* list, uint32_t list_capacity, BlockMapView map,
-                                CandidateView candidates, uint32_t* last_seen, uint32_t frame, VisibleEntry* resident,
-                                BlockKey* fresh, HostEntry* host, CollectCounters* counters) {
+                                CandidateView candidates, BlockKey* fresh, HostEntry* host,
+                                CollectCounters* counters) {
   const uint32_t i = blockIdx.x * blockDim.x + threadIdx.x;
   if (i >= min(counters->candidates, list_capacity)) return;
   const BlockKey key = list[i];
   candidates.erase(key);
   uint32_t value;
-  if (!map.find(key, &value)) {
-    fresh[atomicAdd(&counters->fresh, 1u)] = key;
-  } else if (on_host(value)) {
+  if (map.find_unchanging(key, &value)) {
+    // Only host blocks get here (collect listed the resident ones).
     host[atomicAdd(&counters->on_host, 1u)] = HostEntry{key, value};
   } else {
-    last_seen[value] = frame;
-    resident[atomicAdd(&counters->resident, 1u)] = VisibleEntry{key, value};
+    fresh[atomicAdd(&counters->fresh, 1u)] = key;
   }
 }
 
@@ -623,10 +649,12 @@ class CudaBackend final : public Backend {
     pool_.resize(capacity_);
     slot_key_.resize(capacity_);
     last_seen_.resize(capacity_);
+    pass_mark_.resize(capacity_);
     dirty_.resize(capacity_);
     // Every slot starts free (invalid key), unseen and clean.
     SLAMCAST_CUDA_CHECK(cudaMemsetAsync(slot_key_.data(), 0xff, slot_key_.bytes(), stream_));
     last_seen_.fill_zero(stream_);
+    pass_mark_.fill_zero(stream_);
     dirty_.fill_zero(stream_);
     counters_.resize(1);
     tracking_.resize(1);
@@ -746,15 +774,22 @@ class CudaBackend final : public Backend {
     CollectCounters c{};
     for (;;) {
       counters_.fill_zero(stream_);
+      if (++pass_ == 0) {  // the marks wrapped around: none may match a new pass
+        pass_mark_.fill_zero(stream_);
+        pass_ = 1;
+      }
+      const ResidentListing resident{pass_mark_.data(), pass_, last_seen_.data(), frame, visible_.data(),
+                                     candidate_capacity_};
       collect_kernel<<<image_grid(depth.width, depth.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
-          depth, band, candidates_.view(), candidate_list_.data(), candidate_capacity_, counters_.data());
+          depth, band, map_.view(), resident, candidates_.view(), candidate_list_.data(), candidate_capacity_,
+          counters_.data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
       // Sized for a full list, the count read on the device: collection and
       // classification cost one wait. It also empties the candidate map of the
       // listed keys.
       classify_kernel<<<grid_for(candidate_capacity_, kThreads), kThreads, 0, stream_>>>(
-          candidate_list_.data(), candidate_capacity_, map_.view(), candidates_.view(), last_seen_.data(), frame,
-          visible_.data(), fresh_list_.data(), host_list_.data(), counters_.data());
+          candidate_list_.data(), candidate_capacity_, map_.view(), candidates_.view(), fresh_list_.data(),
+          host_list_.data(), counters_.data());
       SLAMCAST_CUDA_CHECK_LAUNCH();
       // The counts with the first entries of both lists; only a frame with more
       // new or swapped-in blocks than that (the first frames) waits for a second
@@ -766,7 +801,9 @@ class CudaBackend final : public Backend {
       host_list_.download(host_readback_.data(), listed, stream_);
       wait_stream();
       c = readback_.data()->collect;
-      if (!c.overflow) break;
+      // visible_ takes the resident blocks, then the candidates.
+      const bool lists_had_room = static_cast<uint64_t>(c.resident) + c.candidates <= candidate_capacity_;
+      if (!c.overflow && lists_had_room) break;
       // Retry with twice the room, up to a frame's worth of pool: more blocks
       // than the pool holds cannot be placed.
       if (c.candidates > candidate_capacity_) {
@@ -774,7 +811,7 @@ class CudaBackend final : public Backend {
         // list, so classification did not remove them, and left there they
         // would keep their blocks out of every later frame's list.
         candidates_.clear();
-      } else if (candidates_.reclaim_erased()) {
+      } else if (lists_had_room && candidates_.reclaim_erased()) {
         // The map (not the list) ran out of room: erased slots may be what fills it.
         continue;
       }
@@ -1314,6 +1351,7 @@ class CudaBackend final : public Backend {
   // Per slot.
   DeviceBuffer<uint64_t> slot_key_;
   DeviceBuffer<uint32_t> last_seen_;
+  DeviceBuffer<uint32_t> pass_mark_;  // allocation passes (collect_kernel)
   DeviceBuffer<uint8_t> dirty_;
   uint32_t high_water_ = 0;
 
@@ -1335,6 +1373,7 @@ class CudaBackend final : public Backend {
   // Allocation.
   CandidateMap candidates_;
   uint32_t candidate_capacity_ = 0;
+  uint32_t pass_ = 0;
   DeviceBuffer<BlockKey> candidate_list_, fresh_list_;
   DeviceBuffer<HostEntry> host_list_;
   PinnedBuffer<BlockKey> fresh_readback_;

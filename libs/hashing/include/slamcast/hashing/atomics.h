@@ -79,6 +79,35 @@ SLAMCAST_HD SLAMCAST_FORCEINLINE void load_pair(const uint64_t* p, uint64_t& a, 
 #endif
 }
 
+// Plain loads, for data that no thread changes while they run (a table read
+// by a kernel launched after the last change to it): no ordering, and kernels
+// may serve them from the L1 / read-only data cache instead of the L2.
+SLAMCAST_HD SLAMCAST_FORCEINLINE uint64_t load_unchanging(const uint64_t* p) {
+#if SLAMCAST_DEVICE_PASS
+  return __ldg(reinterpret_cast<const unsigned long long*>(p));
+#else
+  return *p;
+#endif
+}
+SLAMCAST_HD SLAMCAST_FORCEINLINE uint32_t load_unchanging(const uint32_t* p) {
+#if SLAMCAST_DEVICE_PASS
+  return __ldg(reinterpret_cast<const unsigned int*>(p));
+#else
+  return *p;
+#endif
+}
+// Two adjacent unchanging 64-bit words (p 16-byte aligned) in one access.
+SLAMCAST_HD SLAMCAST_FORCEINLINE void load_pair_unchanging(const uint64_t* p, uint64_t& a, uint64_t& b) {
+#if SLAMCAST_DEVICE_PASS
+  const ulonglong2 v = __ldg(reinterpret_cast<const ulonglong2*>(p));
+  a = v.x;
+  b = v.y;
+#else
+  a = p[0];
+  b = p[1];
+#endif
+}
+
 template <Order O = Order::kRelaxed>
 SLAMCAST_HD SLAMCAST_FORCEINLINE void store(uint64_t* p, uint64_t v) {
 #if SLAMCAST_DEVICE_PASS

@@ -223,6 +223,23 @@ class MapView {
     const uint64_t w = KeyTraits<Key>::to_word(key);
     return detail::is_valid_key(w) && core_.locate(w, detail::hash_key(w)).status == Status::kFound;
   }
+  // find() for code during which no thread changes the table: in a kernel
+  // launched after the last change (stream order) and before the next, or on
+  // host threads between changes. Plain, cacheable loads: lookups by many
+  // threads of the same keys are served from the L1 instead of the L2.
+  // Undefined while the table changes.
+  SLAMCAST_HD bool find_unchanging(Key key, Value* value) const {
+    const uint64_t w = KeyTraits<Key>::to_word(key);
+    if (!detail::is_valid_key(w)) return false;
+    if constexpr (L == Layout::kBuckets) {
+      Word found;
+      if (core_.find_unchanging(w, detail::hash_key(w), &found) != Status::kFound) return false;
+      *value = detail::word_cast<Value>(found);
+      return true;
+    } else {
+      return find(key, value);
+    }
+  }
 
   const Core& core() const { return core_; }
 

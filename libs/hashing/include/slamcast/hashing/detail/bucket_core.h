@@ -100,6 +100,12 @@ struct BucketCore {
     atomics::load_pair(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
     return bk;
   }
+  SLAMCAST_HD SLAMCAST_FORCEINLINE Bucket load_unchanging_bucket(uint64_t b) const {
+    Bucket bk;
+    atomics::load_pair_unchanging(keys + b * kSlots, bk.k[0], bk.k[1]);
+    atomics::load_pair_unchanging(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
+    return bk;
+  }
   // Bit s set where slot s holds `v`.
   SLAMCAST_HD SLAMCAST_FORCEINLINE static uint32_t slot_mask(const Bucket& bk, uint64_t v) {
     uint32_t m = 0;
@@ -146,6 +152,30 @@ SLAMCAST_UNROLL
       if (has_empty(bk)) break;
     }
     return {Status::kNotFound};
+  }
+
+  // find() for a table that no thread changes meanwhile (see
+  // atomics::load_unchanging): the same search with plain loads and no
+  // re-reads, since no slot can change under it.
+  SLAMCAST_HD Status find_unchanging(uint64_t key, uint64_t hv, V* value) const {
+    const uint64_t h = home(hv);
+    Bucket bk = load_unchanging_bucket(h);
+    int s = match(bk, key);
+    uint64_t b = h;
+    if (s < 0 && !has_empty(bk)) {
+      const uint64_t c = atomics::load_unchanging(ctrl + h);
+      if (ctrl::count(c, lock_free()) == 0 || (c & filter_bit(hv)) == 0) return Status::kNotFound;
+      const uint32_t bound = ctrl::probe_bound(c);
+      for (uint32_t i = 1; i <= bound && s < 0; ++i) {
+        b = probe(h, i);
+        bk = load_unchanging_bucket(b);
+        s = match(bk, key);
+        if (s < 0 && has_empty(bk)) break;
+      }
+    }
+    if (s < 0) return Status::kNotFound;
+    if constexpr (kMap) *value = atomics::load_unchanging(values + b * kSlots + static_cast<uint64_t>(s));
+    return Status::kFound;
   }
 
   // kFound with the value, or kNotFound.
