@@ -69,11 +69,29 @@ SLAMCAST_HD inline bool trilinear_tsdf(const ModelView& m, const Vec3f& p, Block
     *out = sum;
     return true;
   }
+  // The cell crosses block faces: its corners lie in up to two blocks per
+  // axis, each looked up once (a one-block cache would alternate between them
+  // corner by corner). Corner (cx, cy, cz) is in the block offset by
+  // (cx & ex, cy & ey, cz & ez) from the cell's first.
+  const bool ex = (ix & 7) == 7, ey = (iy & 7) == 7, ez = (iz & 7) == 7;
+  const Vec3i b = block_of_voxel(Vec3i{ix, iy, iz});
+  const auto at = [&](int ox, int oy, int oz) { return cached_block(m, Vec3i{b.x + ox, b.y + oy, b.z + oz}, cache); };
+  const TsdfBlock* b000 = at(0, 0, 0);
+  const TsdfBlock* b100 = ex ? at(1, 0, 0) : b000;
+  const TsdfBlock* b010 = ey ? at(0, 1, 0) : b000;
+  const TsdfBlock* b001 = ez ? at(0, 0, 1) : b000;
+  const TsdfBlock* b110 = ex && ey ? at(1, 1, 0) : (ex ? b100 : b010);
+  const TsdfBlock* b101 = ex && ez ? at(1, 0, 1) : (ex ? b100 : b001);
+  const TsdfBlock* b011 = ey && ez ? at(0, 1, 1) : (ey ? b010 : b001);
+  const TsdfBlock* b111 = !ez ? b110 : (ex && ey ? at(1, 1, 1) : (ex ? b101 : b011));
+  const TsdfBlock* corner_block[8] = {b000, b100, b010, b110, b001, b101, b011, b111};
   for (int i = 0; i < 8; ++i) {
-    const TsdfVoxel* v = voxel_at(m, Vec3i{ix + (i & 1), iy + ((i >> 1) & 1), iz + ((i >> 2) & 1)}, cache);
-    if (!v || !(v->weight > 0.0f)) return false;
+    if (!corner_block[i]) return false;
+    const Vec3i g{ix + (i & 1), iy + ((i >> 1) & 1), iz + ((i >> 2) & 1)};
+    const TsdfVoxel& v = corner_block[i]->voxels[local_index(g)];
+    if (!(v.weight > 0.0f)) return false;
     const float w = ((i & 1) ? fx : 1.0f - fx) * ((i & 2) ? fy : 1.0f - fy) * ((i & 4) ? fz : 1.0f - fz);
-    sum += w * v->tsdf;
+    sum += w * v.tsdf;
   }
   *out = sum;
   return true;
