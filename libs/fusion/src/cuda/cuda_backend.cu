@@ -149,7 +149,10 @@ __global__ void footprint_kernel(const VisibleEntry* entries, uint32_t count, co
   }
 }
 
-__global__ void cast_rays_kernel(ModelView model, Pose pose, Intrinsics k, const float* near_z, const float* far_z,
+// Latency-bound (dependent lookups per ray): at most 80 registers, so that
+// three blocks share an SM (unbounded it took 90: two).
+__global__ void __launch_bounds__(kImageBlockX* kImageBlockY, 3)
+    cast_rays_kernel(ModelView model, Pose pose, Intrinsics k, const float* near_z, const float* far_z,
                                  int tiles_x, float* depth, Vec3f* points, Rgb8* color) {
   const int x = blockIdx.x * blockDim.x + threadIdx.x, y = blockIdx.y * blockDim.y + threadIdx.y;
   if (x >= k.width || y >= k.height) return;
