@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <new>
 #include <vector>
 
 #include "slamcast/core/voxel.h"
@@ -25,7 +26,7 @@ class HostStorage {
       free_.pop_back();
     } else {
       index = next_++;
-      if (index / kChunkBlocks >= chunks_.size()) chunks_.push_back(std::make_unique<TsdfBlock[]>(kChunkBlocks));
+      if (index / kChunkBlocks >= chunks_.size()) chunks_.push_back(new_chunk());
     }
     ++size_;
     return index;
@@ -34,14 +35,27 @@ class HostStorage {
     free_.push_back(index);
     --size_;
   }
-  TsdfBlock& at(uint32_t index) { return chunks_[index / kChunkBlocks][index % kChunkBlocks]; }
-  const TsdfBlock& at(uint32_t index) const { return chunks_[index / kChunkBlocks][index % kChunkBlocks]; }
+  TsdfBlock& at(uint32_t index) { return chunks_[index / kChunkBlocks].get()[index % kChunkBlocks]; }
+  const TsdfBlock& at(uint32_t index) const { return chunks_[index / kChunkBlocks].get()[index % kChunkBlocks]; }
 
   size_t size() const { return size_; }
   size_t bytes() const { return chunks_.size() * kChunkBlocks * sizeof(TsdfBlock) + free_.capacity() * 4; }
 
  private:
-  std::vector<std::unique_ptr<TsdfBlock[]>> chunks_;
+  struct FreeChunk {
+    void operator()(TsdfBlock* p) const { ::operator delete(p, std::align_val_t{alignof(TsdfBlock)}); }
+  };
+  using Chunk = std::unique_ptr<TsdfBlock, FreeChunk>;
+  // Uninitialised: every block is written before it is read (acquire()), so
+  // the swap-out path does not also write 1.5 MiB of default voxels per chunk.
+  // TsdfBlock is an aggregate (an implicit-lifetime type): the allocation
+  // creates its objects.
+  static Chunk new_chunk() {
+    return Chunk(static_cast<TsdfBlock*>(
+        ::operator new(kChunkBlocks * sizeof(TsdfBlock), std::align_val_t{alignof(TsdfBlock)})));
+  }
+
+  std::vector<Chunk> chunks_;
   std::vector<uint32_t> free_;
   uint32_t next_ = 0;
   size_t size_ = 0;
