@@ -55,24 +55,10 @@ SLAMCAST_HD inline bool trilinear_tsdf(const ModelView& m, const Vec3f& p, Block
   const int ix = floor_to_int(gx), iy = floor_to_int(gy), iz = floor_to_int(gz);
   const float fx = gx - static_cast<float>(ix), fy = gy - static_cast<float>(iy), fz = gz - static_cast<float>(iz);
   float sum = 0.0f;
-  if ((ix & 7) < 7 && (iy & 7) < 7 && (iz & 7) < 7) {
-    // All eight in one block (343 of 512 cells): one lookup.
-    const TsdfBlock* b = cached_block(m, block_of_voxel(Vec3i{ix, iy, iz}), cache);
-    if (!b) return false;
-    const TsdfVoxel* v0 = &b->voxels[local_index(Vec3i{ix, iy, iz})];
-    for (int i = 0; i < 8; ++i) {
-      const TsdfVoxel& v = v0[voxel_index(i & 1, (i >> 1) & 1, (i >> 2) & 1)];
-      if (!(v.weight > 0.0f)) return false;
-      const float w = ((i & 1) ? fx : 1.0f - fx) * ((i & 2) ? fy : 1.0f - fy) * ((i & 4) ? fz : 1.0f - fz);
-      sum += w * v.tsdf;
-    }
-    *out = sum;
-    return true;
-  }
-  // The cell crosses block faces: its corners lie in up to two blocks per
-  // axis, each looked up once (a one-block cache would alternate between them
-  // corner by corner). Corner (cx, cy, cz) is in the block offset by
-  // (cx & ex, cy & ey, cz & ez) from the cell's first.
+  // The cell's corners lie in one block (343 of 512 cells) or, across block
+  // faces, in up to two per axis: each is looked up once (a one-block cache
+  // would alternate between them corner by corner). Corner (cx, cy, cz) is in
+  // the block offset by (cx & ex, cy & ey, cz & ez) from the cell's first.
   const bool ex = (ix & 7) == 7, ey = (iy & 7) == 7, ez = (iz & 7) == 7;
   const Vec3i b = block_of_voxel(Vec3i{ix, iy, iz});
   const auto at = [&](int ox, int oy, int oz) { return cached_block(m, Vec3i{b.x + ox, b.y + oy, b.z + oz}, cache); };

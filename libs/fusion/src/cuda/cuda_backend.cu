@@ -152,8 +152,8 @@ __global__ void footprint_kernel(const VisibleEntry* entries, uint32_t count, co
 // Latency-bound (dependent lookups per ray): at most 80 registers, so that
 // three blocks share an SM (unbounded it took 90: two).
 __global__ void __launch_bounds__(kImageBlockX* kImageBlockY, 3)
-    cast_rays_kernel(ModelView model, Pose pose, Intrinsics k, const float* near_z, const float* far_z,
-                                 int tiles_x, float* depth, Vec3f* points, Rgb8* color) {
+    cast_rays_kernel(ModelView model, Pose pose, Intrinsics k, const float* near_z, const float* far_z, int tiles_x,
+                     float* depth, Vec3f* points, Rgb8* color) {
   const int x = blockIdx.x * blockDim.x + threadIdx.x, y = blockIdx.y * blockDim.y + threadIdx.y;
   if (x >= k.width || y >= k.height) return;
   const int i = y * k.width + x;
@@ -324,9 +324,8 @@ __global__ void collect_kernel(DepthView depth, BandFrame band, BlockMapView map
     uint32_t value;
     if (map.find_unchanging(key, &value) && !on_host(value)) {
       // A stale plain read only costs the exchange, which decides.
-      if (resident.pass_mark[value] == resident.pass || atomicExch(&resident.pass_mark[value], resident.pass) == resident.pass) {
-        return;
-      }
+      uint32_t& mark = resident.pass_mark[value];
+      if (mark == resident.pass || atomicExch(&mark, resident.pass) == resident.pass) return;
       resident.last_seen[value] = resident.frame;
       const uint32_t index = atomicAdd(&counters->resident, 1u);
       if (index < resident.capacity) {

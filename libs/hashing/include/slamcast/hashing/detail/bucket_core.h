@@ -94,17 +94,29 @@ struct BucketCore {
   }
   SLAMCAST_HD static uint64_t filter_bit(uint64_t hv) { return uint64_t{1} << (hv >> 59); }
 
+  // kUnchanging: plain loads, for a table that no thread changes meanwhile
+  // (atomics::load_unchanging); otherwise GPU-scope atomic loads.
+  template <bool kUnchanging = false>
   SLAMCAST_HD SLAMCAST_FORCEINLINE Bucket load_bucket(uint64_t b) const {
     Bucket bk;
-    atomics::load_pair(keys + b * kSlots, bk.k[0], bk.k[1]);
-    atomics::load_pair(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
+    if constexpr (kUnchanging) {
+      atomics::load_pair_unchanging(keys + b * kSlots, bk.k[0], bk.k[1]);
+      atomics::load_pair_unchanging(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
+    } else {
+      atomics::load_pair(keys + b * kSlots, bk.k[0], bk.k[1]);
+      atomics::load_pair(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
+    }
     return bk;
   }
-  SLAMCAST_HD SLAMCAST_FORCEINLINE Bucket load_unchanging_bucket(uint64_t b) const {
-    Bucket bk;
-    atomics::load_pair_unchanging(keys + b * kSlots, bk.k[0], bk.k[1]);
-    atomics::load_pair_unchanging(keys + b * kSlots + 2, bk.k[2], bk.k[3]);
-    return bk;
+  template <bool kUnchanging = false>
+  SLAMCAST_HD SLAMCAST_FORCEINLINE uint64_t load_ctrl(uint64_t h) const {
+    if constexpr (kUnchanging) {
+      return atomics::load_unchanging(ctrl + h);
+    } else {
+      // Relaxed: a key whose insertion happened before this lookup was
+      // registered before it was stored, so this read sees the registration.
+      return atomics::load(ctrl + h);
+    }
   }
   // Bit s set where slot s holds `v`.
   SLAMCAST_HD SLAMCAST_FORCEINLINE static uint32_t slot_mask(const Bucket& bk, uint64_t v) {
@@ -130,23 +142,23 @@ SLAMCAST_UNROLL
   // the control word counts displaced keys and the filter has the key's bit;
   // the search stops at the probe bound or at a bucket with an empty slot
   // (nothing was ever placed beyond one).
+  template <bool kUnchanging = false>
   SLAMCAST_HD Outcome locate(uint64_t key, uint64_t hv) const {
     const uint64_t h = home(hv);
-    const Bucket bk = load_bucket(h);
+    const Bucket bk = load_bucket<kUnchanging>(h);
     const int s = match(bk, key);
     if (s >= 0) return {Status::kFound, static_cast<int64_t>(h * kSlots + s)};
     if (has_empty(bk)) return {Status::kNotFound};
-    // Relaxed: a key whose insertion happened before this lookup was
-    // registered before it was stored, so this read sees the registration.
-    return locate_displaced(key, hv, h, atomics::load(ctrl + h));
+    return locate_displaced<kUnchanging>(key, hv, h, load_ctrl<kUnchanging>(h));
   }
 
+  template <bool kUnchanging = false>
   SLAMCAST_HD Outcome locate_displaced(uint64_t key, uint64_t hv, uint64_t h, uint64_t c) const {
     if (ctrl::count(c, lock_free()) == 0 || (c & filter_bit(hv)) == 0) return {Status::kNotFound};
     const uint32_t bound = ctrl::probe_bound(c);
     for (uint32_t i = 1; i <= bound; ++i) {
       const uint64_t b = probe(h, i);
-      const Bucket bk = load_bucket(b);
+      const Bucket bk = load_bucket<kUnchanging>(b);
       const int s = match(bk, key);
       if (s >= 0) return {Status::kFound, static_cast<int64_t>(b * kSlots + s)};
       if (has_empty(bk)) break;
@@ -154,28 +166,14 @@ SLAMCAST_UNROLL
     return {Status::kNotFound};
   }
 
-  // find() for a table that no thread changes meanwhile (see
-  // atomics::load_unchanging): the same search with plain loads and no
-  // re-reads, since no slot can change under it.
+  // find() for a table that no thread changes meanwhile: the same search with
+  // plain loads, and no re-reads, since no slot can change under it.
   SLAMCAST_HD Status find_unchanging(uint64_t key, uint64_t hv, V* value) const {
-    const uint64_t h = home(hv);
-    Bucket bk = load_unchanging_bucket(h);
-    int s = match(bk, key);
-    uint64_t b = h;
-    if (s < 0 && !has_empty(bk)) {
-      const uint64_t c = atomics::load_unchanging(ctrl + h);
-      if (ctrl::count(c, lock_free()) == 0 || (c & filter_bit(hv)) == 0) return Status::kNotFound;
-      const uint32_t bound = ctrl::probe_bound(c);
-      for (uint32_t i = 1; i <= bound && s < 0; ++i) {
-        b = probe(h, i);
-        bk = load_unchanging_bucket(b);
-        s = match(bk, key);
-        if (s < 0 && has_empty(bk)) break;
-      }
+    const Outcome o = locate<true>(key, hv);
+    if constexpr (kMap) {
+      if (o.status == Status::kFound) *value = atomics::load_unchanging(values + o.slot);
     }
-    if (s < 0) return Status::kNotFound;
-    if constexpr (kMap) *value = atomics::load_unchanging(values + b * kSlots + static_cast<uint64_t>(s));
-    return Status::kFound;
+    return o.status;
   }
 
   // kFound with the value, or kNotFound.
