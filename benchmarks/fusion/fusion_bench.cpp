@@ -52,6 +52,7 @@ struct Args {
   int repeat = 3;
   size_t threads = 0;
   uint32_t pool_blocks = FusionOptions{}.pool_blocks;
+  uint32_t host_reserve_blocks = FusionOptions{}.host_reserve_blocks;
   size_t sessions = 1;
   CudaWait cuda_wait = CudaWait::kAuto;
 };
@@ -79,6 +80,9 @@ Args parse(int argc, char** argv) {
   app.add_option("--repeat", a.repeat, "runs; the best counts")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--threads", a.threads, "0: all cores")->capture_default_str();
   app.add_option("--pool", a.pool_blocks, "GPU pool blocks")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--host-reserve", a.host_reserve_blocks,
+                 "blocks of host swap storage kept paged in ahead of swap-out (0: fault in on the frame path)")
+      ->capture_default_str();
   app.add_option("--sessions", a.sessions, "pipelines at once")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--cuda-wait", cuda_wait, "how host threads wait for the GPU")
       ->capture_default_str()
@@ -136,6 +140,7 @@ FusionOptions pipeline_options(const Args& args, float voxel, ThreadPool& pool) 
   o.backend = args.backend;
   o.thread_pool = &pool;
   o.pool_blocks = args.pool_blocks;
+  o.host_reserve_blocks = args.host_reserve_blocks;
   return o;
 }
 
@@ -198,6 +203,7 @@ int main(int argc, char** argv) {
     Totals best;
     double best_total = 1e300;
     size_t blocks = 0;
+    uint64_t host_chunks_on_demand = 0;
     double ate = 0;
     for (int r = 0; r < args.repeat; ++r) {
       FusionPipeline pipeline(pipeline_options(args, voxel, pool));
@@ -216,6 +222,7 @@ int main(int argc, char** argv) {
         best_total = t.sum.total_ms;
         best = t;
         blocks = pipeline.block_count();
+        host_chunks_on_demand = pipeline.stats().host_chunks_on_demand;
         ate = dataset::absolute_trajectory_error(estimate, reference, dataset::TrajectoryAlignment::kNone).rmse;
       }
     }
@@ -231,8 +238,10 @@ int main(int argc, char** argv) {
                   best.sum.total_ms / n, ai[ai.size() / 2], 1000.0 / ai_mean, 1000.0 * n / best.sum.total_ms,
                   best.cpu_ms / n, blocks, best.lost, static_cast<double>(best.waits) / n, best.most_waits);
     std::printf("%s\n", line);
-    std::printf("       blocks per frame: %.0f visible, %.0f new, %.0f swapped in, %.0f swapped out\n",
-                best.visible / n, best.fresh / n, best.swapped_in / n, best.swapped_out / n);
+    std::printf("       blocks per frame: %.0f visible, %.0f new, %.0f swapped in, %.0f swapped out; host swap "
+                "chunks faulted in on the frame path: %llu\n",
+                best.visible / n, best.fresh / n, best.swapped_in / n, best.swapped_out / n,
+                static_cast<unsigned long long>(host_chunks_on_demand));
     if (args.track) std::printf("       ATE against the dataset poses: %.4f m\n", ate);
     report += line;
     report += "\n";

@@ -3,7 +3,7 @@
 # backend when nvcc is found. Per-element code in src/common is shared; no FMA
 # contraction on either side, so the CPU results are an exact oracle for CUDA.
 slamcast_library(fusion
-  SOURCES src/pipeline.cpp src/options.cpp src/stream_ema.cpp src/surface.cpp src/cpu/cpu_backend.cpp
+  SOURCES src/pipeline.cpp src/options.cpp src/stream_ema.cpp src/surface.cpp src/host_storage.cpp src/cpu/cpu_backend.cpp
   CUDA_SOURCES src/cuda/cuda_backend.cu
   DEPS slamcast::core slamcast::hashing slamcast::dataset_core
   PRIVATE_DEPS Eigen3::Eigen)

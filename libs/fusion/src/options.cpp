@@ -25,6 +25,7 @@ void FusionOptions::validate() const {
   check(std::isfinite(max_weight) && max_weight >= 1.0f, "max_weight must be at least 1");
   check(pool_blocks > 0 && pool_blocks < (uint32_t{1} << 31), "pool_blocks must be in [1, 2^31)");
   check(swap_out_frames > 0, "swap_out_frames must be positive");
+  check(host_reserve_blocks < (uint32_t{1} << 31), "host_reserve_blocks must be below 2^31");
   check(std::isfinite(prefetch_threshold), "prefetch_threshold must be finite");
   check(finite_positive(ema_tau), "ema_tau must be positive");
   check(std::isfinite(prefetch_interval) && prefetch_interval >= 0.0, "prefetch_interval must not be negative");

@@ -105,6 +105,7 @@ class FusionPipeline::Impl {
         map_(table_options(options, 4096)),
         stream_set_(table_options(options, 1024)),
         backend_(make_backend(options, map_)),
+        host_(options.host_reserve_blocks),
         prefetch_(options.prefetch_threshold, options.prefetch_interval, options.ema_tau),
         last_pose_(options.initial_pose),
         previous_pose_(options.initial_pose) {
@@ -332,6 +333,7 @@ class FusionPipeline::Impl {
     s.extracted = stats_extracted_;
     s.pool_bytes = backend_->pool_bytes();
     s.host_storage_bytes = host_.bytes();
+    s.host_chunks_on_demand = host_.chunks_on_demand();
     s.index_bytes = map_.memory_bytes() + stream_set_.memory_bytes();
     return s;
   }

@@ -1,6 +1,7 @@
 # fusion_tests: the CPU pipeline (label unit). fusion_concurrency_tests: process()
-# against concurrent extraction and reads (labels unit, tsan). fusion_slow_tests: the long tracking
-# runs, the whole noisy synthetic loop and 7scenes-300 at 10 mm (label slow).
+# against concurrent extraction and reads, and host swap storage's reserve thread
+# (labels unit, tsan). fusion_slow_tests: the long tracking runs, the whole noisy
+# synthetic loop and 7scenes-300 at 10 mm (label slow).
 set(fusion_test_deps slamcast::fusion slamcast::dataset_core)
 set(fusion_test_defs "")
 if(SLAMCAST_HAVE_OPENCV)
@@ -20,9 +21,11 @@ target_include_directories(fusion_tests PRIVATE ${PROJECT_SOURCE_DIR}/benchmarks
 target_link_libraries(fusion_tests PRIVATE zstd::libzstd_shared)
 
 slamcast_test(fusion_concurrency_tests
-  SOURCES concurrency_test.cpp
+  SOURCES concurrency_test.cpp host_storage_test.cpp
   DEPS slamcast::fusion slamcast::dataset_core
   LABELS unit tsan)
+# host_storage_test.cpp: the swap storage and its reserve thread (src/host_storage.h).
+target_include_directories(fusion_concurrency_tests PRIVATE ${PROJECT_SOURCE_DIR}/libs/fusion/src)
 
 slamcast_test(fusion_slow_tests
   SOURCES slow_tracking_test.cpp

@@ -46,6 +46,11 @@ struct FusionOptions {
   // A resident block that has been outside the view frustum for this many
   // consecutive frames moves to host storage and is queued for streaming.
   uint32_t swap_out_frames = 30;
+  // Host swap storage keeps memory for this many blocks paged in ahead of
+  // swap-out (a background thread, started by the first swap-out), so that
+  // the frame's copies into it do not page-fault; 0: memory is allocated and
+  // faulted in as swap-out writes it.
+  uint32_t host_reserve_blocks = 1024;
 
   // Prefetch of visible blocks into the stream set (paper section 4.1): when the
   // EMA of the stream-set size (time constant ema_tau) falls below

@@ -113,7 +113,8 @@ struct PipelineStats {
   uint64_t swapped_in = 0;
   uint64_t extracted = 0;      // blocks handed out by extract_package
   size_t pool_bytes = 0;       // active pool (device memory on CUDA), reserved
-  size_t host_storage_bytes = 0;
+  size_t host_storage_bytes = 0;   // in use and in the paged-in reserve
+  uint64_t host_chunks_on_demand = 0;  // 1.5 MiB chunks swap-out faulted in itself
   size_t index_bytes = 0;      // hash map and stream set
 };
 
