@@ -76,6 +76,17 @@ hashing::TableOptions table_options(const FusionOptions& options, size_t capacit
   return t;
 }
 
+// The stream set lives in host memory with either backend: no kernel reads it,
+// and every key that enters or leaves it comes from or goes to the host
+// (swap-out lists, prefetch's visible list, extraction), so on the device each
+// of those calls was a copy, a kernel and a wait in the frame.
+hashing::TableOptions stream_set_options() {
+  hashing::TableOptions t;
+  t.capacity = 1024;
+  t.backend = Backend::kCpu;
+  return t;
+}
+
 bool finite_pose(const Pose& p) {
   for (float v : p.rotation.m) {
     if (!std::isfinite(v)) return false;
@@ -103,7 +114,7 @@ class FusionPipeline::Impl {
   explicit Impl(const FusionOptions& options)
       : options_((options.validate(), require_backend(options), options)),
         map_(table_options(options, 4096)),
-        stream_set_(table_options(options, 1024)),
+        stream_set_(stream_set_options()),
         backend_(make_backend(options, map_)),
         host_(options.host_reserve_blocks),
         prefetch_(options.prefetch_threshold, options.prefetch_interval, options.ema_tau),
@@ -230,7 +241,6 @@ class FusionPipeline::Impl {
     count_table_call();
     const std::vector<BlockKey> keys = map_.keys();
     if (keys.empty()) return queued_.load();
-    count_table_call();
     size_t inserted = 0;
     for (hashing::Status s : stream_set_.insert(keys)) inserted += s == hashing::Status::kInserted;
     queued_ += inserted;
@@ -442,7 +452,6 @@ class FusionPipeline::Impl {
       }
       // A block in host storage is dirty exactly while it waits in the stream
       // set (it was queued when it was swapped out, if it had changed).
-      count_table_call();
       const std::vector<bool> queued = stream_set_.contains(keys);
       swap_dirty.assign(queued.begin(), queued.end());
     }
@@ -499,7 +508,6 @@ class FusionPipeline::Impl {
       if (b.dirty) keys.push_back(b.key);
     }
     if (keys.empty()) return;
-    count_table_call();
     size_t inserted = 0;
     for (hashing::Status s : stream_set_.insert(keys)) inserted += s == hashing::Status::kInserted;
     queued_ += inserted;
@@ -526,10 +534,10 @@ class FusionPipeline::Impl {
   std::vector<uint32_t> free_slots_;  // stack, top at the back
   size_t blocks_ = 0;                 // entries of map_ (with the storage lock)
   // Keys in stream_set_, from the results of the calls that change it (all with
-  // the storage lock): the size without asking the device.
+  // the storage lock): stream_set_size() reads it without the lock.
   std::atomic<size_t> queued_{0};
-  // Host calls on the block map and the stream set of a CUDA pipeline, each of
-  // which waits for the device (FrameResult::host_waits).
+  // Host calls on the block map of a CUDA pipeline, each of which waits for the
+  // device (FrameResult::host_waits).
   std::atomic<uint64_t> table_calls_{0};
   mutable std::mutex storage_mutex_;
   PrefetchRule prefetch_;
