@@ -1,6 +1,6 @@
 // Tracking accuracy and CPU time on 7scenes-300 (or the noisy synthetic room):
 //   fusion_tracking_bench [--source 7scenes|synthetic] [--frames N] [--voxel V] [--threads T]
-//                         [--every K] [--iterations N] [--fx F] [--depth-scale S]
+//                         [--every K] [--iterations N] [--min-step S] [--fx F] [--depth-scale S]
 //                         [--consistency K | --pairs K]
 // By default it tracks every frame from the first provided pose and prints,
 // against the provided poses and without any alignment: the camera-position
@@ -12,8 +12,9 @@
 // the tracked pose, and the frame's depth is compared with both model depths.
 // --pairs K: frame-to-frame, a model of frame i - 1 alone at its provided pose
 // tracks frame i for every K-th i: does the motion between provided poses match
-// the depth? --iterations, --fx, --depth-scale: sensitivity checks (ICP
-// iterations per level, focal length, a factor on all depths).
+// the depth? --iterations, --min-step, --fx, --depth-scale: sensitivity checks
+// (ICP iterations per level, the update below which a level stops, focal
+// length, a factor on all depths).
 
 #include <algorithm>
 #include <array>
@@ -41,6 +42,7 @@ struct Args {
   size_t consistency = 0;
   size_t pairs = 0;
   int iterations = 0;
+  float min_step = 0;
   float fx = 0;
   float depth_scale = 1;
 };
@@ -57,6 +59,8 @@ Args parse(int argc, char** argv) {
   auto* consistency = app.add_option("--consistency", a.consistency, "do the provided poses fit the depth");
   app.add_option("--pairs", a.pairs, "frame-to-frame tracking of every K-th frame")->excludes(consistency);
   app.add_option("--iterations", a.iterations, "ICP iterations per level (0: the defaults)");
+  app.add_option("--min-step", a.min_step, "a level stops below this update, radians and metres (0: the defaults)")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--fx", a.fx, "focal length in pixels (0: the dataset's)");
   app.add_option("--depth-scale", a.depth_scale, "a factor on all depths")->capture_default_str();
   try {
@@ -148,7 +152,7 @@ void pairs(const std::vector<dataset::Frame>& frames, const FusionOptions& o, si
 void track(const std::vector<dataset::Frame>& frames, const FusionOptions& o, size_t every) {
   FusionPipeline pipeline(o);
   std::vector<Pose> estimate, reference;
-  double worst = 0, worst_rotation = 0, rotation_sq = 0, track_ms = 0;
+  double worst = 0, worst_rotation = 0, rotation_sq = 0, track_ms = 0, iterations = 0;
   size_t worst_frame = 0, lost = 0;
   for (size_t i = 0; i < frames.size(); ++i) {
     const FrameResult r = pipeline.process(frames[i], i == 0 ? frames[i].ground_truth : std::nullopt);
@@ -162,6 +166,7 @@ void track(const std::vector<dataset::Frame>& frames, const FusionOptions& o, si
     worst_rotation = std::max(worst_rotation, re);
     rotation_sq += re * re;
     if (i > 0) track_ms += r.timings.raycast_ms + r.timings.icp_ms;
+    if (i > 0) iterations += r.icp.iterations;
     if (i % every == 0 || i + 1 == frames.size()) {
       std::printf("frame %3zu: %5.1f mm %5.2f deg  (%s, %d iterations, inliers %.2f, residual %.1f mm)\n", i, 1000 * e, re,
                   std::string(to_string(r.tracking)).c_str(), r.icp.iterations, r.icp.inlier_ratio,
@@ -176,7 +181,9 @@ void track(const std::vector<dataset::Frame>& frames, const FusionOptions& o, si
               "deg; %zu lost\n",
               1000 * worst, worst_frame, 1000 * ate.rmse, 1000 * aligned.rmse, std::sqrt(rotation_sq / n), worst_rotation,
               lost);
-  std::printf("raycast + ICP: %.1f ms per tracked frame (wall)\n", track_ms / static_cast<double>(std::max<size_t>(1, n - 1)));
+  const double tracked = static_cast<double>(std::max<size_t>(1, n - 1));
+  std::printf("raycast + ICP: %.1f ms per tracked frame (wall); %.2f ICP iterations per tracked frame\n",
+              track_ms / tracked, iterations / tracked);
 }
 
 }  // namespace
@@ -204,6 +211,7 @@ int main(int argc, char** argv) {
   if (args.iterations > 0) {
     for (int& it : o.tracking.iterations) it = args.iterations;
   }
+  if (args.min_step > 0) o.tracking.min_rotation_step = o.tracking.min_translation_step = args.min_step;
   const Intrinsics& k = frames.at(0).intrinsics;
   std::printf("fusion_tracking_bench: %s, %zu frames, voxel %.0f mm, fx %.1f fy %.1f cx %.1f cy %.1f, depth x %.3f\n\n",
               args.source.c_str(), frames.size(), args.voxel * 1000, k.fx, k.fy, k.cx, k.cy, args.depth_scale);

@@ -30,8 +30,8 @@ struct IcpLoopOptions {
   int iterations[kPyramidLevels] = {4, 6, 10};  // finest first
   float max_distance[kPyramidLevels] = {0.04f, 0.08f, 0.12f};
   float min_normal_dot = 0.87f;
-  float min_rotation_step = 1e-5f;     // radians
-  float min_translation_step = 1e-5f;  // metres
+  float min_rotation_step = 1e-4f;     // radians
+  float min_translation_step = 1e-4f;  // metres
 };
 
 // Where one frame's loop stands.

@@ -21,9 +21,12 @@ struct TrackingOptions {
   float max_pair_distance[3] = {0.04f, 0.08f, 0.12f};
   // Pairs whose frame and model normals differ by more than this are dropped.
   float max_normal_angle_deg = 30.0f;
-  // Stop a level once the update is below these (radians, metres).
-  float min_rotation_step = 1e-5f;
-  float min_translation_step = 1e-5f;
+  // Stop a level once the update is below these (radians, metres): 0.1 mm is
+  // far below the depth noise, and the finer levels refine what a coarse one
+  // leaves (against 1e-5: the same trajectories on 7scenes-300 and the noisy
+  // synthetic loop, a third fewer steps; docs/BENCHMARKS.md).
+  float min_rotation_step = 1e-4f;
+  float min_translation_step = 1e-4f;
 
   // Tracking is lost (the frame is not integrated, the pose stays) when:
   float min_inlier_ratio = 0.15f;   // inlier pairs / valid pixels at the finest level
