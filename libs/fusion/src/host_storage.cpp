@@ -7,13 +7,6 @@ namespace slamcast::fusion::detail {
 HostStorage::HostStorage(uint32_t reserve_blocks)
     : reserve_target_((static_cast<size_t>(reserve_blocks) + kChunkBlocks - 1) / kChunkBlocks) {}
 
-HostStorage::~HostStorage() {
-  if (filler_.joinable()) {
-    filler_.request_stop();
-    filler_.join();
-  }
-}
-
 size_t HostStorage::bytes() const {
   return (chunks_.size() + reserve_chunks()) * kChunkBlocks * sizeof(TsdfBlock) + free_.capacity() * 4;
 }

@@ -31,7 +31,6 @@ class HostStorage {
   // Keeps at least `reserve_blocks` (rounded up to chunks) paged in ahead of
   // use, from the first chunk on; 0: chunks are allocated when needed.
   explicit HostStorage(uint32_t reserve_blocks = 0);
-  ~HostStorage();
   HostStorage(const HostStorage&) = delete;
   HostStorage& operator=(const HostStorage&) = delete;
 
