@@ -69,21 +69,10 @@ std::unique_ptr<detail::Backend> make_backend(const FusionOptions& options, Bloc
   return detail::make_cpu_backend(options, map);
 }
 
-hashing::TableOptions table_options(const FusionOptions& options, size_t capacity) {
+hashing::TableOptions table_options(Backend backend, size_t capacity) {
   hashing::TableOptions t;
   t.capacity = capacity;
-  t.backend = options.backend;
-  return t;
-}
-
-// The stream set lives in host memory with either backend: no kernel reads it,
-// and every key that enters or leaves it comes from or goes to the host
-// (swap-out lists, prefetch's visible list, extraction), so on the device each
-// of those calls was a copy, a kernel and a wait in the frame.
-hashing::TableOptions stream_set_options() {
-  hashing::TableOptions t;
-  t.capacity = 1024;
-  t.backend = Backend::kCpu;
+  t.backend = backend;
   return t;
 }
 
@@ -113,8 +102,12 @@ class FusionPipeline::Impl {
  public:
   explicit Impl(const FusionOptions& options)
       : options_((options.validate(), require_backend(options), options)),
-        map_(table_options(options, 4096)),
-        stream_set_(stream_set_options()),
+        map_(table_options(options.backend, 4096)),
+        // The stream set lives in host memory with either backend: no kernel
+        // reads it, and every key that enters or leaves it comes from or goes
+        // to the host (swap-out lists, prefetch's visible list, extraction), so
+        // on the device each of those calls was a copy, a kernel and a wait.
+        stream_set_(table_options(Backend::kCpu, 1024)),
         backend_(make_backend(options, map_)),
         host_(options.host_reserve_blocks),
         prefetch_(options.prefetch_threshold, options.prefetch_interval, options.ema_tau),
