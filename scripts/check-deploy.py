@@ -817,7 +817,9 @@ class Running:
         self.log = open(log_path, "w+")
         self.proc = subprocess.Popen([exe], env=child_env, stdout=subprocess.PIPE, stderr=self.log, text=True)
         self.port = None
-        deadline = time.monotonic() + 30
+        # Generous: on a loaded two-core CI machine a service can take tens of seconds to start;
+        # one that fails to start exits, and is reported at once.
+        deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             ready, _, _ = select.select([self.proc.stdout], [], [], 0.5)
             if ready:
@@ -850,7 +852,7 @@ def run_probe(bin_dir, argv, mounts, port):
     argv = [localise_arg(a, mounts) for a in argv]
     argv = [re.sub(r"^127\.0\.0\.1:\d+$", f"127.0.0.1:{port}", a) for a in argv]
     exe = os.path.join(bin_dir, os.path.basename(argv[0]))
-    r = subprocess.run([exe] + argv[1:], capture_output=True, text=True, timeout=30)
+    r = subprocess.run([exe] + argv[1:], capture_output=True, text=True, timeout=90)
     return " ".join(argv), r.returncode, (r.stdout + r.stderr).strip()
 
 
