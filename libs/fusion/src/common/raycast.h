@@ -26,7 +26,7 @@ struct BlockCache {
   const TsdfBlock* block = nullptr;
 };
 
-SLAMCAST_HD SLAMCAST_FORCEINLINE const TsdfBlock* resident_block(const ModelView& m, BlockKey key) {
+SLAMCAST_HD SLAMCAST_DEVICE_NOINLINE const TsdfBlock* resident_block(const ModelView& m, BlockKey key) {
   uint32_t value;
   if (!m.map.find_unchanging(key, &value) || on_host(value)) return nullptr;
   return m.pool + value;
@@ -48,33 +48,33 @@ SLAMCAST_HD SLAMCAST_FORCEINLINE const TsdfVoxel* voxel_at(const ModelView& m, c
 }
 
 // Trilinear TSDF at world point p; false unless all eight voxels are observed.
-SLAMCAST_HD inline bool trilinear_tsdf(const ModelView& m, const Vec3f& p, BlockCache& cache, float* out) {
+SLAMCAST_HD SLAMCAST_DEVICE_NOINLINE bool trilinear_tsdf(const ModelView& m, const Vec3f& p, BlockCache& cache, float* out) {
   const float gx = p.x * m.volume.inv_voxel_size;
   const float gy = p.y * m.volume.inv_voxel_size;
   const float gz = p.z * m.volume.inv_voxel_size;
   const int ix = floor_to_int(gx), iy = floor_to_int(gy), iz = floor_to_int(gz);
   const float fx = gx - static_cast<float>(ix), fy = gy - static_cast<float>(iy), fz = gz - static_cast<float>(iz);
-  float sum = 0.0f;
   // The cell's corners lie in one block (343 of 512 cells) or, across block
   // faces, in up to two per axis: each is looked up once (a one-block cache
-  // would alternate between them corner by corner). Corner (cx, cy, cz) is in
-  // the block offset by (cx & ex, cy & ey, cz & ez) from the cell's first.
-  const bool ex = (ix & 7) == 7, ey = (iy & 7) == 7, ez = (iz & 7) == 7;
+  // would alternate between them corner by corner). Corner i = (cx, cy, cz) is
+  // in the block offset by the bits of i that cross a face, a subset of i's
+  // bits, so that block was looked up at or before corner i. One lookup site in
+  // a loop that is not unrolled: the kernels that call this stay small enough
+  // for the GPU's instruction cache.
+  const unsigned crossing = ((ix & 7) == 7 ? 1u : 0u) | ((iy & 7) == 7 ? 2u : 0u) | ((iz & 7) == 7 ? 4u : 0u);
   const Vec3i b = block_of_voxel(Vec3i{ix, iy, iz});
-  const auto at = [&](int ox, int oy, int oz) { return cached_block(m, Vec3i{b.x + ox, b.y + oy, b.z + oz}, cache); };
-  const TsdfBlock* b000 = at(0, 0, 0);
-  const TsdfBlock* b100 = ex ? at(1, 0, 0) : b000;
-  const TsdfBlock* b010 = ey ? at(0, 1, 0) : b000;
-  const TsdfBlock* b001 = ez ? at(0, 0, 1) : b000;
-  const TsdfBlock* b110 = ex && ey ? at(1, 1, 0) : (ex ? b100 : b010);
-  const TsdfBlock* b101 = ex && ez ? at(1, 0, 1) : (ex ? b100 : b001);
-  const TsdfBlock* b011 = ey && ez ? at(0, 1, 1) : (ey ? b010 : b001);
-  const TsdfBlock* b111 = !ez ? b110 : (ex && ey ? at(1, 1, 1) : (ex ? b101 : b011));
-  const TsdfBlock* corner_block[8] = {b000, b100, b010, b110, b001, b101, b011, b111};
-  for (int i = 0; i < 8; ++i) {
-    if (!corner_block[i]) return false;
-    const Vec3i g{ix + (i & 1), iy + ((i >> 1) & 1), iz + ((i >> 2) & 1)};
-    const TsdfVoxel& v = corner_block[i]->voxels[local_index(g)];
+  const TsdfBlock* corner_block[8];
+  float sum = 0.0f;
+SLAMCAST_DEVICE_NO_UNROLL
+  for (unsigned i = 0; i < 8; ++i) {
+    const unsigned offset = i & crossing;
+    const TsdfBlock* block =
+        offset == i ? cached_block(m, Vec3i{b.x + int(i & 1), b.y + int((i >> 1) & 1), b.z + int((i >> 2) & 1)}, cache)
+                    : corner_block[offset];
+    corner_block[i] = block;
+    if (!block) return false;
+    const Vec3i g{ix + int(i & 1), iy + int((i >> 1) & 1), iz + int((i >> 2) & 1)};
+    const TsdfVoxel& v = block->voxels[local_index(g)];
     if (!(v.weight > 0.0f)) return false;
     const float w = ((i & 1) ? fx : 1.0f - fx) * ((i & 2) ? fy : 1.0f - fy) * ((i & 4) ? fz : 1.0f - fz);
     sum += w * v.tsdf;

@@ -149,12 +149,28 @@ __global__ void footprint_kernel(const VisibleEntry* entries, uint32_t count, co
   }
 }
 
+// Rays: each warp takes an 8x4 patch of pixels inside one range tile, not a
+// 32x1 row across four: its rays share their depth range and cross the same
+// blocks, so fewer lanes idle while the slowest ray of the warp marches. Thread
+// blocks are kRayPatches such patches stacked: small blocks, so that an SM
+// takes a new one as soon as its few warps are done rather than when the
+// slowest of eight is.
+constexpr int kRayPatchX = 8, kRayPatchY = 4, kRayPatches = 1;
+static_assert(kRayPatchX * kRayPatchY == 32 && kRangeTile % kRayPatchX == 0 && kRangeTile % kRayPatchY == 0);
+
+dim3 ray_grid(int width, int height) {
+  return dim3(static_cast<unsigned>((width + kRayPatchX - 1) / kRayPatchX),
+              static_cast<unsigned>((height + kRayPatchY * kRayPatches - 1) / (kRayPatchY * kRayPatches)));
+}
+const dim3 kRayBlock(32, kRayPatches);
+
 // Latency-bound (dependent lookups per ray): at most 80 registers, so that
-// three blocks share an SM (unbounded it took 90: two).
-__global__ void __launch_bounds__(kImageBlockX* kImageBlockY, 3)
+// 24 warps share an SM.
+__global__ void __launch_bounds__(32 * kRayPatches, 24 / kRayPatches)
     cast_rays_kernel(ModelView model, Pose pose, Intrinsics k, const float* near_z, const float* far_z, int tiles_x,
                      float* depth, Vec3f* points, Rgb8* color) {
-  const int x = blockIdx.x * blockDim.x + threadIdx.x, y = blockIdx.y * blockDim.y + threadIdx.y;
+  const int x = blockIdx.x * kRayPatchX + threadIdx.x % kRayPatchX;
+  const int y = (blockIdx.y * kRayPatches + threadIdx.y) * kRayPatchY + threadIdx.x / kRayPatchX;
   if (x >= k.width || y >= k.height) return;
   const int i = y * k.width + x;
   const int t = (y / kRangeTile) * tiles_x + x / kRangeTile;
@@ -1123,7 +1139,7 @@ class CudaBackend final : public Backend {
     grow(preview_normals_, n);
     grow(preview_color_, n);
     SLAMCAST_CUDA_CHECK(cudaMemsetAsync(preview_color_.data(), 0, n * sizeof(Rgb8), stream_));
-    cast_rays_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
+    cast_rays_kernel<<<ray_grid(k.width, k.height), kRayBlock, 0, stream_>>>(
         model_view(), pose, k, preview_ranges_.near_z.data(), preview_ranges_.far_z.data(), preview_ranges_.tiles_x,
         preview_depth_.data(), preview_points_.data(), preview_color_.data());
     SLAMCAST_CUDA_CHECK_LAUNCH();
@@ -1152,7 +1168,7 @@ class CudaBackend final : public Backend {
     grow(ref_normals_, n);
     grow(ref_depth_, n);
     grow(hit_depth_, n);
-    cast_rays_kernel<<<image_grid(k.width, k.height), dim3(kImageBlockX, kImageBlockY), 0, stream_>>>(
+    cast_rays_kernel<<<ray_grid(k.width, k.height), kRayBlock, 0, stream_>>>(
         model_view(), pose, k, tracking_ranges_.near_z.data(), tracking_ranges_.far_z.data(), tracking_ranges_.tiles_x,
         hit_depth_.data(), ref_points_.data(), nullptr);
     SLAMCAST_CUDA_CHECK_LAUNCH();
