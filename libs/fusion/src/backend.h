@@ -40,10 +40,9 @@ struct HostBlockRef {
   uint32_t host_index = 0;
 };
 
-// One frame's tracking: the model raycast from the last pose, then the ICP loop.
+// One frame's ICP loop against the last reference raycast.
 struct TrackRequest {
-  Pose reference_pose;  // the model is raycast from here
-  Pose initial;         // the loop's first estimate
+  Pose initial;  // the loop's first estimate
   IcpLoopOptions loop;
 };
 
@@ -54,6 +53,7 @@ struct TrackOutcome {
   // Sums of the finest level at the final estimate (zero when the loop did not start).
   double quality[kIcpSums] = {};
   double raycast_ms = 0;  // of the reference raycast (device time on CUDA)
+  double icp_ms = 0;      // of the pyramid and the loop (device time on CUDA)
 };
 
 class Backend {
@@ -69,9 +69,13 @@ class Backend {
   // (a backend may read it in place); the depth may be reused once this returns.
   virtual void upload_frame(const float* depth, const Rgb8* color, const Intrinsics& intrinsics) = 0;
 
-  // Tracking of the uploaded frame: raycasts the model at the reference pose,
-  // bounded by the blocks visible in the last integrated frame, and runs the
-  // whole ICP loop against it (common/icp_loop.h).
+  // Tracking a frame, first half: raycasts the model at the reference pose,
+  // bounded by the blocks visible in the last integrated frame, into the
+  // reference maps. Called before the frame's upload_frame(): on CUDA the
+  // frame's copy then overlaps the raycast.
+  virtual void raycast_reference(const Pose& reference_pose, const Intrinsics& intrinsics) = 0;
+  // Second half: the whole ICP loop of the uploaded frame against the maps of
+  // the last raycast_reference() (common/icp_loop.h).
   virtual TrackOutcome track(const TrackRequest& request, const Intrinsics& intrinsics) = 0;
 
   // Times the calling threads waited for the device (CUDA: stream or event

@@ -128,6 +128,9 @@ class FusionPipeline::Impl {
     result.frame_number = frame_number_++;
 
     const uint64_t waits = backend_->host_waits() + table_calls_.load();
+    const bool tracks = !given_pose && have_model_ && !reference_reset_;
+    // The reference raycast goes first: on CUDA the frame's copy overlaps it.
+    if (tracks) backend_->raycast_reference(last_pose_, frame.intrinsics);
     Stopwatch stage;
     upload(frame);
     result.timings.upload_ms = stage.elapsed_ms();
@@ -136,7 +139,7 @@ class FusionPipeline::Impl {
     if (given_pose) {
       pose = *given_pose;
       result.tracking = TrackingState::kGiven;
-    } else if (!have_model_ || reference_reset_) {
+    } else if (!tracks) {
       pose = last_pose_;
       result.tracking = TrackingState::kInitial;
     } else {
@@ -362,13 +365,12 @@ class FusionPipeline::Impl {
     backend_->upload_frame(frame.depth.data(), frame.has_color() ? frame.color.data() : nullptr, frame.intrinsics);
   }
 
-  // Raycast and the ICP loop run in the backend (on CUDA without a wait per
-  // step); the rules for a lost frame are applied here.
+  // The ICP loop runs in the backend (on CUDA without a wait per step), against
+  // the reference raycast issued before the upload; the rules for a lost frame
+  // are applied here.
   TrackingState track(const Intrinsics& k, Pose& pose, FrameResult& result) {
-    const Stopwatch stage;
     const TrackingOptions& t = options_.tracking;
     detail::TrackRequest request;
-    request.reference_pose = last_pose_;
     // Constant velocity: start where the last motion would take the camera.
     request.initial = last_pose_ * (previous_pose_.inverse() * last_pose_);
     for (int l = 0; l < detail::kPyramidLevels; ++l) {
@@ -379,9 +381,8 @@ class FusionPipeline::Impl {
     request.loop.min_rotation_step = t.min_rotation_step;
     request.loop.min_translation_step = t.min_translation_step;
     const detail::TrackOutcome out = backend_->track(request, k);
-    const double elapsed = stage.elapsed_ms();
-    result.timings.raycast_ms = std::min(out.raycast_ms, elapsed);
-    result.timings.icp_ms = elapsed - result.timings.raycast_ms;
+    result.timings.raycast_ms = out.raycast_ms;
+    result.timings.icp_ms = out.icp_ms;
     if (out.loop.not_started) return TrackingState::kLost;
     const Pose& estimate = out.loop.estimate;
     const double pairs = out.quality[28];

@@ -173,15 +173,21 @@ class CpuBackend final : public Backend {
 
   // --- tracking -------------------------------------------------------------
 
-  TrackOutcome track(const TrackRequest& request, const Intrinsics& k) override {
-    TrackOutcome out;
+  void raycast_reference(const Pose& reference_pose, const Intrinsics& k) override {
     const Stopwatch raycast;
-    out.reference_pixels = raycast_reference(request.reference_pose, k);
-    out.raycast_ms = raycast.elapsed_ms();
+    reference_pixels_ = cast_reference(reference_pose, k);
+    reference_raycast_ms_ = raycast.elapsed_ms();
+  }
+
+  TrackOutcome track(const TrackRequest& request, const Intrinsics& k) override {
+    const Stopwatch icp;
+    TrackOutcome out;
+    out.reference_pixels = reference_pixels_;
+    out.raycast_ms = reference_raycast_ms_;
     out.valid_pixels = valid_pixels_;
     IcpLoopState& s = out.loop;
     s = icp_loop_start(request.initial, out.reference_pixels, out.valid_pixels, k.width, k.height);
-    if (s.not_started) return out;
+    if (s.not_started) return out;  // icp_ms 0: no loop ran
     build_pyramid();
     double sums[kIcpSums];
     for (int level = kPyramidLevels - 1; level >= 0; --level) {
@@ -191,6 +197,7 @@ class CpuBackend final : public Backend {
       }
     }
     icp_sums(request.loop, 0, s.estimate, out.quality);
+    out.icp_ms = icp.elapsed_ms();
     return out;
   }
 
@@ -454,7 +461,7 @@ class CpuBackend final : public Backend {
 
   // Raycasts the model at `pose` into the reference maps; returns the number
   // of pixels with a point and a normal.
-  uint32_t raycast_reference(const Pose& pose, const Intrinsics& k) {
+  uint32_t cast_reference(const Pose& pose, const Intrinsics& k) {
     std::vector<uint32_t> slots;
     slots.reserve(visible_.size());
     for (const VisibleEntry& e : visible_) {
@@ -639,6 +646,8 @@ class CpuBackend final : public Backend {
   std::vector<float> depth0_;  // range-filtered
   uint32_t valid_pixels_ = 0;
   const Rgb8* color_ = nullptr;
+  uint32_t reference_pixels_ = 0;  // of the last raycast_reference()
+  double reference_raycast_ms_ = 0;
   std::vector<float> pyramid_[kPyramidLevels];  // smoothed tracking depth per level
   std::vector<Vec3f> normals_[kPyramidLevels];
   bool pyramid_ready_ = false;

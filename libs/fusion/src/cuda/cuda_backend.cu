@@ -750,14 +750,20 @@ class CudaBackend final : public Backend {
 
   // --- tracking -------------------------------------------------------------
 
-  // The raycast, the pyramid, every step of the loop's schedule and the final
-  // quality sums are enqueued at once; the steps after a failure or a level's
-  // convergence exit on the device. One wait, for the outcome.
-  TrackOutcome track(const TrackRequest& request, const Intrinsics& k) override {
+  // Enqueued only: the frame's upload, which comes next, overlaps it.
+  void raycast_reference(const Pose& reference_pose, const Intrinsics& k) override {
     const DeviceScope scope(device_);
     raycast_started_.record(stream_);
-    raycast_reference(request.reference_pose, k);
+    cast_reference(reference_pose, k);
     raycast_done_.record(stream_);
+  }
+
+  // The pyramid, every step of the loop's schedule and the final quality sums
+  // are enqueued at once; the steps after a failure or a level's convergence
+  // exit on the device. One wait, for the outcome.
+  TrackOutcome track(const TrackRequest& request, const Intrinsics& k) override {
+    const DeviceScope scope(device_);
+    icp_started_.record(stream_);
     build_pyramid();
     icp_start_kernel<<<1, 1, 0, stream_>>>(tracking_.data(), request.initial, k.width, k.height);
     SLAMCAST_CUDA_CHECK_LAUNCH();
@@ -765,6 +771,7 @@ class CudaBackend final : public Backend {
       for (int it = 0; it < request.loop.iterations[level]; ++it) launch_icp_step(request.loop, level, false);
     }
     launch_icp_step(request.loop, 0, true);
+    icp_done_.record(stream_);
     SLAMCAST_CUDA_CHECK(cudaMemcpyAsync(tracking_readback_.data(), tracking_.data(), sizeof(TrackingDevice),
                                         cudaMemcpyDeviceToHost, stream_));
     wait_stream();
@@ -777,6 +784,8 @@ class CudaBackend final : public Backend {
     float ms = 0.0f;
     SLAMCAST_CUDA_CHECK(cudaEventElapsedTime(&ms, raycast_started_.get(), raycast_done_.get()));
     out.raycast_ms = ms;
+    SLAMCAST_CUDA_CHECK(cudaEventElapsedTime(&ms, icp_started_.get(), icp_done_.get()));
+    out.icp_ms = ms;
     return out;
   }
 
@@ -1161,7 +1170,7 @@ class CudaBackend final : public Backend {
   // Raycasts the model at `pose` into the reference maps (the visible entries
   // of the last integrated frame bound the rays); the count of pixels with a
   // point and a normal goes to the tracking state.
-  void raycast_reference(const Pose& pose, const Intrinsics& k) {
+  void cast_reference(const Pose& pose, const Intrinsics& k) {
     tracking_ranges_.build(stream_, pose, k, volume_, visible_.data(), visible_count_, slot_key_.data());
     const size_t n = static_cast<size_t>(k.width) * static_cast<size_t>(k.height);
     grow(ref_points_, n);
@@ -1430,7 +1439,7 @@ class CudaBackend final : public Backend {
   unsigned icp_max_blocks_ = 0;
   IcpReference reference_;
   TileRanges tracking_ranges_;
-  Event raycast_started_{true}, raycast_done_{true};
+  Event raycast_started_{true}, raycast_done_{true}, icp_started_{true}, icp_done_{true};
   Event integrate_started_{true}, integrate_done_{true};
   uint32_t integrated_blocks_ = 0;
 

@@ -41,7 +41,7 @@ std::string_view to_string(TrackingState state);
 struct StageTimings {
   double upload_ms = 0;       // upload (and range filter on the CPU)
   double raycast_ms = 0;      // model raycast at the previous pose (tracking only; device time on CUDA)
-  double icp_ms = 0;          // depth pyramid and the ICP loop (tracking only): the rest of tracking's wall time
+  double icp_ms = 0;          // depth pyramid and the ICP loop (tracking only; device time on CUDA)
   double allocation_ms = 0;   // visible blocks, new blocks, swap-in
   double integration_ms = 0;  // device time on CUDA
   double swap_out_ms = 0;     // swap-out, stream-set queueing, prefetch (CUDA: and integration's launch and wait)
