@@ -48,7 +48,8 @@ SLAMCAST_HD SLAMCAST_FORCEINLINE const TsdfVoxel* voxel_at(const ModelView& m, c
 }
 
 // Trilinear TSDF at world point p; false unless all eight voxels are observed.
-SLAMCAST_HD SLAMCAST_DEVICE_NOINLINE bool trilinear_tsdf(const ModelView& m, const Vec3f& p, BlockCache& cache, float* out) {
+SLAMCAST_HD SLAMCAST_DEVICE_NOINLINE bool trilinear_tsdf(const ModelView& m, const Vec3f& p, BlockCache& cache,
+                                                         float* out) {
   const float gx = p.x * m.volume.inv_voxel_size;
   const float gy = p.y * m.volume.inv_voxel_size;
   const float gz = p.z * m.volume.inv_voxel_size;
