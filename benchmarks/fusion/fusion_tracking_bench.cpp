@@ -165,8 +165,10 @@ void track(const std::vector<dataset::Frame>& frames, const FusionOptions& o, si
     if (e > worst) worst = e, worst_frame = i;
     worst_rotation = std::max(worst_rotation, re);
     rotation_sq += re * re;
-    if (i > 0) track_ms += r.timings.raycast_ms + r.timings.icp_ms;
-    if (i > 0) iterations += r.icp.iterations;
+    if (i > 0) {
+      track_ms += r.timings.raycast_ms + r.timings.icp_ms;
+      iterations += r.icp.iterations;
+    }
     if (i % every == 0 || i + 1 == frames.size()) {
       std::printf("frame %3zu: %5.1f mm %5.2f deg  (%s, %d iterations, inliers %.2f, residual %.1f mm)\n", i, 1000 * e, re,
                   std::string(to_string(r.tracking)).c_str(), r.icp.iterations, r.icp.inlier_ratio,

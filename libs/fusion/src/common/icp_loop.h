@@ -25,13 +25,14 @@ inline constexpr double kMinIcpPairs = 6.0;
 // of the float rows leaves 1e-7 or less in exactly degenerate ones.
 inline constexpr double kMinIcpPivotRatio = 1e-6;
 
-// The per-level schedule of one frame's loop.
+// The per-level schedule of one frame's loop. The pipeline fills every field
+// from TrackingOptions, which holds the defaults.
 struct IcpLoopOptions {
-  int iterations[kPyramidLevels] = {4, 6, 10};  // finest first
-  float max_distance[kPyramidLevels] = {0.04f, 0.08f, 0.12f};
-  float min_normal_dot = 0.87f;
-  float min_rotation_step = 1e-4f;     // radians
-  float min_translation_step = 1e-4f;  // metres
+  int iterations[kPyramidLevels] = {};  // finest first
+  float max_distance[kPyramidLevels] = {};
+  float min_normal_dot = 0.0f;
+  float min_rotation_step = 0.0f;     // radians
+  float min_translation_step = 0.0f;  // metres
 };
 
 // Where one frame's loop stands.

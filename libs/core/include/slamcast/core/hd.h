@@ -19,18 +19,13 @@
 #define SLAMCAST_DEVICE_PASS 0
 #endif
 
-// A function that kernels call rather than inline: for code with many call
-// sites whose copies would overflow the GPU's instruction cache. Host code
-// inlines it as usual.
+// For code with many call sites whose copies would overflow the GPU's
+// instruction cache: a function that kernels call rather than inline, and a
+// loop that device code keeps rolled. Host code inlines and unrolls as usual.
 #if SLAMCAST_DEVICE_PASS
 #define SLAMCAST_DEVICE_NOINLINE __noinline__
-#else
-#define SLAMCAST_DEVICE_NOINLINE inline
-#endif
-
-// A loop that device code keeps rolled, for the same reason.
-#if SLAMCAST_DEVICE_PASS
 #define SLAMCAST_DEVICE_NO_UNROLL _Pragma("unroll 1")
 #else
+#define SLAMCAST_DEVICE_NOINLINE inline
 #define SLAMCAST_DEVICE_NO_UNROLL
 #endif
