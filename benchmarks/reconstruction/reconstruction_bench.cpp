@@ -10,7 +10,8 @@
 // measured and the clients' cost is not. Per run it prints frames/s per session and in total,
 // drops, frame latency (arrival -> integrated), package latency (arrival of the newest frame
 // in a package -> the model server's durable ack), the time from EndOfCapture to
-// CaptureComplete, and RC -> model-server bytes per TSDF block beside the paper's TSDF 512.
+// CaptureComplete, RC -> model-server bytes per TSDF block beside the paper's TSDF 512, and the
+// mean and p99 of each service stage (from its Prometheus histograms: wait, decode, fuse, ...).
 // Without arguments: one session as fast as the service accepts on the CPU, or, with a CUDA
 // device, 30 and 40 sessions at 30 Hz.
 
@@ -18,6 +19,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <mutex>
@@ -75,11 +77,31 @@ struct Run {
   std::vector<double> frame_latency, ack_latency, end_latency;
   uint64_t blocks_sent = 0, payload_bytes = 0, model_blocks = 0, packages = 0;
   std::string backend;
-  std::string stages;  // mean ms per frame (per package for encode) of each stage
+  std::string stages;  // mean / p99 ms per frame (per package for encode) of each stage
   bool ok = true;
 };
 
-std::string stage_means(const std::shared_ptr<prometheus::Registry>& registry) {
+// The q-quantile of a Prometheus histogram, interpolated linearly inside its bucket (the
+// estimate histogram_quantile() gives); accurate to the bucket width (a factor of 2 here).
+double histogram_quantile(const prometheus::ClientMetric::Histogram& h, double q) {
+  const double rank = q * static_cast<double>(h.sample_count);
+  double lower = 0;
+  uint64_t below = 0;
+  for (const auto& bucket : h.bucket) {
+    if (static_cast<double>(bucket.cumulative_count) >= rank) {
+      if (std::isinf(bucket.upper_bound)) return lower;
+      const uint64_t in_bucket = bucket.cumulative_count - below;
+      const double fraction = in_bucket ? (rank - static_cast<double>(below)) / static_cast<double>(in_bucket) : 1.0;
+      return lower + (bucket.upper_bound - lower) * fraction;
+    }
+    lower = bucket.upper_bound;
+    below = bucket.cumulative_count;
+  }
+  return lower;
+}
+
+// "stage mean/p99" in ms per frame (per package for encode), of every stage that ran.
+std::string stage_times(const std::shared_ptr<prometheus::Registry>& registry) {
   std::string out;
   for (const auto& family : registry->Collect()) {
     if (family.name != "slamcast_reconstruction_stage_seconds") continue;
@@ -89,9 +111,10 @@ std::string stage_means(const std::shared_ptr<prometheus::Registry>& registry) {
       for (const auto& label : metric.label) {
         if (label.name == "stage") stage = label.value;
       }
-      char text[64];
-      std::snprintf(text, sizeof text, "%s %.2f  ", stage.c_str(),
-                    metric.histogram.sample_sum * 1e3 / static_cast<double>(metric.histogram.sample_count));
+      char text[96];
+      std::snprintf(text, sizeof text, "%s %.2f/%.1f  ", stage.c_str(),
+                    metric.histogram.sample_sum * 1e3 / static_cast<double>(metric.histogram.sample_count),
+                    histogram_quantile(metric.histogram, 0.99) * 1e3);
       out += text;
     }
   }
@@ -153,7 +176,7 @@ Run run_once(const Options& o, int sessions, const v1::CaptureHello& hello, cons
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   run.wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  run.stages = stage_means(server.metrics().registry());
+  run.stages = stage_times(server.metrics().registry());
   run.cpu = cpu_seconds() - cpu0;
   for (const auto& r : results) {
     if (!r.status.ok() || !r.complete) {
@@ -259,7 +282,7 @@ int main(int argc, char** argv) {
                 static_cast<unsigned long long>(run.blocks_sent), per_block, 100.0 * per_block / 6144.0, per_model,
                 capture_seconds > 0 ? static_cast<double>(run.payload_bytes) * 8 / 1e6 / capture_seconds / sessions : 0,
                 run.fused ? run.cpu * 1e3 / static_cast<double>(run.fused) : 0);
-    std::printf("         stages, mean ms: %s\n", run.stages.c_str());
+    std::printf("         stages, mean/p99 ms: %s\n", run.stages.c_str());
     std::fflush(stdout);
   }
   return ok ? 0 : 1;

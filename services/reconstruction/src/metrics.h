@@ -15,6 +15,7 @@ struct ServiceMetrics {
   prometheus::Counter& frames_dropped;
   prometheus::Counter& frames_rejected;
   prometheus::Counter& tracking_lost;
+  prometheus::Histogram& stage_wait;    // arrival -> decoding starts (queued behind earlier frames)
   prometheus::Histogram& stage_decode;
   prometheus::Histogram& stage_upload;
   prometheus::Histogram& stage_raycast;
@@ -22,6 +23,7 @@ struct ServiceMetrics {
   prometheus::Histogram& stage_allocate;
   prometheus::Histogram& stage_integrate;
   prometheus::Histogram& stage_swap;
+  prometheus::Histogram& stage_fuse;    // the whole pipeline call (the stages above and what lies between)
   prometheus::Histogram& stage_encode;
   prometheus::Counter& sent_bytes;
   prometheus::Counter& sent_blocks;

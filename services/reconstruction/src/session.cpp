@@ -279,6 +279,7 @@ void CaptureSession::decode_loop() {
     frames_.pop_front();
     lock.unlock();
     bool ok = true;
+    metrics_.stage_wait.Observe(seconds_between(queued.arrival, Clock::now()));
     try {
       Stopwatch decode;
       decode_frame(queued.frame, params_.camera, queued.decoded);
@@ -303,6 +304,7 @@ void CaptureSession::fuse(QueuedFrame& queued) {
   std::optional<Pose> given;
   if (params_.hello.options().use_provided_poses() || first_frame_) given = frame.ground_truth;
   fusion::FrameResult result;
+  Stopwatch fusing;
   try {
     result = pipeline_->process(frame, given);
   } catch (const Error& e) {
@@ -313,6 +315,7 @@ void CaptureSession::fuse(QueuedFrame& queued) {
     return;
   }
   first_frame_ = false;
+  metrics_.stage_fuse.Observe(fusing.elapsed_seconds());
   const auto fused_at = Clock::now();
   const auto& t = result.timings;
   metrics_.stage_upload.Observe(t.upload_ms / 1e3);

@@ -365,7 +365,11 @@ TEST_F(ReconstructionTest, MetricsCountFramesBytesAndSessions) {
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_sent_bytes_total").value_or(0), 1000.0);
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_sent_blocks_total").value_or(0), 100.0);
   EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_sessions", "device=\"cpu\""), 0.0);
-  EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_stage_seconds_count", "stage=\"integrate\""), static_cast<double>(frames));
+  for (const char* stage : {"wait", "decode", "integrate", "fuse"}) {
+    EXPECT_EQ(prometheus_value(text, "slamcast_reconstruction_stage_seconds_count", std::string("stage=\"") + stage + "\""),
+              static_cast<double>(frames))
+        << stage;
+  }
   EXPECT_GT(prometheus_value(text, "slamcast_reconstruction_ack_latency_seconds_count").value_or(0), 0.0);
 }
 
