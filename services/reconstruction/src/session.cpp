@@ -304,7 +304,6 @@ void CaptureSession::fuse(QueuedFrame& queued) {
   std::optional<Pose> given;
   if (params_.hello.options().use_provided_poses() || first_frame_) given = frame.ground_truth;
   fusion::FrameResult result;
-  Stopwatch fusing;
   try {
     result = pipeline_->process(frame, given);
   } catch (const Error& e) {
@@ -315,9 +314,9 @@ void CaptureSession::fuse(QueuedFrame& queued) {
     return;
   }
   first_frame_ = false;
-  metrics_.stage_fuse.Observe(fusing.elapsed_seconds());
   const auto fused_at = Clock::now();
   const auto& t = result.timings;
+  metrics_.stage_fuse.Observe(t.total_ms / 1e3);
   metrics_.stage_upload.Observe(t.upload_ms / 1e3);
   if (result.tracking == fusion::TrackingState::kTracked || result.tracking == fusion::TrackingState::kLost) {
     metrics_.stage_raycast.Observe(t.raycast_ms / 1e3);
