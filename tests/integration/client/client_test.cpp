@@ -100,6 +100,23 @@ TEST_F(ClientTest, PauseKeepsTheSessionAndCatchesUpWithChanges) {
   EXPECT_EQ(difference(export_mc(channel_, "lab"), explorer.model().blocks()), "");
 }
 
+// A link whose handshakes take longer than gRPC's reconnection backoff (a far or congested
+// network; a loaded server) still connects: each attempt is given the whole connect timeout.
+TEST_F(ClientTest, ConnectsOverALinkWithSlowHandshakes) {
+  const auto model = make_model(6);
+  const auto batches = record_batches(model, 200);
+  auto source = ingest(channel_, "far", batches);
+  end_capture(*source, batches.size() + 1);
+
+  TcpProxy slow(server_->port());
+  slow.set_handshake_delay(std::chrono::milliseconds(1500));
+  client::ExploreClient explorer(small_steps("127.0.0.1:" + std::to_string(slow.port()), "far"));
+  explorer.start();
+  ASSERT_TRUE(explorer.wait_complete(std::chrono::seconds(20))) << explorer.status().last_error;
+  EXPECT_EQ(difference(convert_model(model), explorer.model().blocks()), "");
+  EXPECT_EQ(slow.connections_accepted(), 1u) << "the first attempt must not have timed out";
+}
+
 TEST_F(ClientTest, UnknownSessionStartsFreshAndUnknownSceneIsAClearError) {
   const auto model = make_model(5);
   const auto batches = record_batches(model, 200);

@@ -70,12 +70,17 @@ void TcpProxy::accept_loop() {
     pipe->server = server;
     Pipe* raw = pipe.get();
     std::lock_guard lock(mutex_);
-    pipe->thread = std::thread([raw] { relay(raw); });
+    const std::chrono::milliseconds delay(handshake_delay_ms_.load());
+    pipe->thread = std::thread([raw, delay] { relay(raw, delay); });
     pipes_.push_back(std::move(pipe));
   }
 }
 
-void TcpProxy::relay(Pipe* pipe) {
+void TcpProxy::relay(Pipe* pipe, std::chrono::milliseconds delay) {
+  const auto start = std::chrono::steady_clock::now() + delay;
+  while (!pipe->closed && std::chrono::steady_clock::now() < start) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   char buffer[64 * 1024];
   while (!pipe->closed) {
     pollfd fds[2] = {{pipe->client, POLLIN, 0}, {pipe->server, POLLIN, 0}};

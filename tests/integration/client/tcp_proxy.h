@@ -1,9 +1,11 @@
 #pragma once
 // A TCP relay on 127.0.0.1 for tests that cut connections: every accepted connection is relayed
 // to `target_port`; cut() closes all of them at once (both directions, as a broken network
-// does), while new connections keep being accepted unless set_refusing(true).
+// does), while new connections keep being accepted unless set_refusing(true). A handshake delay
+// holds each new connection's bytes for a while, as a long or congested link does.
 
 #include <atomic>
+#include <chrono>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -22,6 +24,8 @@ class TcpProxy {
   size_t cut();
   // While refusing, new connections are closed right after accept.
   void set_refusing(bool refusing) { refusing_ = refusing; }
+  // New connections relay nothing, either way, until `delay` after they were accepted.
+  void set_handshake_delay(std::chrono::milliseconds delay) { handshake_delay_ms_ = delay.count(); }
   size_t connections_accepted() const { return accepted_; }
 
  private:
@@ -32,7 +36,7 @@ class TcpProxy {
     std::atomic<bool> closed{false};
   };
   void accept_loop();
-  static void relay(Pipe* pipe);
+  static void relay(Pipe* pipe, std::chrono::milliseconds delay);
 
   int target_port_;
   int listen_fd_ = -1;
@@ -40,6 +44,7 @@ class TcpProxy {
   int wake_[2] = {-1, -1};
   std::atomic<bool> stopping_{false};
   std::atomic<bool> refusing_{false};
+  std::atomic<long long> handshake_delay_ms_{0};
   std::atomic<size_t> accepted_{0};
   std::mutex mutex_;
   std::vector<std::unique_ptr<Pipe>> pipes_;

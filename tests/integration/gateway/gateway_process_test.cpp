@@ -161,7 +161,10 @@ TEST_F(GatewayProcessTest, ViewerResumesThroughAnotherGatewayAfterAKill) {
 
   Viewer viewer(channel_to(second.address()), bearer);
   const auto welcome = viewer.join(scene, session_id);
-  ASSERT_TRUE(welcome.has_value());
+  if (!welcome) {
+    const grpc::Status status = viewer.finish();
+    FAIL() << "no welcome: " << status.error_code() << " " << status.error_message();
+  }
   EXPECT_TRUE(welcome->resumed()) << "the second gateway routes the scene to the replica holding the session";
   EXPECT_EQ(welcome->session_id(), session_id);
   EXPECT_EQ(welcome->pending_blocks(), 700u);

@@ -104,7 +104,6 @@ TEST(Channel, ConnectsAndReconnectsAfterARestart) {
   ChannelOptions channel_options;
   channel_options.target = "127.0.0.1:" + std::to_string(port);
   channel_options.initial_reconnect_backoff = 50ms;
-  channel_options.min_reconnect_backoff = 50ms;
   channel_options.max_reconnect_backoff = 200ms;
   auto channel = make_channel(channel_options);
   ASSERT_TRUE(wait_connected(*channel, 10s));

@@ -42,10 +42,13 @@ struct ChannelOptions {
   // Client keepalive pings (servers allow one per 5 s by default; do not go below).
   std::chrono::milliseconds keepalive_time{std::chrono::seconds(20)};
   std::chrono::milliseconds keepalive_timeout{std::chrono::seconds(10)};
-  // gRPC's own reconnection of a broken connection.
+  // gRPC's own reconnection of a broken connection: the wait before the first new attempt,
+  // growing up to the maximum.
   std::chrono::milliseconds initial_reconnect_backoff{std::chrono::milliseconds(200)};
-  std::chrono::milliseconds min_reconnect_backoff{std::chrono::milliseconds(200)};
   std::chrono::milliseconds max_reconnect_backoff{std::chrono::seconds(5)};
+  // How long one connection attempt (TCP, TLS and HTTP/2 handshakes) may take before it counts
+  // as failed. Must stay above a slow link's handshake time, or no connection ever comes up.
+  std::chrono::milliseconds connect_timeout{std::chrono::seconds(20)};
 };
 
 // Throws Error(kInvalidArgument) for an empty target, inconsistent TLS options, or TLS files
