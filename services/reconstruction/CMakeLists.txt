@@ -17,11 +17,11 @@ slamcast_library(reconstruction
     slamcast::core
     slamcast::fusion
     slamcast::codec
+    slamcast::frame_codec
     slamcast::rpc
     slamcast::protos
     slamcast::proto_convert
   PRIVATE_DEPS
-    slamcast::frame_codec
     spdlog::spdlog)
 if(SLAMCAST_HAVE_CUDA)
   # Only the runtime API (device memory for placement); the kernels live in libs/fusion.

@@ -1,6 +1,7 @@
 // libFuzzer target: the RGB-D frame decoders. The first byte picks the codec (png16 / zstd
 // depth, jpeg / raw colour); the rest is the payload. Decoders run with 512x512 limits and must
-// return an image of the size they report or fail with kInvalidArgument.
+// return an image of the size they report or fail with kInvalidArgument. They decode into images
+// kept from input to input, as a session's decoder does (whatever size the last one left).
 
 #include <cstddef>
 #include <cstdint>
@@ -20,15 +21,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     switch (data[0] & 3) {
       case 0:
       case 1: {
-        const DepthImage d = decode_depth(payload, (data[0] & 3) == 0 ? DepthCodec::kPng16 : DepthCodec::kZstd, limits);
+        static DepthImage d;
+        decode_depth_into(payload, (data[0] & 3) == 0 ? DepthCodec::kPng16 : DepthCodec::kZstd, limits, d);
         if (d.pixels.size() != static_cast<size_t>(d.width) * d.height || d.width > 512 || d.height > 512) {
           __builtin_trap();
         }
         break;
       }
       default: {
-        const ColourImage c =
-            decode_colour(payload, (data[0] & 3) == 2 ? ColourCodec::kJpeg : ColourCodec::kRaw, limits);
+        static ColourImage c;
+        decode_colour_into(payload, (data[0] & 3) == 2 ? ColourCodec::kJpeg : ColourCodec::kRaw, limits, c);
         if (c.rgb.size() != static_cast<size_t>(c.width) * c.height * 3 || c.width > 512 || c.height > 512) {
           __builtin_trap();
         }

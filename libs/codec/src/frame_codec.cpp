@@ -3,6 +3,7 @@
 #include <zstd.h>
 
 #include <cstring>
+#include <memory>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -52,6 +53,9 @@ void png_header(std::span<const uint8_t> d, int& width, int& height, int& bit_de
 // Width, height and component count from the first start-of-frame marker of a JPEG.
 void jpeg_header(std::span<const uint8_t> d, int& width, int& height, int& components) {
   if (d.size() < 4 || d[0] != 0xFF || d[1] != 0xD8) invalid("jpeg colour: not a JPEG");
+  // libjpeg decodes a cut-off stream without an error (the missing rows grey): the end-of-image
+  // marker must close the payload.
+  if (d[d.size() - 2] != 0xFF || d[d.size() - 1] != 0xD9) invalid("jpeg colour: truncated (no end-of-image marker)");
   size_t pos = 2;
   while (pos + 4 <= d.size()) {
     if (d[pos] != 0xFF) invalid("jpeg colour: corrupt marker");
@@ -76,16 +80,61 @@ void jpeg_header(std::span<const uint8_t> d, int& width, int& height, int& compo
   invalid("jpeg colour: no frame header");
 }
 
-cv::Mat imdecode_checked(std::span<const uint8_t> payload, int flags, const char* what) {
-  const cv::Mat buffer(1, static_cast<int>(payload.size()), CV_8UC1, const_cast<uint8_t*>(payload.data()));
+// Hands OpenCV the caller's buffer as the memory of the image it decodes, so that the pixels
+// land there directly; an image that does not fit gets memory of OpenCV's own.
+class KeptBufferAllocator : public cv::MatAllocator {
+ public:
+  KeptBufferAllocator(void* buffer, size_t bytes) : buffer_(static_cast<uchar*>(buffer)), bytes_(bytes) {}
+
+  cv::UMatData* allocate(int dims, const int* sizes, int type, void* data, size_t* step, cv::AccessFlag flags,
+                         cv::UMatUsageFlags usage) const override {
+    size_t total = CV_ELEM_SIZE(type);
+    for (int i = dims - 1; i >= 0; --i) {
+      if (step) step[i] = total;
+      total *= static_cast<size_t>(sizes[i]);
+    }
+    if (data || total > bytes_) return cv::Mat::getStdAllocator()->allocate(dims, sizes, type, data, step, flags, usage);
+    auto* u = new cv::UMatData(this);
+    u->data = u->origdata = buffer_;
+    u->size = total;
+    return u;
+  }
+  bool allocate(cv::UMatData*, cv::AccessFlag, cv::UMatUsageFlags) const override { return false; }
+  void deallocate(cv::UMatData* u) const override { delete u; }  // the buffer stays the caller's
+
+ private:
+  uchar* buffer_;
+  size_t bytes_;
+};
+
+// Decodes into `buffer` (`bytes` long, rows of `row_bytes`) and returns the decoded image, for
+// the callers to check its size and type; the pixels are in `buffer` when those match.
+// A payload OpenCV cannot decode leaves the image empty: Error(kInvalidArgument).
+cv::Mat imdecode_into(std::span<const uint8_t> payload, int flags, const char* what, void* buffer, size_t bytes,
+                      size_t row_bytes) {
+  KeptBufferAllocator allocator(buffer, bytes);
+  const cv::Mat encoded(1, static_cast<int>(payload.size()), CV_8UC1, const_cast<uint8_t*>(payload.data()));
   cv::Mat image;
+  image.allocator = &allocator;
   try {
-    image = cv::imdecode(buffer, flags);
+    cv::imdecode(encoded, flags, &image);
   } catch (const cv::Exception& e) {
     invalid(std::string(what) + ": " + e.what());
   }
   if (image.empty()) invalid(std::string(what) + ": cannot decode");
-  return image;
+  auto* out = static_cast<uchar*>(buffer);
+  if (image.data != out && image.total() * image.elemSize() == bytes) {
+    for (int y = 0; y < image.rows; ++y) std::memcpy(out + static_cast<size_t>(y) * row_bytes, image.ptr(y), row_bytes);
+  }
+  // Only the header stays: the allocator ends with this call.
+  return cv::Mat(image.rows, image.cols, image.type(), out);
+}
+
+// One decompression context per thread, reused: ZSTD_decompress would allocate one per call.
+ZSTD_DCtx* thread_dctx() {
+  thread_local const std::unique_ptr<ZSTD_DCtx, size_t (*)(ZSTD_DCtx*)> context(ZSTD_createDCtx(), ZSTD_freeDCtx);
+  if (!context) throw_error(ErrorCode::kResourceExhausted, "zstd depth: no decompression context");
+  return context.get();
 }
 
 }  // namespace
@@ -156,22 +205,19 @@ std::vector<uint8_t> encode_depth(const DepthImage& image, DepthCodec codec, con
   return out;
 }
 
-DepthImage decode_depth(std::span<const uint8_t> payload, DepthCodec codec, const FrameLimits& limits) {
-  DepthImage out;
+void decode_depth_into(std::span<const uint8_t> payload, DepthCodec codec, const FrameLimits& limits, DepthImage& out) {
   if (codec == DepthCodec::kPng16) {
     int bit_depth = 0, colour_type = 0;
     png_header(payload, out.width, out.height, bit_depth, colour_type);
     check_size(out.width, out.height, limits, "png16 depth");
     if (bit_depth != 16 || colour_type != 0) invalid("png16 depth: not a 16-bit greyscale PNG");
-    const cv::Mat image = imdecode_checked(payload, cv::IMREAD_UNCHANGED, "png16 depth");
+    out.pixels.resize(static_cast<size_t>(out.width) * out.height);
+    const cv::Mat image = imdecode_into(payload, cv::IMREAD_UNCHANGED, "png16 depth", out.pixels.data(),
+                                        out.pixels.size() * 2, static_cast<size_t>(out.width) * 2);
     if (image.type() != CV_16UC1 || image.cols != out.width || image.rows != out.height) {
       invalid("png16 depth: decoded image disagrees with its header");
     }
-    out.pixels.resize(static_cast<size_t>(out.width) * out.height);
-    for (int y = 0; y < out.height; ++y) {
-      std::memcpy(out.pixels.data() + static_cast<size_t>(y) * out.width, image.ptr<uint16_t>(y), out.width * 2);
-    }
-    return out;
+    return;
   }
   if (codec != DepthCodec::kZstd) invalid("decode_depth: unknown codec");
   detail::Reader r(payload, "zstd depth");
@@ -187,10 +233,12 @@ DepthImage decode_depth(std::span<const uint8_t> payload, DepthCodec codec, cons
   }
   const size_t frame_bytes = ZSTD_findFrameCompressedSize(frame.data(), frame.size());
   if (ZSTD_isError(frame_bytes) || frame_bytes != frame.size()) r.fail("not exactly one zstd frame");
-  std::vector<uint8_t> diff(bytes);
-  const size_t n = ZSTD_decompress(diff.data(), diff.size(), frame.data(), frame.size());
-  if (ZSTD_isError(n) || n != bytes) r.fail("corrupt zstd frame");
+  // The differences decompress into the pixels' own bytes (two per pixel, little endian) and
+  // are summed up in place.
   out.pixels.resize(static_cast<size_t>(out.width) * out.height);
+  auto* diff = reinterpret_cast<uint8_t*>(out.pixels.data());
+  const size_t n = ZSTD_decompressDCtx(thread_dctx(), diff, bytes, frame.data(), frame.size());
+  if (ZSTD_isError(n) || n != bytes) r.fail("corrupt zstd frame");
   for (int y = 0; y < out.height; ++y) {
     uint16_t prev = 0;
     for (int x = 0; x < out.width; ++x) {
@@ -199,6 +247,11 @@ DepthImage decode_depth(std::span<const uint8_t> payload, DepthCodec codec, cons
       out.pixels[i] = prev;
     }
   }
+}
+
+DepthImage decode_depth(std::span<const uint8_t> payload, DepthCodec codec, const FrameLimits& limits) {
+  DepthImage out;
+  decode_depth_into(payload, codec, limits, out);
   return out;
 }
 
@@ -223,8 +276,8 @@ std::vector<uint8_t> encode_colour(const ColourImage& image, ColourCodec codec, 
   return out;
 }
 
-ColourImage decode_colour(std::span<const uint8_t> payload, ColourCodec codec, const FrameLimits& limits) {
-  ColourImage out;
+void decode_colour_into(std::span<const uint8_t> payload, ColourCodec codec, const FrameLimits& limits,
+                        ColourImage& out) {
   if (codec == ColourCodec::kRaw) {
     detail::Reader r(payload, "raw colour");
     if (r.u32() != kColourRawMagic) r.fail("bad magic");
@@ -235,20 +288,25 @@ ColourImage decode_colour(std::span<const uint8_t> payload, ColourCodec codec, c
     if (r.remaining() != bytes) r.fail("pixel data size disagrees with the image size");
     const auto pixels = r.bytes(bytes);
     out.rgb.assign(pixels.begin(), pixels.end());
-    return out;
+    return;
   }
   if (codec != ColourCodec::kJpeg) invalid("decode_colour: unknown codec");
   int components = 0;
   jpeg_header(payload, out.width, out.height, components);
   check_size(out.width, out.height, limits, "jpeg colour");
   if (components != 3) invalid("jpeg colour: not a three-component image");
-  const cv::Mat bgr = imdecode_checked(payload, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, "jpeg colour");
+  out.rgb.resize(static_cast<size_t>(out.width) * out.height * 3);
+  cv::Mat bgr = imdecode_into(payload, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, "jpeg colour",
+                              out.rgb.data(), out.rgb.size(), static_cast<size_t>(out.width) * 3);
   if (bgr.type() != CV_8UC3 || bgr.cols != out.width || bgr.rows != out.height) {
     invalid("jpeg colour: decoded image disagrees with its header");
   }
-  out.rgb.resize(static_cast<size_t>(out.width) * out.height * 3);
-  cv::Mat rgb(out.height, out.width, CV_8UC3, out.rgb.data());
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  cv::cvtColor(bgr, bgr, cv::COLOR_BGR2RGB);  // in place
+}
+
+ColourImage decode_colour(std::span<const uint8_t> payload, ColourCodec codec, const FrameLimits& limits) {
+  ColourImage out;
+  decode_colour_into(payload, codec, limits, out);
   return out;
 }
 

@@ -41,6 +41,25 @@ void resample_color(const codec::ColourImage& image, const Intrinsics& from, con
   }
 }
 
+// Sensor units to metres, 0 outside the camera's range. Branch-free and in blocks of a fixed
+// length, so that the compiler vectorises it at -O2 too.
+void to_metres(std::span<const uint16_t> raw, const CaptureCamera& camera, float* __restrict metres) {
+  const float inverse_scale = 1.0f / camera.depth_scale;
+  const float low = camera.depth_min, high = camera.depth_max;
+  const uint16_t* __restrict in = raw.data();
+  const auto convert = [&](size_t i) {
+    const float z = static_cast<float>(in[i]) * inverse_scale;
+    const bool valid = (in[i] != 0) & (z >= low) & (z <= high);
+    metres[i] = valid ? z : 0.0f;
+  };
+  constexpr size_t kBlock = 16;
+  size_t i = 0;
+  for (; i + kBlock <= raw.size(); i += kBlock) {
+    for (size_t k = 0; k < kBlock; ++k) convert(i + k);
+  }
+  for (; i < raw.size(); ++i) convert(i);
+}
+
 }  // namespace
 
 CaptureCamera camera_from_hello(const v1::CaptureHello& hello, float default_min, float default_max) {
@@ -60,7 +79,8 @@ CaptureCamera camera_from_hello(const v1::CaptureHello& hello, float default_min
   return camera;
 }
 
-void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, dataset::Frame& out) {
+void FrameDecoder::decode(const v1::RgbdFrame& frame, dataset::Frame& out) {
+  const CaptureCamera& camera = camera_;
   if (!frame.has_depth()) bad("frame.depth", "required");
   const v1::DepthImage& depth = frame.depth();
   if (depth.width() != static_cast<uint32_t>(camera.depth.width) ||
@@ -75,9 +95,9 @@ void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, datas
     default: bad("frame.depth.codec", "unknown depth codec " + std::to_string(depth.codec()));
   }
   const codec::FrameLimits limits{camera.depth.width, camera.depth.height};
-  codec::DepthImage raw;
+  codec::DepthImage& raw = depth_;
   try {
-    raw = codec::decode_depth(bytes_of(depth.data()), depth_codec, limits);
+    codec::decode_depth_into(bytes_of(depth.data()), depth_codec, limits, raw);
   } catch (const Error& e) {
     bad("frame.depth", e.what());
   }
@@ -88,7 +108,7 @@ void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, datas
   std::optional<Pose> pose;
   if (frame.has_pose()) pose = rpc::to_pose(frame.pose(), "frame.pose");
 
-  codec::ColourImage colour;
+  codec::ColourImage& colour = colour_;
   if (frame.has_color()) {
     const v1::ColorImage& image = frame.color();
     if (image.width() != static_cast<uint32_t>(camera.color.width) ||
@@ -103,8 +123,8 @@ void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, datas
       default: bad("frame.color.codec", "unknown colour codec " + std::to_string(image.codec()));
     }
     try {
-      colour = codec::decode_colour(bytes_of(image.data()), colour_codec,
-                                    codec::FrameLimits{camera.color.width, camera.color.height});
+      codec::decode_colour_into(bytes_of(image.data()), colour_codec,
+                                codec::FrameLimits{camera.color.width, camera.color.height}, colour);
     } catch (const Error& e) {
       bad("frame.color", e.what());
     }
@@ -118,17 +138,12 @@ void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, datas
   out.timestamp = frame.timestamp();
   out.intrinsics = camera.depth;
   out.ground_truth = pose;
-  out.depth.resize(camera.depth.width, camera.depth.height);
-  const float inverse_scale = 1.0f / camera.depth_scale;
-  float* metres = out.depth.data();
-  for (size_t i = 0; i < raw.pixels.size(); ++i) {
-    const float z = static_cast<float>(raw.pixels[i]) * inverse_scale;
-    metres[i] = (raw.pixels[i] != 0 && z >= camera.depth_min && z <= camera.depth_max) ? z : 0.0f;
-  }
+  out.depth.resize_for_overwrite(camera.depth.width, camera.depth.height);
+  to_metres(raw.pixels, camera, out.depth.data());
   if (!frame.has_color()) {
     out.color.resize(0, 0);
   } else if (camera.color == camera.depth) {
-    out.color.resize(camera.depth.width, camera.depth.height);
+    out.color.resize_for_overwrite(camera.depth.width, camera.depth.height);
     static_assert(sizeof(Rgb8) == 3);
     std::memcpy(out.color.data(), colour.rgb.data(), colour.rgb.size());
   } else {

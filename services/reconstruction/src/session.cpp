@@ -249,6 +249,7 @@ void CaptureSession::fusion_loop() {
       lock.unlock();
       fuse(queued);
       lock.lock();
+      spare_frames_.push_back(std::move(queued.decoded));
       continue;
     }
     if (decoder_done_) break;
@@ -267,6 +268,7 @@ void CaptureSession::fusion_loop() {
 void CaptureSession::decode_loop() {
   // Decodes the next frame while the fusion thread fuses the one before (they overlap on the
   // CPU; on a GPU the decoding is most of a session's CPU work).
+  FrameDecoder decoder(params_.camera);
   std::unique_lock lock(mutex_);
   while (true) {
     wake_.wait(lock, [&] { return stopping_ || !frames_.empty() || ending_; });
@@ -277,19 +279,27 @@ void CaptureSession::decode_loop() {
     }
     QueuedFrame queued = std::move(frames_.front());
     frames_.pop_front();
+    if (!spare_frames_.empty()) {
+      queued.decoded = std::move(spare_frames_.back());
+      spare_frames_.pop_back();
+    }
     lock.unlock();
     bool ok = true;
     metrics_.stage_wait.Observe(seconds_between(queued.arrival, Clock::now()));
     try {
       Stopwatch decode;
-      decode_frame(queued.frame, params_.camera, queued.decoded);
+      decoder.decode(queued.frame, queued.decoded);
       metrics_.stage_decode.Observe(decode.elapsed_seconds());
     } catch (const Error& e) {
       reject(queued, e);
       ok = false;
     }
     lock.lock();
-    if (ok) decoded_.push_back(std::move(queued));
+    if (ok) {
+      decoded_.push_back(std::move(queued));
+    } else {
+      spare_frames_.push_back(std::move(queued.decoded));
+    }
     wake_.notify_all();
   }
   decoder_done_ = true;

@@ -171,6 +171,8 @@ class CaptureSession : public std::enable_shared_from_this<CaptureSession> {
   std::shared_ptr<CaptureStream> call_;
   std::deque<QueuedFrame> frames_;   // received, waiting for the decode thread
   std::deque<QueuedFrame> decoded_;  // decoded, waiting for the fusion thread
+  // Frames fused already, whose buffers the decode thread fills again (no fresh pages).
+  std::vector<dataset::Frame> spare_frames_;
   bool decoder_done_ = false;
   std::deque<v1::ResetRequest> resets_;
   std::deque<AckSlot> acks_;

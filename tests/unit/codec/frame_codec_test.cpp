@@ -67,6 +67,48 @@ TEST(FrameCodec, ColourRawIsExactAndJpegIsClose) {
   EXPECT_LT(err / c.rgb.size(), 3.0);  // channel order kept (a swap would be far off)
 }
 
+// A stream's decoder keeps one image: each frame decodes as a fresh decode would, in the same
+// buffer while the size stays, also after a corrupt frame and across size changes.
+TEST(FrameCodec, DecodingIntoAKeptImageMatchesFreshDecodes) {
+  const std::vector<std::pair<int, int>> sizes = {{320, 240}, {320, 240}, {160, 120}, {320, 240}};
+  for (DepthCodec c : {DepthCodec::kPng16, DepthCodec::kZstd}) {
+    DepthImage kept;
+    for (size_t i = 0; i < sizes.size(); ++i) {
+      DepthImage d = synthetic_depth(sizes[i].first, sizes[i].second);
+      for (auto& p : d.pixels) p = static_cast<uint16_t>(p + 7 * i);
+      const auto bytes = encode_depth(d, c);
+      const uint16_t* before = kept.pixels.data();
+      const bool same_size = i > 0 && sizes[i] == sizes[i - 1];
+      decode_depth_into(bytes, c, {}, kept);
+      EXPECT_EQ(kept.width, d.width);
+      EXPECT_EQ(kept.height, d.height);
+      EXPECT_EQ(kept.pixels, d.pixels) << depth_codec_name(c) << " frame " << i;
+      if (same_size) {
+        EXPECT_EQ(kept.pixels.data(), before) << "the kept buffer was replaced";
+      }
+      expect_invalid([&] { decode_depth_into(std::span(bytes).first(bytes.size() / 2), c, {}, kept); });
+    }
+  }
+  ColourImage kept;
+  for (size_t i = 0; i < sizes.size(); ++i) {
+    ColourImage colour = synthetic_colour(sizes[i].first, sizes[i].second);
+    for (auto& p : colour.rgb) p = static_cast<uint8_t>(p + 40 * i);
+    const auto jpeg = encode_colour(colour, ColourCodec::kJpeg);
+    const uint8_t* before = kept.rgb.data();
+    const bool same_size = i > 0 && sizes[i] == sizes[i - 1];
+    decode_colour_into(jpeg, ColourCodec::kJpeg, {}, kept);
+    EXPECT_EQ(kept.rgb, decode_colour(jpeg, ColourCodec::kJpeg).rgb) << "frame " << i;
+    if (same_size) {
+      EXPECT_EQ(kept.rgb.data(), before) << "the kept buffer was replaced";
+    }
+    expect_invalid([&] { decode_colour_into(std::span(jpeg).first(jpeg.size() / 3), ColourCodec::kJpeg, {}, kept); });
+    const auto raw = encode_colour(colour, ColourCodec::kRaw);
+    ColourImage raw_kept = kept;
+    decode_colour_into(raw, ColourCodec::kRaw, {}, raw_kept);
+    EXPECT_EQ(raw_kept.rgb, colour.rgb);
+  }
+}
+
 TEST(FrameCodec, NamesRoundTrip) {
   EXPECT_EQ(depth_codec_from_name("png16"), DepthCodec::kPng16);
   EXPECT_EQ(depth_codec_from_name(depth_codec_name(DepthCodec::kZstd)), DepthCodec::kZstd);

@@ -61,7 +61,7 @@ void expect_invalid(const v1::RgbdFrame& f, const CaptureCamera& camera, const s
   dataset::Frame out;
   out.index = 99;
   try {
-    decode_frame(f, camera, out);
+    FrameDecoder(camera).decode(f, out);
     ADD_FAILURE() << "no error; expected one mentioning " << fragment;
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
@@ -74,7 +74,7 @@ TEST(FrameDecoder, DepthCodecsToMetresWithTheRange) {
   const CaptureCamera camera = camera_from_hello(hello(), 0.1f, 4.0f);
   for (auto codec : {codec::DepthCodec::kPng16, codec::DepthCodec::kZstd}) {
     dataset::Frame out;
-    decode_frame(frame(codec), camera, out);
+    FrameDecoder(camera).decode(frame(codec), out);
     EXPECT_EQ(out.index, 7);
     EXPECT_DOUBLE_EQ(out.timestamp, 1.5);
     ASSERT_EQ(out.depth.width(), W);
@@ -96,14 +96,14 @@ TEST(FrameDecoder, ColourOnTheDepthGridAndPose) {
   pose.translation = {1, 2, 3};
   rpc::to_proto(pose, *f.mutable_pose());
   dataset::Frame out;
-  decode_frame(f, camera, out);
+  FrameDecoder(camera).decode(f, out);
   ASSERT_TRUE(out.has_color());
   EXPECT_EQ(out.color(5, 6), (Rgb8{5, 6, 200}));
   ASSERT_TRUE(out.ground_truth);
   EXPECT_FLOAT_EQ(out.ground_truth->translation.z, 3.0f);
   // A JPEG decodes too (lossy).
   set_colour(f, W, H, codec::ColourCodec::kJpeg);
-  decode_frame(f, camera, out);
+  FrameDecoder(camera).decode(f, out);
   EXPECT_NEAR(out.color(5, 6).b, 200, 8);
 }
 
@@ -115,7 +115,7 @@ TEST(FrameDecoder, ColourOfAnotherCameraIsResampled) {
   v1::RgbdFrame f = frame(codec::DepthCodec::kZstd);
   set_colour(f, 2 * W, 2 * H, codec::ColourCodec::kRaw);
   dataset::Frame out;
-  decode_frame(f, camera, out);
+  FrameDecoder(camera).decode(f, out);
   ASSERT_EQ(out.color.width(), W);
   // Depth pixel (10, 8) looks where colour pixel (20.5, 16.5) does: rounds to 20 or 21.
   EXPECT_NEAR(out.color(10, 8).r, 20.5, 0.6);
@@ -151,6 +151,34 @@ TEST(FrameDecoder, BadFrames) {
   mirrored.rotation.m[0] = -1.0f;
   rpc::to_proto(mirrored, *f.mutable_pose());
   expect_invalid(f, camera, "reflection");
+}
+
+// A session's one decoder, its codec images kept between frames, and Frames passed again:
+// every frame decodes as with a fresh decoder, a bad frame between them changes nothing.
+TEST(FrameDecoder, OneDecoderForAllOfASessionsFrames) {
+  const CaptureCamera camera = camera_from_hello(hello(), 0.1f, 4.0f);
+  std::vector<v1::RgbdFrame> frames;
+  for (int i = 0; i < 6; ++i) {
+    frames.push_back(frame(i % 2 ? codec::DepthCodec::kPng16 : codec::DepthCodec::kZstd));
+    frames.back().set_sequence(static_cast<uint64_t>(i + 1));
+    if (i != 3) set_colour(frames.back(), W, H, i % 3 ? codec::ColourCodec::kJpeg : codec::ColourCodec::kRaw);
+  }
+  FrameDecoder decoder(camera);
+  dataset::Frame kept[2];
+  for (size_t i = 0; i < frames.size(); ++i) {
+    dataset::Frame& out = kept[i % 2];
+    decoder.decode(frames[i], out);
+    dataset::Frame fresh;
+    FrameDecoder(camera).decode(frames[i], fresh);
+    EXPECT_EQ(out.index, fresh.index);
+    EXPECT_TRUE(out.depth == fresh.depth) << "frame " << i;
+    EXPECT_TRUE(out.color == fresh.color) << "frame " << i;
+
+    v1::RgbdFrame bad = frames[(i + 1) % frames.size()];
+    bad.mutable_depth()->mutable_data()->resize(bad.depth().data().size() / 2);
+    EXPECT_THROW(decoder.decode(bad, out), Error);
+    EXPECT_TRUE(out.depth == fresh.depth) << "a bad frame changed the last good one";
+  }
 }
 
 TEST(FrameDecoder, BadHellos) {

@@ -343,7 +343,9 @@ TEST_F(ReconstructionTest, RegionResetsDeleteOnlyTheBlocksInside) {
   EXPECT_GT(result.resets[2].removed_blocks(), 0u) << "the first half-space reset took every visible block";
   EXPECT_EQ(result.resets[3].removed_blocks(), 0u) << "the visible blocks are gone already";
   for (size_t i = 0; i < 4; ++i) {
-    if (i > 0) EXPECT_GT(result.resets[i].reset_id(), result.resets[i - 1].reset_id());
+    if (i > 0) {
+      EXPECT_GT(result.resets[i].reset_id(), result.resets[i - 1].reset_id());
+    }
     EXPECT_LE(server_removed[i], result.resets[i].removed_blocks());
   }
   viewer->cancel();

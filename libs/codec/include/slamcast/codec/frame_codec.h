@@ -56,4 +56,12 @@ DepthImage decode_depth(std::span<const uint8_t> payload, DepthCodec codec, cons
 std::vector<uint8_t> encode_colour(const ColourImage& image, ColourCodec codec, const FrameEncodeOptions& options = {});
 ColourImage decode_colour(std::span<const uint8_t> payload, ColourCodec codec, const FrameLimits& limits = {});
 
+// The same decoders into an image whose buffer is kept from the last call (a stream's decode
+// thread): once the first frame has set the size, decoding allocates no pixel memory and
+// touches no fresh pages (fresh pages cost more than the decoding itself: frame_decode_bench).
+// After an error `out` holds unspecified pixels.
+void decode_depth_into(std::span<const uint8_t> payload, DepthCodec codec, const FrameLimits& limits, DepthImage& out);
+void decode_colour_into(std::span<const uint8_t> payload, ColourCodec codec, const FrameLimits& limits,
+                        ColourImage& out);
+
 }  // namespace slamcast::codec

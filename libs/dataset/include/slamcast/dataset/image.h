@@ -38,13 +38,15 @@ class Image {
   // Sets the size and every pixel to `fill`; the allocation is kept when it is
   // large enough, so frame buffers can be reused from frame to frame.
   void resize(int width, int height, T fill = T{}) {
-    if (width < 0 || height < 0) {
-      throw_error(ErrorCode::kInvalidArgument,
-                  "image size " + std::to_string(width) + "x" + std::to_string(height) + " is negative");
-    }
-    width_ = width;
-    height_ = height;
+    set_size(width, height);
     pixels_.assign(static_cast<size_t>(width) * static_cast<size_t>(height), fill);
+  }
+
+  // Sets the size for a caller that writes every pixel next: pixels the buffer held already
+  // keep their old values, new ones are T{} (no pass over the whole image first).
+  void resize_for_overwrite(int width, int height) {
+    set_size(width, height);
+    pixels_.resize(static_cast<size_t>(width) * static_cast<size_t>(height));
   }
 
   friend bool operator==(const Image& a, const Image& b) {
@@ -52,6 +54,15 @@ class Image {
   }
 
  private:
+  void set_size(int width, int height) {
+    if (width < 0 || height < 0) {
+      throw_error(ErrorCode::kInvalidArgument,
+                  "image size " + std::to_string(width) + "x" + std::to_string(height) + " is negative");
+    }
+    width_ = width;
+    height_ = height;
+  }
+
   int width_ = 0;
   int height_ = 0;
   std::vector<T> pixels_;

@@ -6,6 +6,7 @@
 
 #include <optional>
 
+#include "slamcast/codec/frame_codec.h"
 #include "slamcast/core/camera.h"
 #include "slamcast/core/math.h"
 #include "slamcast/dataset/frame.h"
@@ -25,8 +26,22 @@ struct CaptureCamera {
 CaptureCamera camera_from_hello(const v1::CaptureHello& hello, float default_min, float default_max);
 
 // Decodes depth (png16 or zstd16) and colour (jpeg or raw; resampled onto the depth grid when
-// the colour camera differs) into `out` (buffers reused). out.ground_truth is the frame's pose
-// when it has one. Throws Error(kInvalidArgument).
-void decode_frame(const v1::RgbdFrame& frame, const CaptureCamera& camera, dataset::Frame& out);
+// the colour camera differs) of one session's frames. The codecs' images stay between frames,
+// and `out`'s buffers are reused, so a decoder thread that passes the same few Frames again
+// allocates nothing once the first frame has set the sizes (fresh buffers cost page faults
+// that take longer than the decoding: frame_decode_bench).
+class FrameDecoder {
+ public:
+  explicit FrameDecoder(const CaptureCamera& camera) : camera_(camera) {}
+
+  // out.ground_truth is the frame's pose when it has one. Throws Error(kInvalidArgument);
+  // `out` changes only for a valid frame.
+  void decode(const v1::RgbdFrame& frame, dataset::Frame& out);
+
+ private:
+  CaptureCamera camera_;
+  codec::DepthImage depth_;
+  codec::ColourImage colour_;
+};
 
 }  // namespace slamcast::reconstruction
