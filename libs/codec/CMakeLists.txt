@@ -1,7 +1,7 @@
 # Block-batch codecs (no OpenCV: also built for the GPU machine and clients) and, when OpenCV
 # is found, the RGB-D frame codecs as the separate target slamcast::frame_codec.
 slamcast_library(codec
-  SOURCES src/block_batch.cpp src/mc_compact.cpp
+  SOURCES src/block_batch.cpp src/mc_compact.cpp src/zstd_frames.cpp
   DEPS slamcast::core
   PRIVATE_DEPS zstd::libzstd_shared)
 
@@ -9,7 +9,7 @@ if(SLAMCAST_HAVE_OPENCV)
   slamcast_library(frame_codec
     SOURCES src/frame_codec.cpp
     DEPS slamcast::core
-    PRIVATE_DEPS zstd::libzstd_shared ${OpenCV_LIBS})
+    PRIVATE_DEPS slamcast::codec ${OpenCV_LIBS})
   target_include_directories(slamcast_frame_codec SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 endif()
 

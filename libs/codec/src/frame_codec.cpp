@@ -1,9 +1,6 @@
 #include "slamcast/codec/frame_codec.h"
 
-#include <zstd.h>
-
 #include <cstring>
-#include <memory>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -11,6 +8,7 @@
 
 #include "slamcast/core/error.h"
 #include "wire.h"
+#include "zstd_frames.h"
 
 namespace slamcast::codec {
 namespace {
@@ -130,13 +128,6 @@ cv::Mat imdecode_into(std::span<const uint8_t> payload, int flags, const char* w
   return cv::Mat(image.rows, image.cols, image.type(), out);
 }
 
-// One decompression context per thread, reused: ZSTD_decompress would allocate one per call.
-ZSTD_DCtx* thread_dctx() {
-  thread_local const std::unique_ptr<ZSTD_DCtx, size_t (*)(ZSTD_DCtx*)> context(ZSTD_createDCtx(), ZSTD_freeDCtx);
-  if (!context) throw_error(ErrorCode::kResourceExhausted, "zstd depth: no decompression context");
-  return context.get();
-}
-
 }  // namespace
 
 std::string_view depth_codec_name(DepthCodec codec) {
@@ -197,11 +188,7 @@ std::vector<uint8_t> encode_depth(const DepthImage& image, DepthCodec codec, con
   detail::put_u32(out, kDepthZstdMagic);
   detail::put_u16(out, static_cast<uint16_t>(image.width));
   detail::put_u16(out, static_cast<uint16_t>(image.height));
-  const size_t start = out.size();
-  out.resize(start + ZSTD_compressBound(diff.size()));
-  const size_t n = ZSTD_compress(out.data() + start, out.size() - start, diff.data(), diff.size(), options.zstd_level);
-  if (ZSTD_isError(n)) throw_error(ErrorCode::kInternal, std::string("encode_depth: zstd: ") + ZSTD_getErrorName(n));
-  out.resize(start + n);
+  detail::zstd_append(diff.data(), diff.size(), options.zstd_level, out);
   return out;
 }
 
@@ -226,19 +213,11 @@ void decode_depth_into(std::span<const uint8_t> payload, DepthCodec codec, const
   out.height = r.u16();
   check_size(out.width, out.height, limits, "zstd depth");
   const size_t bytes = static_cast<size_t>(out.width) * out.height * 2;
-  const auto frame = r.bytes(r.remaining());
-  const unsigned long long declared = ZSTD_getFrameContentSize(frame.data(), frame.size());
-  if (declared == ZSTD_CONTENTSIZE_ERROR || (declared != ZSTD_CONTENTSIZE_UNKNOWN && declared != bytes)) {
-    r.fail("zstd content size disagrees with the image size");
-  }
-  const size_t frame_bytes = ZSTD_findFrameCompressedSize(frame.data(), frame.size());
-  if (ZSTD_isError(frame_bytes) || frame_bytes != frame.size()) r.fail("not exactly one zstd frame");
   // The differences decompress into the pixels' own bytes (two per pixel, little endian) and
   // are summed up in place.
   out.pixels.resize(static_cast<size_t>(out.width) * out.height);
   auto* diff = reinterpret_cast<uint8_t*>(out.pixels.data());
-  const size_t n = ZSTD_decompressDCtx(thread_dctx(), diff, bytes, frame.data(), frame.size());
-  if (ZSTD_isError(n) || n != bytes) r.fail("corrupt zstd frame");
+  detail::zstd_exact(r.bytes(r.remaining()), diff, bytes, "zstd depth");
   for (int y = 0; y < out.height; ++y) {
     uint16_t prev = 0;
     for (int x = 0; x < out.width; ++x) {
