@@ -261,7 +261,9 @@ TEST_F(ClientTest, PeersTexturesAndResets) {
       },
       std::chrono::seconds(10)));
   for (const auto& p : b.peers()) {
-    if (p.name == "viewer A") EXPECT_FALSE(p.pose.has_value());
+    if (p.name == "viewer A") {
+      EXPECT_FALSE(p.pose.has_value());
+    }
   }
 
   // A's pose reaches B; the capture camera reaches both and is remembered after the capture.
