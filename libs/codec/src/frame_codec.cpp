@@ -105,12 +105,12 @@ class KeptBufferAllocator : public cv::MatAllocator {
   size_t bytes_;
 };
 
-// Decodes into `buffer` (`bytes` long, rows of `row_bytes`) and returns the decoded image, for
-// the callers to check its size and type; the pixels are in `buffer` when those match.
-// A payload OpenCV cannot decode leaves the image empty: Error(kInvalidArgument).
-cv::Mat imdecode_into(std::span<const uint8_t> payload, int flags, const char* what, void* buffer, size_t bytes,
-                      size_t row_bytes) {
-  KeptBufferAllocator allocator(buffer, bytes);
+// Decodes into `buffer`, which holds the `rows` x `cols` image of `type` that the payload's own
+// header announced. A payload OpenCV cannot decode, or decodes to another image, is
+// Error(kInvalidArgument).
+void imdecode_into(std::span<const uint8_t> payload, int flags, const char* what, int rows, int cols, int type,
+                   void* buffer) {
+  KeptBufferAllocator allocator(buffer, static_cast<size_t>(rows) * cols * CV_ELEM_SIZE(type));
   const cv::Mat encoded(1, static_cast<int>(payload.size()), CV_8UC1, const_cast<uint8_t*>(payload.data()));
   cv::Mat image;
   image.allocator = &allocator;
@@ -120,12 +120,9 @@ cv::Mat imdecode_into(std::span<const uint8_t> payload, int flags, const char* w
     invalid(std::string(what) + ": " + e.what());
   }
   if (image.empty()) invalid(std::string(what) + ": cannot decode");
-  auto* out = static_cast<uchar*>(buffer);
-  if (image.data != out && image.total() * image.elemSize() == bytes) {
-    for (int y = 0; y < image.rows; ++y) std::memcpy(out + static_cast<size_t>(y) * row_bytes, image.ptr(y), row_bytes);
+  if (image.type() != type || image.rows != rows || image.cols != cols || image.data != buffer) {
+    invalid(std::string(what) + ": decoded image disagrees with its header");
   }
-  // Only the header stays: the allocator ends with this call.
-  return cv::Mat(image.rows, image.cols, image.type(), out);
 }
 
 }  // namespace
@@ -199,11 +196,7 @@ void decode_depth_into(std::span<const uint8_t> payload, DepthCodec codec, const
     check_size(out.width, out.height, limits, "png16 depth");
     if (bit_depth != 16 || colour_type != 0) invalid("png16 depth: not a 16-bit greyscale PNG");
     out.pixels.resize(static_cast<size_t>(out.width) * out.height);
-    const cv::Mat image = imdecode_into(payload, cv::IMREAD_UNCHANGED, "png16 depth", out.pixels.data(),
-                                        out.pixels.size() * 2, static_cast<size_t>(out.width) * 2);
-    if (image.type() != CV_16UC1 || image.cols != out.width || image.rows != out.height) {
-      invalid("png16 depth: decoded image disagrees with its header");
-    }
+    imdecode_into(payload, cv::IMREAD_UNCHANGED, "png16 depth", out.height, out.width, CV_16UC1, out.pixels.data());
     return;
   }
   if (codec != DepthCodec::kZstd) invalid("decode_depth: unknown codec");
@@ -275,12 +268,10 @@ void decode_colour_into(std::span<const uint8_t> payload, ColourCodec codec, con
   check_size(out.width, out.height, limits, "jpeg colour");
   if (components != 3) invalid("jpeg colour: not a three-component image");
   out.rgb.resize(static_cast<size_t>(out.width) * out.height * 3);
-  cv::Mat bgr = imdecode_into(payload, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, "jpeg colour",
-                              out.rgb.data(), out.rgb.size(), static_cast<size_t>(out.width) * 3);
-  if (bgr.type() != CV_8UC3 || bgr.cols != out.width || bgr.rows != out.height) {
-    invalid("jpeg colour: decoded image disagrees with its header");
-  }
-  cv::cvtColor(bgr, bgr, cv::COLOR_BGR2RGB);  // in place
+  imdecode_into(payload, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, "jpeg colour", out.height, out.width,
+                CV_8UC3, out.rgb.data());
+  cv::Mat pixels(out.height, out.width, CV_8UC3, out.rgb.data());
+  cv::cvtColor(pixels, pixels, cv::COLOR_BGR2RGB);  // OpenCV decodes BGR; swapped in place
 }
 
 ColourImage decode_colour(std::span<const uint8_t> payload, ColourCodec codec, const FrameLimits& limits) {
